@@ -1,0 +1,62 @@
+"""Every LCM channel name in ecs, and the message type each carries.
+
+This is the one place channel names are defined. firmware_bridge/include/ecs_bridge/channels.hpp mirrors the
+bridge's subset as its defaults; tests/test_channels.py checks the two agree.
+"""
+from __future__ import annotations
+
+from types import MappingProxyType
+
+from ecs_runtime import ecs_lcm
+
+# Arm and bridge (published by firmware_bridge unless noted).
+ROBOT_STATE = "ECS_ROBOT_STATE"
+EE_TARGET = "ECS_EE_TARGET"  # published by ecs-runtime / tools, read by the bridge
+BRIDGE_REQUEST = "ECS_BRIDGE_REQUEST"  # arm / disarm / recover, read by the bridge
+
+# Force/torque.
+WRENCH_RAW = "ECS_WRENCH_RAW"  # bridge, from the NetFT box
+WRENCH_FILTERED = "ECS_WRENCH_FILTERED"  # ecs-ft node
+
+# Vision.
+CAMERA_CLOUD = "ECS_CAMERA_CLOUD"  # camera node or the twin's depth camera
+SCANNER_CLOUD = "ECS_SCANNER_CLOUD"  # high-fidelity scanner (labels and evaluation only)
+
+# Contact features.
+CONTACT_PREDICTED = "ECS_CONTACT_PREDICTED"  # ecs-runtime's model rollout
+CONTACT_MEASURED = "ECS_CONTACT_MEASURED"  # scanner + labeler
+
+# Planner and supervision.
+PLANNER_STATUS = "ECS_PLANNER_STATUS"
+HEARTBEAT = "ECS_HEARTBEAT"
+FAULT = "ECS_FAULT"
+
+MESSAGE_TYPES = MappingProxyType({
+    ROBOT_STATE: ecs_lcm.robot_state_t,
+    EE_TARGET: ecs_lcm.ee_target_t,
+    BRIDGE_REQUEST: ecs_lcm.bridge_request_t,
+    WRENCH_RAW: ecs_lcm.wrench_t,
+    WRENCH_FILTERED: ecs_lcm.wrench_t,
+    CAMERA_CLOUD: ecs_lcm.point_cloud_t,
+    SCANNER_CLOUD: ecs_lcm.point_cloud_t,
+    CONTACT_PREDICTED: ecs_lcm.contact_state_t,
+    CONTACT_MEASURED: ecs_lcm.contact_state_t,
+    PLANNER_STATUS: ecs_lcm.planner_status_t,
+    HEARTBEAT: ecs_lcm.heartbeat_t,
+    FAULT: ecs_lcm.fault_t,
+})
+
+# The channels firmware_bridge uses; its C++ defaults must carry exactly these names.
+BRIDGE_CHANNELS = (ROBOT_STATE, EE_TARGET, BRIDGE_REQUEST, WRENCH_RAW, HEARTBEAT, FAULT)
+
+
+def decode(channel: str, data: bytes):
+    """Decodes a message on a known channel; raises ValueError naming the channel for anything else."""
+    try:
+        msg_type = MESSAGE_TYPES[channel]
+    except KeyError:
+        raise ValueError(f"unknown LCM channel {channel!r}") from None
+    try:
+        return msg_type.decode(data)
+    except ValueError as exc:
+        raise ValueError(f"malformed {msg_type.__name__} on {channel}: {exc}") from None

@@ -1,0 +1,14 @@
+// Default LCM channel names of firmware_bridge. These mirror ecs_runtime/channels.py, the one place channel names
+// are defined; tests/test_channels.py fails if the two disagree.
+#pragma once
+
+namespace ecs_bridge::channels {
+
+inline constexpr const char* kRobotState = "ECS_ROBOT_STATE";
+inline constexpr const char* kEeTarget = "ECS_EE_TARGET";
+inline constexpr const char* kBridgeRequest = "ECS_BRIDGE_REQUEST";
+inline constexpr const char* kWrenchRaw = "ECS_WRENCH_RAW";
+inline constexpr const char* kHeartbeat = "ECS_HEARTBEAT";
+inline constexpr const char* kFault = "ECS_FAULT";
+
+}  // namespace ecs_bridge::channels

@@ -1,0 +1,112 @@
+import dataclasses
+import subprocess
+import sys
+from typing import Literal, Optional
+
+import pytest
+
+from ecs_runtime.config import ConfigError, EcsConfig, build, default_config_path, load_config
+
+
+def test_default_config_targets_the_twin_with_ttl0():
+    cfg = load_config(EcsConfig)
+    assert cfg.target == "twin"
+    assert "ttl=0" in cfg.lcm.url
+
+
+def test_configs_are_frozen():
+    cfg = load_config(EcsConfig)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        cfg.lcm.url = "memq://"
+
+
+def test_set_overrides_value():
+    cfg = load_config(EcsConfig, None, ["lcm.url=memq://", "heartbeat.rate_hz=5"])
+    assert cfg.lcm.url == "memq://"
+    assert cfg.heartbeat.rate_hz == 5.0 and isinstance(cfg.heartbeat.rate_hz, float)
+
+
+@pytest.mark.parametrize("override, message", [
+    ("lcm.urll=memq://", "unknown key 'lcm.urll'"),
+    ("bogus.key=1", "unknown key 'bogus'"),
+    ("heartbeat.rate_hz=fast", "bad value for 'heartbeat.rate_hz'"),
+    ("heartbeat.rate_hz=true", "bad value for 'heartbeat.rate_hz'"),
+    ("heartbeat.rate_hz=-1", "heartbeat.rate_hz: must be > 0"),
+    ("target=robot", "bad value for 'target'"),
+    ("lcm.url=udpm://239.255.76.67:7667?ttl=1", "ttl=1"),
+    ("lcm=3", "lcm: expected a section"),
+    ("novalue", "expected key=value"),
+])
+def test_bad_overrides_name_the_key(override, message):
+    with pytest.raises(ConfigError, match=message.replace("?", r"\?")):
+        load_config(EcsConfig, None, [override])
+
+
+def test_unknown_and_missing_keys_in_file(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('target = "twin"\n[lcm]\nurl = "memq://"\nport = 1\n[heartbeat]\nrate_hz = 1.0\n')
+    with pytest.raises(ConfigError, match="unknown key 'lcm.port'"):
+        load_config(EcsConfig, bad)
+    bad.write_text('target = "twin"\n[lcm]\nurl = "memq://"\n')
+    with pytest.raises(ConfigError, match="missing key 'heartbeat'"):
+        load_config(EcsConfig, bad)
+
+
+def test_extends_takes_base_values(tmp_path):
+    child = tmp_path / "child.toml"
+    child.write_text(f'extends = "{default_config_path()}"\n[heartbeat]\nrate_hz = 4.0\n')
+    cfg = load_config(EcsConfig, child)
+    assert cfg.heartbeat.rate_hz == 4.0
+    assert cfg.lcm == load_config(EcsConfig).lcm
+
+
+def test_extends_loop_and_missing_file(tmp_path):
+    a = tmp_path / "a.toml"
+    a.write_text('extends = "a.toml"\n')
+    with pytest.raises(ConfigError, match="loops"):
+        load_config(EcsConfig, a)
+    with pytest.raises(ConfigError, match="not found"):
+        load_config(EcsConfig, tmp_path / "none.toml")
+    broken = tmp_path / "broken.toml"
+    broken.write_text("target = \n")
+    with pytest.raises(ConfigError, match="not valid TOML"):
+        load_config(EcsConfig, broken)
+
+
+@dataclasses.dataclass(frozen=True)
+class Kinds:
+    count: int
+    flag: bool
+    box_m: tuple[float, float, float]
+    gains: tuple[float, ...]
+    mode: Literal["a", "b"]
+    name: Optional[str] = None
+
+
+@pytest.mark.parametrize("key, value, ok", [
+    ("count", 3, True), ("count", 3.5, False), ("count", True, False),
+    ("flag", False, True), ("flag", 1, False),
+    ("box_m", [1, 2, 3], True), ("box_m", [1, 2], False), ("box_m", [1, "x", 3], False),
+    ("gains", [], True), ("gains", [1.0, 2], True), ("gains", 1.0, False),
+    ("mode", "b", True), ("mode", "c", False),
+    ("name", None, True), ("name", 4, False),
+])
+def test_types_are_checked(key, value, ok):
+    data = {"count": 1, "flag": True, "box_m": [0, 0, 0], "gains": [1.0], "mode": "a"}
+    data[key] = value
+    if ok:
+        assert build(Kinds, data, "") is not None
+    else:
+        with pytest.raises(ConfigError, match=f"'{key}"):
+            build(Kinds, data, "")
+
+
+@pytest.mark.parametrize("override", ["lcm.urll=memq://", "heartbeat.rate_hz=abc"])
+def test_cli_prints_one_line_and_exits_2(override):
+    proc = subprocess.run([sys.executable, "-m", "ecs_runtime.doctor", "--set", override],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1, proc.stderr
+    assert override.split("=")[0] in lines[0]
+    assert "Traceback" not in proc.stderr
