@@ -54,12 +54,121 @@ class HeartbeatConfig:
             raise ConfigError(f"heartbeat.rate_hz: must be > 0, got {self.rate_hz}")
 
 
+Vec3 = tuple[float, float, float]
+
+
+def _positive(section: str, obj, *names: str) -> None:
+    for name in names:
+        value = getattr(obj, name)
+        if not value > 0:
+            raise ConfigError(f"{section}.{name}: must be > 0, got {value}")
+
+
+@dataclasses.dataclass(frozen=True)
+class ArmSimConfig:
+    """The twin's arm: a free-floating EE under Cartesian impedance control, like a Panda's."""
+    translational_stiffness_n_per_m: float
+    rotational_stiffness_nm_per_rad: float
+    damping_ratio: float  # 1 = critical
+    ee_mass_kg: float  # apparent mass of the arm at the flange
+    ee_inertia_kgm2: float  # apparent rotational inertia at the flange
+    move_s: float  # one action's target is interpolated over this long
+    settle_min_s: float
+    settle_max_s: float
+    settle_speed_m_per_s: float  # settled once the EE is slower than this ...
+    settle_angular_speed_rad_per_s: float  # ... and turns slower than this
+    start_tip_position_m: Vec3  # blade tip centre at reset, world frame
+    start_blade_pitch_deg: float  # blade angle below the horizontal at reset
+
+    def __post_init__(self):
+        _positive("sim.arm", self, "translational_stiffness_n_per_m", "rotational_stiffness_nm_per_rad",
+                  "damping_ratio", "ee_mass_kg", "ee_inertia_kgm2", "move_s", "settle_max_s",
+                  "settle_speed_m_per_s", "settle_angular_speed_rad_per_s")
+
+
+@dataclasses.dataclass(frozen=True)
+class FtSimConfig:
+    """The twin's 6-axis F/T sensor between flange and tool, and its NetFT box emulation."""
+    flange_to_tool_m: float  # sensor stack height along the flange axis
+    force_noise_n: float  # white noise standard deviation per axis
+    torque_noise_nm: float
+    force_bias_n: Vec3  # constant offset, sensor frame (what F/T calibration must find)
+    torque_bias_nm: Vec3
+    counts_per_force: float  # NetFT counts per N (the real box reports it over HTTP)
+    counts_per_torque: float  # NetFT counts per N*m
+    rdt_rate_hz: float  # RDT records per second while streaming
+    rdt_port: int  # UDP port the emulated box listens on, 127.0.0.1
+
+    def __post_init__(self):
+        _positive("sim.ft", self, "flange_to_tool_m", "counts_per_force", "counts_per_torque", "rdt_rate_hz")
+        if self.force_noise_n < 0 or self.torque_noise_nm < 0:
+            raise ConfigError("sim.ft: noise must be >= 0")
+
+
+@dataclasses.dataclass(frozen=True)
+class DepthCameraConfig:
+    """A ray-cast depth camera with a static pose; the twin's ground truth for camera calibration."""
+    position_m: Vec3  # optical centre, world frame
+    look_at_m: Vec3  # a world point on the optical axis (the image is upright: x right, y down)
+    width_px: int
+    height_px: int
+    fx_px: float
+    fy_px: float
+    cx_px: float
+    cy_px: float
+    min_depth_m: float
+    max_depth_m: float
+    depth_noise_per_m: float  # depth standard deviation = this * depth^2 (stereo error grows with z^2)
+    dropout_fraction: float  # fraction of valid pixels lost at random
+    grazing_dropout_deg: float  # pixels whose surface is seen more obliquely than this are lost
+    depth_unit_m: float  # depth quantisation step (0 = none)
+    rate_hz: float  # clouds per second from ecs-sim
+
+    def __post_init__(self):
+        _positive("camera", self, "width_px", "height_px", "fx_px", "fy_px", "max_depth_m")
+        if not 0 <= self.dropout_fraction < 1:
+            raise ConfigError(f"camera.dropout_fraction: must be in [0, 1), got {self.dropout_fraction}")
+
+
+@dataclasses.dataclass(frozen=True)
+class SceneLayoutConfig:
+    target_center_m: tuple[float, float]  # world x, y of the material patch centre
+    target_size_m: tuple[float, float]
+    piece_size_m: float
+    piece_density_kg_m3: float
+    obstacle_size_m: Vec3
+    obstacle_gap_m: float  # free corridor between the obstacles
+
+
+@dataclasses.dataclass(frozen=True)
+class SimConfig:
+    timestep_s: float
+    blade_damping_time_s: float  # hinge damping = stiffness * this (material loss)
+    contact_timeconst_s: float  # MuJoCo contact solref time constant
+    contact_tolerance_m: float  # a blade point within this of the table counts as touching
+    spatula: str  # shipped name or path to a spatula JSON file
+    scene: Literal["empty", "target", "target_obstacles"]
+    seed: int
+    realtime_factor: float  # ecs-sim paces physics at this multiple of wall time
+    arm: ArmSimConfig
+    ft: FtSimConfig
+    camera: DepthCameraConfig
+    scanner: DepthCameraConfig
+    layout: SceneLayoutConfig
+
+    def __post_init__(self):
+        _positive("sim", self, "timestep_s", "contact_timeconst_s", "contact_tolerance_m", "realtime_factor")
+        if self.contact_timeconst_s < 2 * self.timestep_s:
+            raise ConfigError("sim.contact_timeconst_s: must be >= 2 * sim.timestep_s")
+
+
 @dataclasses.dataclass(frozen=True)
 class EcsConfig:
     # "twin": the MuJoCo cell stands in for the hardware; "hardware": a real Panda, NetFT and camera.
     target: Literal["twin", "hardware"]
     lcm: LcmConfig
     heartbeat: HeartbeatConfig
+    sim: SimConfig
 
 
 # --------------------------------------------------------------------------------------------------------------------

@@ -1,0 +1,392 @@
+"""The digital twin, in process: reset(seed, spatula, scene), step(action) -> Observation. No network.
+
+The EE is a free body driven to a target pose by a Cartesian impedance controller (with gravity compensation of
+the arm and the configured tool load, as a Panda does), so commands are not executed exactly: in contact the EE
+stops short of its target by about force / stiffness. The F/T sensor sits between flange and tool and reads the
+tool's weight at rest, plus bias and noise.
+
+Frames: world = robot base; table top at z = 0 (model.TABLE_TOP_Z_M). EE = flange, z along the flange axis. The
+F/T sensor frame is the flange frame moved flange_to_tool_m along z. Wrenches from the sensor are what the tool
+exerts on the sensor, in the sensor frame (a hanging tool reads its weight along world -z).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import mujoco
+import numpy as np
+from scipy.spatial import ConvexHull, QhullError
+
+from ecs_runtime import se3
+from ecs_runtime.config import SimConfig
+from ecs_runtime.sim import model as cell
+from ecs_runtime.sim.camera import RayCastSensor
+from ecs_runtime.sim.spatula import Spatula, load_spatula
+
+GRAVITY = np.array([0.0, 0.0, -9.81])
+FACE_SAMPLES = 9  # per side of each blade cell face, for the geometric contact line
+
+
+@dataclasses.dataclass(frozen=True)
+class GroundTruth:
+    in_contact: bool  # the tool touches the table (MuJoCo contacts with positive normal force)
+    line_world_m: np.ndarray | None  # (2, 3) furthest pair of blade points on the table, or None
+    contact_force_world_n: np.ndarray  # (3,) total force of the table on the tool
+    normal_force_n: float  # its component along the table normal
+    max_penetration_m: float  # deepest tool-table contact
+    obstacle_contacts: int  # tool-obstacle contacts now
+
+
+@dataclasses.dataclass(frozen=True)
+class Observation:
+    time_s: float
+    T_world_ee: np.ndarray  # realized EE pose (4, 4)
+    T_world_target: np.ndarray  # commanded target of the last action (4, 4)
+    ee_twist: np.ndarray  # (6,) linear m/s, angular rad/s, world frame
+    wrench: np.ndarray  # (6,) F/T reading now: N, N*m, sensor frame (noise and bias included)
+    wrench_stream: np.ndarray  # (n, 7) [time_s, fx, fy, fz, tx, ty, tz] sampled at rdt_rate_hz during the step
+    truth: GroundTruth
+    settle_s: float  # how long the last action took to settle after its move (0 if none)
+    settled: bool  # whether it settled before settle_max_s
+
+
+class TwinError(RuntimeError):
+    """Raised for bad input to the twin (the message says what)."""
+
+
+class Twin:
+    def __init__(self, config: SimConfig):
+        self.cfg = config
+        self.camera = RayCastSensor(config.camera)
+        self.scanner = RayCastSensor(config.scanner)
+        self._models: dict[tuple, tuple[mujoco.MjModel, Spatula]] = {}
+        self.model = self.data = self.spatula = None
+        self.scene = None
+        self.rng = np.random.default_rng(config.seed)
+        self.reset(config.seed, config.spatula, config.scene)
+
+    # ---------------------------------------------------------------------------------------------------------
+    # Building and resetting
+
+    def _build(self, spatula: Spatula, scene: str) -> mujoco.MjModel:
+        c = self.cfg
+        layout = cell.SceneLayout(c.layout.target_center_m, c.layout.target_size_m, c.layout.piece_size_m,
+                                  c.layout.piece_density_kg_m3, c.layout.obstacle_size_m, c.layout.obstacle_gap_m)
+        xml = cell.build_mjcf(spatula, scene, layout, timestep_s=c.timestep_s, ee_mass_kg=c.arm.ee_mass_kg,
+                              ee_inertia_kgm2=c.arm.ee_inertia_kgm2, ft_offset_m=c.ft.flange_to_tool_m,
+                              damping_time_s=c.blade_damping_time_s, contact_solref=(c.contact_timeconst_s, 1.0))
+        return mujoco.MjModel.from_xml_string(xml)
+
+    def reset(self, seed: int, spatula: str | Path | Spatula | None = None, scene: str | None = None,
+              T_world_ee: np.ndarray | None = None) -> Observation:
+        """Starts an episode: the tool hovers at the configured start pose (or T_world_ee), at rest."""
+        if spatula is None:
+            spatula = self.spatula or self.cfg.spatula
+        if not isinstance(spatula, Spatula):
+            spatula = load_spatula(spatula)
+        scene = scene or self.scene or self.cfg.scene
+        if scene not in cell.SCENES:
+            raise TwinError(f"unknown scene {scene!r}; expected one of {', '.join(cell.SCENES)}")
+        key = (spatula, scene)
+        if key not in self._models:
+            self._models[key] = self._build(spatula, scene)
+        self.model, self.spatula, self.scene = self._models[key], spatula, scene
+        self.data = mujoco.MjData(self.model)
+        self.rng = np.random.default_rng(seed)
+        self._index_model()
+        T = self.start_pose() if T_world_ee is None else np.asarray(T_world_ee, float)
+        self._set_ee_pose(T)
+        self.T_target = T.copy()
+        self.T_setpoint = T
+        mujoco.mj_forward(self.model, self.data)
+        self._material_before = self.material_state() if scene != "empty" else None
+        return self._observe(np.zeros((0, 7)), 0.0, True)
+
+    def _index_model(self):
+        m = self.model
+        self.ee_body = m.body("ee").id
+        self.tool_body = m.body("tool").id
+        self.ft_site = m.site("ft").id
+        self.table_geom = m.geom("table").id
+        names = cell.blade_cell_names(self.spatula)
+        self.blade_geoms = np.array([m.geom(n).id for n in names])
+        self.tool_geoms = set(self.blade_geoms.tolist()) | {m.geom("handle").id}
+        self.obstacle_geoms = {g for g in range(m.ngeom) if m.geom(g).name.startswith("obstacle")}
+        self.piece_bodies = np.array([b for b in range(m.nbody) if m.body(b).name.startswith("piece")], int)
+        half = np.array([self.spatula.cell_length_m / 2, self.spatula.cell_width_m / 2, self.spatula.thickness_m / 2])
+        s = np.linspace(-1.0, 1.0, FACE_SAMPLES)
+        gx, gy = np.meshgrid(s, s)
+        face = np.stack([gx.ravel(), gy.ravel()], axis=1) * half[:2]
+        self._cell_points = np.concatenate([np.column_stack([face, np.full(len(face), z)]) for z in (-half[2], half[2])])
+        self.tool_mass_kg = float(m.body_subtreemass[self.tool_body])
+        c = self.cfg.arm
+        total_mass = c.ee_mass_kg + self.tool_mass_kg
+        mujoco.mj_forward(m, self.data)
+        lever = np.linalg.norm(self.data.subtree_com[self.tool_body] - self.data.xpos[self.ee_body])
+        total_inertia = c.ee_inertia_kgm2 + self.tool_mass_kg * lever**2
+        self._kp, self._kr = c.translational_stiffness_n_per_m, c.rotational_stiffness_nm_per_rad
+        self._dp = 2.0 * c.damping_ratio * math.sqrt(self._kp * total_mass)
+        self._dr = 2.0 * c.damping_ratio * math.sqrt(self._kr * total_inertia)
+        self._ee_dof = m.jnt_dofadr[m.body_jntadr[self.ee_body]]
+        self._rot_err = np.zeros(3)
+        self._scratch = np.zeros((4, 3))
+        self._lift = -self.tool_mass_kg * GRAVITY
+        self._ft_period_steps = max(1, int(round(1.0 / (self.cfg.ft.rdt_rate_hz * self.cfg.timestep_s))))
+
+    def start_pose(self) -> np.ndarray:
+        """EE pose that puts the blade tip centre at start_tip_position_m, blade pitched down, pointing +x."""
+        T_tool_root = cell.blade_frame_in_tool(self.spatula)
+        T_ee_tool = se3.make_pose(np.eye(3), [0, 0, self.cfg.ft.flange_to_tool_m])
+        T_ee_root = T_ee_tool @ T_tool_root
+        tip_in_ee = se3.transform_points(T_ee_root, [[self.spatula.length_m, 0, 0]])[0]
+        pitch = math.radians(self.cfg.arm.start_blade_pitch_deg)
+        # Blade x axis pointing forward (+x) and down by `pitch`, blade width along world y.
+        x_w = np.array([math.cos(pitch), 0.0, -math.sin(pitch)])
+        y_w = np.array([0.0, 1.0, 0.0])
+        R_world_root = np.stack([x_w, y_w, np.cross(x_w, y_w)], axis=1)
+        R_world_ee = R_world_root @ T_ee_root[:3, :3].T
+        p = np.asarray(self.cfg.arm.start_tip_position_m) - R_world_ee @ tip_in_ee
+        return se3.make_pose(R_world_ee, p)
+
+    def _set_ee_pose(self, T: np.ndarray):
+        p, q = se3.pose_to_pq(T)
+        adr = self.model.jnt_qposadr[self.model.body_jntadr[self.ee_body]]
+        self.data.qpos[adr:adr + 3] = p
+        self.data.qpos[adr + 3:adr + 7] = q
+        self.data.qvel[:] = 0
+
+    # ---------------------------------------------------------------------------------------------------------
+    # Control and physics
+
+    @property
+    def T_setpoint(self) -> np.ndarray:
+        return se3.pose_from_pq(self._p_setpoint, self._q_setpoint)
+
+    @T_setpoint.setter
+    def T_setpoint(self, T: np.ndarray):
+        self._p_setpoint = np.array(T[:3, 3], float)
+        self._q_setpoint = se3.matrix_to_quat(T[:3, :3])
+
+    def _set_setpoint_pq(self, p: np.ndarray, q: np.ndarray):
+        self._p_setpoint, self._q_setpoint = p, q
+
+    def ee_pose(self) -> np.ndarray:
+        return se3.make_pose(self.data.xmat[self.ee_body].reshape(3, 3), self.data.xpos[self.ee_body])
+
+    def ee_twist(self) -> np.ndarray:
+        adr = self.model.jnt_dofadr[self.model.body_jntadr[self.ee_body]]
+        v = self.data.qvel[adr:adr + 3]
+        w_local = self.data.qvel[adr + 3:adr + 6]
+        return np.concatenate([v, self.data.xmat[self.ee_body].reshape(3, 3) @ w_local])
+
+    def _apply_control(self):
+        # Runs every physics step, so it sticks to MuJoCo's vector helpers and preallocated arrays.
+        d, ee, s = self.data, self.ee_body, self._scratch
+        mujoco.mju_subQuat(self._rot_err, self._q_setpoint, d.xquat[ee])  # in the EE frame
+        mujoco.mju_rotVecQuat(s[0], self._rot_err, d.xquat[ee])  # -> world
+        mujoco.mju_rotVecQuat(s[1], d.qvel[self._ee_dof + 3:self._ee_dof + 6], d.xquat[ee])  # angular velocity, world
+        # Load compensation: the arm holds up the configured tool mass at the tool's centre of mass.
+        mujoco.mju_sub3(s[2], d.subtree_com[self.tool_body], d.xpos[ee])
+        mujoco.mju_cross(s[3], s[2], self._lift)
+        d.xfrc_applied[ee, :3] = (self._kp * (self._p_setpoint - d.xpos[ee])
+                                  - self._dp * d.qvel[self._ee_dof:self._ee_dof + 3] + self._lift)
+        d.xfrc_applied[ee, 3:] = self._kr * s[0] - self._dr * s[1] + s[3]
+
+    def physics_step(self, n: int = 1):
+        for _ in range(n):
+            self._apply_control()
+            mujoco.mj_step(self.model, self.data)
+
+    def set_setpoint(self, T_world_setpoint: np.ndarray):
+        """Low-level: the pose the impedance controller tracks from now on (the bridge's interpolated setpoint)."""
+        T = np.asarray(T_world_setpoint, float)
+        if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+            raise TwinError("setpoint must be a finite 4x4 pose")
+        self.T_setpoint = T
+
+    def true_wrench(self) -> np.ndarray:
+        """(6,) what the tool exerts on the sensor, sensor frame, noise-free and unbiased."""
+        mujoco.mj_rnePostConstraint(self.model, self.data)
+        d = self.data.sensordata
+        return -np.concatenate([d[0:3], d[3:6]])
+
+    def ft_reading(self) -> np.ndarray:
+        """(6,) the sensor's reading: true wrench + bias + white noise."""
+        c = self.cfg.ft
+        noise = self.rng.normal(size=6) * np.array([c.force_noise_n] * 3 + [c.torque_noise_nm] * 3)
+        return self.true_wrench() + np.concatenate([c.force_bias_n, c.torque_bias_nm]) + noise
+
+    def step(self, action: np.ndarray) -> Observation:
+        """One quasi-static action: target = T_world_ee * exp(action), interpolated over move_s, then settle.
+
+        action: (6,) EE-frame delta (dx, dy, dz in m; rotation vector in rad).
+        """
+        action = np.asarray(action, float)
+        if action.shape != (6,) or not np.all(np.isfinite(action)):
+            raise TwinError(f"action must be 6 finite numbers, got {action!r}")
+        start = self.ee_pose()
+        target = start @ se3.exp6(action)
+        return self.move_to(target)
+
+    def move_to(self, T_world_target: np.ndarray) -> Observation:
+        c = self.cfg.arm
+        T_world_target = np.asarray(T_world_target, float)
+        if T_world_target.shape != (4, 4) or not np.all(np.isfinite(T_world_target)):
+            raise TwinError("target must be a finite 4x4 pose")
+        self.T_target = T_world_target
+        # Linear translation and constant-rate rotation about one axis: no discontinuous setpoint, as the bridge.
+        p0, q0 = self._p_setpoint.copy(), self._q_setpoint.copy()
+        p1, q1 = T_world_target[:3, 3].copy(), se3.matrix_to_quat(T_world_target[:3, :3])
+        rotvec = np.zeros(3)
+        mujoco.mju_subQuat(rotvec, q1, q0)  # q0 * exp(rotvec) = q1, rotvec in the setpoint frame
+        angle = float(np.linalg.norm(rotvec))
+        axis = rotvec / angle if angle > 0 else np.array([1.0, 0.0, 0.0])
+        stream = []
+        dt = self.cfg.timestep_s
+        n_move = max(1, int(round(c.move_s / dt)))
+        dq = np.zeros(4)
+        for i in range(1, n_move + 1):
+            s = i / n_move
+            q = np.zeros(4)
+            mujoco.mju_axisAngle2Quat(dq, axis, angle * s)
+            mujoco.mju_mulQuat(q, q0, dq)
+            self._set_setpoint_pq(p0 + (p1 - p0) * s, q)
+            self._tick(stream)
+        n_min, n_max = int(round(c.settle_min_s / dt)), int(round(c.settle_max_s / dt))
+        settled, n = False, 0
+        while n < n_max:
+            self._tick(stream)
+            n += 1
+            if n >= n_min:
+                tw = self.ee_twist()
+                if np.linalg.norm(tw[:3]) < c.settle_speed_m_per_s and np.linalg.norm(tw[3:]) < \
+                        c.settle_angular_speed_rad_per_s:
+                    settled = True
+                    break
+        return self._observe(np.array(stream).reshape(-1, 7), n * dt, settled)
+
+    def _tick(self, stream: list):
+        self.physics_step()
+        if self.data.time and int(round(self.data.time / self.cfg.timestep_s)) % self._ft_period_steps == 0:
+            stream.append([self.data.time, *self.ft_reading()])
+
+    def warnings(self) -> int:
+        return int(sum(w.number for w in self.data.warning))
+
+    # ---------------------------------------------------------------------------------------------------------
+    # Ground truth
+
+    def blade_points(self) -> np.ndarray:
+        """(n, 3) points on both faces of every blade cell, world frame."""
+        xpos = self.data.geom_xpos[self.blade_geoms]
+        xmat = self.data.geom_xmat[self.blade_geoms].reshape(-1, 3, 3)
+        return (np.einsum("gij,pj->gpi", xmat, self._cell_points) + xpos[:, None, :]).reshape(-1, 3)
+
+    def _tool_contacts(self):
+        """(contact index, other geom, force in world) for contacts between tool and anything else."""
+        out = []
+        force6 = np.zeros(6)
+        for i in range(self.data.ncon):
+            con = self.data.contact[i]
+            g1, g2 = int(con.geom[0]), int(con.geom[1])
+            if (g1 in self.tool_geoms) == (g2 in self.tool_geoms):
+                continue
+            mujoco.mj_contactForce(self.model, self.data, i, force6)
+            frame = con.frame.reshape(3, 3)  # rows: normal, tangent1, tangent2; force on geom2 from geom1 ... 
+            f_world = frame.T @ force6[:3]
+            # The contact force acts on geom[1] along +normal (which points from geom[0] to geom[1]).
+            on_tool = f_world if g2 in self.tool_geoms else -f_world
+            out.append((i, g2 if g1 in self.tool_geoms else g1, on_tool, float(con.dist)))
+        return out
+
+    def ground_truth(self) -> GroundTruth:
+        contacts = self._tool_contacts()
+        table = [(f, dist) for _, other, f, dist in contacts if other == self.table_geom]
+        force = np.sum([f for f, _ in table], axis=0) if table else np.zeros(3)
+        in_contact = bool(table) and force[2] > 1e-6
+        penetration = max([-dist for _, dist in table], default=0.0)
+        line = None
+        if in_contact:
+            pts = self.blade_points()
+            touching = pts[pts[:, 2] <= cell.TABLE_TOP_Z_M + self.cfg.contact_tolerance_m]
+            if len(touching) >= 1:
+                line = furthest_pair(touching)
+        obstacles = sum(1 for _, other, _, _ in contacts if other in self.obstacle_geoms)
+        return GroundTruth(in_contact, line, force, float(force[2]), max(0.0, penetration), obstacles)
+
+    def tip_deflection_m(self) -> float:
+        """How far the blade's tip-edge centre has moved from where an unbent blade would put it (tool frame)."""
+        tip_local = np.array([self.spatula.cell_length_m / 2, 0.0, 0.0])  # far edge of the last spine cell
+        g = self.blade_geoms[len(self.blade_geoms) - 1 - self.spatula.blade_cols // 2]
+        tip_world = self.data.geom_xpos[g] + self.data.geom_xmat[g].reshape(3, 3) @ tip_local
+        T_world_tool = se3.make_pose(self.data.xmat[self.tool_body].reshape(3, 3), self.data.xpos[self.tool_body])
+        tip_tool = se3.transform_points(se3.inverse(T_world_tool), tip_world[None])[0]
+        rest = se3.transform_points(cell.blade_frame_in_tool(self.spatula), [[self.spatula.length_m, 0, 0]])[0]
+        return float(np.linalg.norm(tip_tool - rest))
+
+    def material_state(self) -> dict:
+        """Mass (kg) of target material still inside the original footprint, and its top-view area (m^2)."""
+        if len(self.piece_bodies) == 0:
+            return {"mass_kg": 0.0, "footprint_m2": 0.0}
+        c = self.cfg.layout
+        lo = np.array(c.target_center_m) - np.array(c.target_size_m) / 2
+        hi = lo + np.array(c.target_size_m)
+        xy = self.data.xpos[self.piece_bodies, :2]
+        on_table = self.data.xpos[self.piece_bodies, 2] < cell.TABLE_TOP_Z_M + 1.5 * c.piece_size_m
+        inside = np.all((xy >= lo) & (xy <= hi), axis=1) & on_table
+        mass = float(np.sum(self.model.body_mass[self.piece_bodies][inside]))
+        # Footprint on a 1 mm raster of the original region, each piece a square of its size.
+        res = 0.001
+        gx = np.arange(lo[0] + res / 2, hi[0], res)
+        gy = np.arange(lo[1] + res / 2, hi[1], res)
+        X, Y = np.meshgrid(gx, gy)
+        covered = np.zeros(X.shape, bool)
+        half = c.piece_size_m / 2
+        for (x, y), ok in zip(xy, on_table):
+            if ok:
+                covered |= (np.abs(X - x) <= half) & (np.abs(Y - y) <= half)
+        return {"mass_kg": mass, "footprint_m2": float(covered.sum() * res * res)}
+
+    def material_removed(self) -> dict:
+        """Percent of the target's mass and footprint no longer in the original region."""
+        if self._material_before is None:
+            raise TwinError("scene has no target material")
+        now = self.material_state()
+        before = self._material_before
+        return {"mass_removed_pct": 100.0 * (1.0 - now["mass_kg"] / before["mass_kg"]),
+                "footprint_removed_pct": 100.0 * (1.0 - now["footprint_m2"] / before["footprint_m2"])}
+
+    # ---------------------------------------------------------------------------------------------------------
+    # Sensors
+
+    def camera_cloud(self) -> np.ndarray:
+        """(N, 3) float32, camera optical frame, D435-like noise."""
+        return self.camera.cloud(self.model, self.data, self.rng, "sensor")
+
+    def scan(self) -> np.ndarray:
+        """(M, 3) float32, world frame, noise-free dense scan."""
+        return self.scanner.cloud(self.model, self.data, None, "world")
+
+    def _observe(self, stream: np.ndarray, settle_s: float, settled: bool) -> Observation:
+        return Observation(self.data.time, self.ee_pose(), self.T_target.copy(), self.ee_twist(), self.ft_reading(),
+                           stream, self.ground_truth(), settle_s, settled)
+
+
+def furthest_pair(points: np.ndarray) -> np.ndarray:
+    """(2, 3) the two points furthest apart (on the convex hull of the xy projection; exact for planar sets)."""
+    if len(points) == 1:
+        return np.stack([points[0], points[0]])
+    candidates = points
+    if len(points) > 3:
+        try:
+            candidates = points[ConvexHull(points[:, :2]).vertices]
+        except QhullError:  # collinear in xy: the extremes along the principal direction
+            d = points[:, :2] - points[:, :2].mean(axis=0)
+            axis = np.linalg.svd(d, full_matrices=False)[2][0]
+            proj = d @ axis
+            candidates = points[[np.argmin(proj), np.argmax(proj)]]
+    diff = candidates[:, None, :] - candidates[None, :, :]
+    i, j = np.unravel_index(np.argmax(np.einsum("ijk,ijk->ij", diff, diff)), (len(candidates),) * 2)
+    return np.stack([candidates[i], candidates[j]])
