@@ -21,6 +21,12 @@ WRENCH_FILTERED = "ECS_WRENCH_FILTERED"  # ecs-ft node
 # Vision.
 CAMERA_CLOUD = "ECS_CAMERA_CLOUD"  # camera node or the twin's depth camera
 SCANNER_CLOUD = "ECS_SCANNER_CLOUD"  # high-fidelity scanner (labels and evaluation only)
+SCANNER_REQUEST = "ECS_SCANNER_REQUEST"  # one scan per request
+
+# The twin's arm link (bridge <-> ecs-sim), standing in for libfranka's UDP link to the Panda.
+TWIN_ARM_SETPOINT = "ECS_TWIN_ARM_SETPOINT"
+TWIN_ARM_STATE = "ECS_TWIN_ARM_STATE"
+TWIN_CONTACT_TRUTH = "ECS_TWIN_CONTACT_TRUTH"  # physics ground truth, for evaluation only
 
 # Contact features.
 CONTACT_PREDICTED = "ECS_CONTACT_PREDICTED"  # ecs-runtime's model rollout
@@ -39,6 +45,10 @@ MESSAGE_TYPES = MappingProxyType({
     WRENCH_FILTERED: ecs_lcm.wrench_t,
     CAMERA_CLOUD: ecs_lcm.point_cloud_t,
     SCANNER_CLOUD: ecs_lcm.point_cloud_t,
+    SCANNER_REQUEST: ecs_lcm.scan_request_t,
+    TWIN_ARM_SETPOINT: ecs_lcm.arm_setpoint_t,
+    TWIN_ARM_STATE: ecs_lcm.arm_state_t,
+    TWIN_CONTACT_TRUTH: ecs_lcm.contact_state_t,
     CONTACT_PREDICTED: ecs_lcm.contact_state_t,
     CONTACT_MEASURED: ecs_lcm.contact_state_t,
     PLANNER_STATUS: ecs_lcm.planner_status_t,
@@ -47,7 +57,8 @@ MESSAGE_TYPES = MappingProxyType({
 })
 
 # The channels firmware_bridge uses; its C++ defaults must carry exactly these names.
-BRIDGE_CHANNELS = (ROBOT_STATE, EE_TARGET, BRIDGE_REQUEST, WRENCH_RAW, HEARTBEAT, FAULT)
+BRIDGE_CHANNELS = (ROBOT_STATE, EE_TARGET, BRIDGE_REQUEST, WRENCH_RAW, HEARTBEAT, FAULT, TWIN_ARM_SETPOINT,
+                   TWIN_ARM_STATE)
 
 
 def decode(channel: str, data: bytes):

@@ -138,6 +138,7 @@ class SceneLayoutConfig:
     piece_density_kg_m3: float
     obstacle_size_m: Vec3
     obstacle_gap_m: float  # free corridor between the obstacles
+    start_tip_position_m: Vec3  # blade tip centre at reset in the target scenes: behind the target, clear of it
 
 
 @dataclasses.dataclass(frozen=True)

@@ -4,6 +4,8 @@ DO NOT MODIFY BY HAND!!!!
 lcm-gen 1.5.3
 """
 
+from .arm_setpoint_t import arm_setpoint_t as arm_setpoint_t
+from .arm_state_t import arm_state_t as arm_state_t
 from .bridge_request_t import bridge_request_t as bridge_request_t
 from .contact_state_t import contact_state_t as contact_state_t
 from .ee_target_t import ee_target_t as ee_target_t
@@ -12,4 +14,5 @@ from .heartbeat_t import heartbeat_t as heartbeat_t
 from .planner_status_t import planner_status_t as planner_status_t
 from .point_cloud_t import point_cloud_t as point_cloud_t
 from .robot_state_t import robot_state_t as robot_state_t
+from .scan_request_t import scan_request_t as scan_request_t
 from .wrench_t import wrench_t as wrench_t

@@ -147,7 +147,8 @@ class Twin:
         y_w = np.array([0.0, 1.0, 0.0])
         R_world_root = np.stack([x_w, y_w, np.cross(x_w, y_w)], axis=1)
         R_world_ee = R_world_root @ T_ee_root[:3, :3].T
-        p = np.asarray(self.cfg.arm.start_tip_position_m) - R_world_ee @ tip_in_ee
+        tip = self.cfg.arm.start_tip_position_m if self.scene == "empty" else self.cfg.layout.start_tip_position_m
+        p = np.asarray(tip) - R_world_ee @ tip_in_ee
         return se3.make_pose(R_world_ee, p)
 
     def _set_ee_pose(self, T: np.ndarray):

@@ -10,5 +10,8 @@ inline constexpr const char* kBridgeRequest = "ECS_BRIDGE_REQUEST";
 inline constexpr const char* kWrenchRaw = "ECS_WRENCH_RAW";
 inline constexpr const char* kHeartbeat = "ECS_HEARTBEAT";
 inline constexpr const char* kFault = "ECS_FAULT";
+// The twin backend's arm link (ecs-sim), in place of libfranka.
+inline constexpr const char* kTwinArmSetpoint = "ECS_TWIN_ARM_SETPOINT";
+inline constexpr const char* kTwinArmState = "ECS_TWIN_ARM_STATE";
 
 }  // namespace ecs_bridge::channels

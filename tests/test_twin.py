@@ -1,0 +1,201 @@
+"""The twin's physics, sensors and bad-input handling (needs the [sim] extra)."""
+import json
+import math
+import struct
+
+import numpy as np
+import pytest
+
+pytest.importorskip("mujoco")
+
+from ecs_runtime.config import EcsConfig, load_config  # noqa: E402
+from ecs_runtime.sim import experiments as ex  # noqa: E402
+from ecs_runtime.sim.spatula import SPATULA_DIR, SpatulaError, load_spatula, shipped_spatulas  # noqa: E402
+from ecs_runtime.sim.twin import Twin, TwinError, furthest_pair  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def twin():
+    return Twin(load_config(EcsConfig).sim)
+
+
+def test_ships_three_training_spatulas_and_an_unseen_one():
+    names = shipped_spatulas()
+    assert [n for n in names if n.startswith("train")] == ["train_a", "train_b", "train_c"]
+    assert "unseen" in names
+    unseen, train = load_spatula("unseen"), [load_spatula(n) for n in names if n.startswith("train")]
+    for s in train:
+        assert (s.width_m, s.length_m) != (unseen.width_m, unseen.length_m)
+        assert s.bend_stiffness_nm_per_rad != pytest.approx(unseen.bend_stiffness_nm_per_rad, rel=0.05)
+
+
+def test_tool_reads_its_weight_at_rest(twin):
+    twin.reset(0, "train_a", "empty")
+    T = twin.T_target.copy()
+    T[2, 3] += 0.05
+    obs = twin.move_to(T)
+    weight_in_sensor = obs.T_world_ee[:3, :3].T @ (twin.tool_mass_kg * np.array([0, 0, -9.81]))
+    np.testing.assert_allclose(twin.true_wrench()[:3], weight_in_sensor, atol=0.02)
+    assert twin.tool_mass_kg == pytest.approx(load_spatula("train_a").mass_kg)
+
+
+@pytest.mark.parametrize("spatula", ["train_a", "unseen"])
+def test_pressing_harder_bends_more_and_ft_matches_contact_force(twin, spatula):
+    results = ex.press_series(twin, spatula, (3.0, 6.0, 10.0))
+    deflections = [r.tip_deflection_m for r in results]
+    assert all(b > a for a, b in zip(deflections, deflections[1:])), deflections
+    assert deflections[0] > 0.5e-3
+    for r in results:
+        assert r.contact_force_n == pytest.approx(r.target_force_n, rel=0.1)
+        assert r.ft_normal_force_n == pytest.approx(r.contact_force_n, rel=0.1)
+        # The impedance controller is not exact: it stops short by about force / stiffness.
+        expected = r.contact_force_n / twin.cfg.arm.translational_stiffness_n_per_m
+        assert 0.5 * expected < r.controller_error_m < 2.0 * expected
+        assert r.max_penetration_m < 1e-3
+
+
+def test_rolling_the_tool_shortens_the_contact_line(twin):
+    sweep = ex.roll_sweep(twin, "train_a", (0.0, 6.0, 12.0))
+    lengths = [length for _, _, length in sweep]
+    assert all(f == pytest.approx(10.0, rel=0.15) for _, f, _ in sweep)
+    assert lengths[0] == pytest.approx(load_spatula("train_a").width_m, abs=2e-3)
+    assert lengths[0] > lengths[1] > lengths[2]
+
+
+def test_random_contact_actions_are_healthy(twin):
+    stats = ex.random_contact_actions(twin, "train_b", 150, seed=3)
+    assert stats["nan_states"] == 0
+    assert stats["warnings"] == 0
+    assert stats["in_contact"] >= 100
+    assert stats["max_static_penetration_m"] < 1e-3
+
+
+def test_deterministic_under_a_seed(twin):
+    def run(seed):
+        twin.reset(seed, "train_c", "empty")
+        obs = [twin.step(np.array([0.002, -0.001, 0.004, 0.01, 0.0, -0.02])) for _ in range(3)]
+        return np.concatenate([o.wrench for o in obs] + [o.T_world_ee.ravel() for o in obs]), twin.camera_cloud()
+    (a, ca), (b, cb), (c, _) = run(7), run(7), run(8)
+    np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(ca, cb)
+    assert not np.array_equal(a, c)
+
+
+def fit_plane(points):
+    centroid = points.mean(axis=0)
+    normal = np.linalg.svd(points - centroid, full_matrices=False)[2][-1]
+    return normal, centroid
+
+
+def test_camera_sees_the_table_plane_within_its_noise_model(twin):
+    twin.reset(0, "train_a", "empty")
+    T = twin.T_target.copy()
+    T[:3, 3] += [0.0, 0.0, 0.3]  # tool out of the way
+    twin.move_to(T)
+    cloud = twin.camera_cloud().astype(float)
+    world = cloud @ twin.camera.T_world_sensor[:3, :3].T + twin.camera.T_world_sensor[:3, 3]
+    table = cloud[np.abs(world[:, 2]) < 0.01]
+    assert len(table) > 5000
+    normal, centroid = fit_plane(table)
+    residual = (table - centroid) @ normal
+    cfg = twin.cfg.camera
+    model_std = np.sqrt(np.mean((cfg.depth_noise_per_m * table[:, 2] ** 2) ** 2 + cfg.depth_unit_m**2 / 12))
+    # Depth noise along the ray projects onto the plane normal; the fit must not be worse than the model.
+    assert np.std(residual) < 1.2 * model_std
+    normal_world = twin.camera.T_world_sensor[:3, :3] @ normal
+    assert abs(abs(normal_world[2]) - 1.0) < 2e-3
+    # Dropouts happen at about the configured rate.
+    n_pixels = cfg.width_px * cfg.height_px
+    assert len(cloud) < (1 - 0.5 * cfg.dropout_fraction) * n_pixels
+
+
+def test_scanner_samples_the_blade_below_a_millimetre(twin):
+    twin.reset(0, "train_a", "empty")
+    ex.press_to_force(twin, twin.T_target.copy(), 5.0, iterations=6)
+    scan = twin.scan().astype(float)
+    blade = scan[scan[:, 2] > 0.0005]
+    tip = twin.ground_truth().line_world_m.mean(axis=0)
+    near = blade[np.linalg.norm(blade[:, :2] - tip[:2], axis=1) < 0.02]
+    assert len(near) > 200
+    from scipy.spatial import cKDTree
+    spacing = cKDTree(near).query(near, k=2)[0][:, 1]
+    assert np.median(spacing) < 1e-3
+
+
+def test_target_scene_material_is_measured_and_scraped(twin):
+    twin.reset(0, "train_a", "target")
+    before = twin.material_state()
+    assert before["mass_kg"] > 0 and before["footprint_m2"] > 0.8 * np.prod(twin.cfg.layout.target_size_m)
+    assert twin.material_removed() == pytest.approx({"mass_removed_pct": 0.0, "footprint_removed_pct": 0.0})
+    # The tool starts behind the target; press, and sweep through it along +x.
+    start = twin.T_target.copy()
+    start[2, 3] -= 0.04
+    twin.move_to(start)
+    ex.press_to_force(twin, twin.T_target.copy(), 4.0, iterations=6)
+    for _ in range(10):
+        T = twin.T_target.copy()
+        T[0, 3] += 0.02
+        twin.move_to(T)
+    removed = twin.material_removed()
+    assert removed["mass_removed_pct"] > 20.0
+    assert removed["footprint_removed_pct"] > 20.0
+
+
+def test_obstacle_scene_has_obstacles_near_the_target(twin):
+    twin.reset(0, "train_a", "target_obstacles")
+    assert len(twin.obstacle_geoms) == 2
+    assert twin.ground_truth().obstacle_contacts == 0
+
+
+def test_furthest_pair():
+    pts = np.array([[0, 0, 0], [1, 0, 0], [0.5, 0.1, 0], [0.2, -0.1, 0], [3, 1, 0.0]])
+    pair = furthest_pair(pts)
+    assert {tuple(p) for p in pair} == {(0, 0, 0), (3, 1, 0)}
+    line = np.array([[0, 0, 0], [1, 0, 0], [2, 0, 0], [3, 0, 0]], float)
+    assert {tuple(p) for p in furthest_pair(line)} == {(0, 0, 0), (3, 0, 0)}
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Spatula files
+
+
+def write_spatula(tmp_path, **changes):
+    data = json.loads((SPATULA_DIR / "train_a.json").read_text())
+    data.update(changes)
+    for key in [k for k, v in changes.items() if v is None]:
+        del data[key]
+    path = tmp_path / "custom.json"
+    path.write_text(json.dumps(data))
+    return path
+
+
+def test_any_well_formed_spatula_works(twin, tmp_path):
+    path = write_spatula(tmp_path, name="custom", width_m=0.05, length_m=0.07, blade_rows=3, blade_cols=3,
+                         bend_deg=0.0, youngs_modulus_pa=2.0e10)
+    results = ex.press_series(twin, str(path), (4.0, 8.0))
+    assert results[1].tip_deflection_m > results[0].tip_deflection_m
+    assert results[0].line_length_m == pytest.approx(0.05, abs=2e-3)
+
+
+@pytest.mark.parametrize("changes, message", [
+    ({"stiffness": 3}, "unknown key 'stiffness'"),
+    ({"width_m": None}, "missing key 'width_m'"),
+    ({"youngs_modulus_pa": -1e9}, "youngs_modulus_pa must be a finite number > 0"),
+    ({"blade_cols": 4}, "blade_cols must be odd"),
+    ({"blade_rows": 1}, "blade_rows must be >= 2"),
+    ({"mass_kg": 0.01}, "less than the blade"),
+    ({"thickness_m": "thin"}, "thickness_m has the wrong type"),
+    ({"bend_deg": 95}, "bend_deg must be in"),
+])
+def test_bad_spatula_files_name_the_problem(tmp_path, changes, message):
+    with pytest.raises(SpatulaError, match=message):
+        load_spatula(write_spatula(tmp_path, **changes))
+
+
+def test_unknown_spatula_and_scene(twin):
+    with pytest.raises(SpatulaError, match="not found"):
+        load_spatula("no_such_spatula")
+    with pytest.raises(TwinError, match="unknown scene"):
+        twin.reset(0, "train_a", "kitchen")
+    with pytest.raises(TwinError, match="6 finite numbers"):
+        twin.step(np.array([0, 0, math.nan, 0, 0, 0]))
