@@ -81,45 +81,22 @@ def test_deterministic_under_a_seed(twin):
     assert not np.array_equal(a, c)
 
 
-def fit_plane(points):
-    centroid = points.mean(axis=0)
-    normal = np.linalg.svd(points - centroid, full_matrices=False)[2][-1]
-    return normal, centroid
-
-
 def test_camera_sees_the_table_plane_within_its_noise_model(twin):
     twin.reset(0, "train_a", "empty")
-    T = twin.T_target.copy()
-    T[:3, 3] += [0.0, 0.0, 0.3]  # tool out of the way
-    twin.move_to(T)
-    cloud = twin.camera_cloud().astype(float)
-    world = cloud @ twin.camera.T_world_sensor[:3, :3].T + twin.camera.T_world_sensor[:3, 3]
-    table = cloud[np.abs(world[:, 2]) < 0.01]
-    assert len(table) > 5000
-    normal, centroid = fit_plane(table)
-    residual = (table - centroid) @ normal
-    cfg = twin.cfg.camera
-    model_std = np.sqrt(np.mean((cfg.depth_noise_per_m * table[:, 2] ** 2) ** 2 + cfg.depth_unit_m**2 / 12))
+    fit = ex.camera_table_fit(twin)
+    assert fit["points"] > 5000
     # Depth noise along the ray projects onto the plane normal; the fit must not be worse than the model.
-    assert np.std(residual) < 1.2 * model_std
-    normal_world = twin.camera.T_world_sensor[:3, :3] @ normal
-    assert abs(abs(normal_world[2]) - 1.0) < 2e-3
-    # Dropouts happen at about the configured rate.
-    n_pixels = cfg.width_px * cfg.height_px
-    assert len(cloud) < (1 - 0.5 * cfg.dropout_fraction) * n_pixels
+    assert fit["residual_std_m"] < 1.2 * fit["model_std_m"]
+    assert fit["normal_tilt_rad"] < 2e-3
+    # Dropouts happen.
+    assert fit["valid_points"] < (1 - 0.5 * twin.cfg.camera.dropout_fraction) * fit["pixels"]
 
 
 def test_scanner_samples_the_blade_below_a_millimetre(twin):
     twin.reset(0, "train_a", "empty")
-    ex.press_to_force(twin, twin.T_target.copy(), 5.0, iterations=6)
-    scan = twin.scan().astype(float)
-    blade = scan[scan[:, 2] > 0.0005]
-    tip = twin.ground_truth().line_world_m.mean(axis=0)
-    near = blade[np.linalg.norm(blade[:, :2] - tip[:2], axis=1) < 0.02]
-    assert len(near) > 200
-    from scipy.spatial import cKDTree
-    spacing = cKDTree(near).query(near, k=2)[0][:, 1]
-    assert np.median(spacing) < 1e-3
+    spacing = ex.scanner_blade_spacing(twin)
+    assert spacing["points_near_tip"] > 200
+    assert spacing["median_spacing_m"] < 1e-3
 
 
 def test_target_scene_material_is_measured_and_scraped(twin):

@@ -113,3 +113,38 @@ def random_contact_actions(twin: Twin, spatula: str, n: int, seed: int, max_tran
         forces.append(obs.truth.normal_force_n)
     return {"actions": n, "nan_states": nan_states, "warnings": twin.warnings(), "in_contact": in_contact,
             "max_static_penetration_m": worst_pen, "median_force_n": float(np.median(forces))}
+
+
+def camera_table_fit(twin: Twin) -> dict:
+    """Lifts the tool away, fits a plane to the camera's table points (optical frame) and compares the residual
+    with the camera's noise model (depth std = depth_noise_per_m * z^2, plus quantisation)."""
+    twin.reset(0, twin.spatula, "empty")
+    T = twin.T_target.copy()
+    T[2, 3] += 0.3
+    twin.move_to(T)
+    cloud = twin.camera_cloud().astype(float)
+    T_ws = twin.camera.T_world_sensor
+    world = cloud @ T_ws[:3, :3].T + T_ws[:3, 3]
+    table = cloud[np.abs(world[:, 2]) < 0.01]
+    centroid = table.mean(axis=0)
+    normal = np.linalg.svd(table - centroid, full_matrices=False)[2][-1]
+    residual = (table - centroid) @ normal
+    cfg = twin.cfg.camera
+    model_std = float(np.sqrt(np.mean((cfg.depth_noise_per_m * table[:, 2] ** 2) ** 2 + cfg.depth_unit_m**2 / 12)))
+    return {"points": len(table), "pixels": cfg.width_px * cfg.height_px, "valid_points": len(cloud),
+            "residual_std_m": float(np.std(residual)), "model_std_m": model_std,
+            "normal_tilt_rad": float(np.arccos(min(1.0, abs((T_ws[:3, :3] @ normal)[2]))))}
+
+
+def scanner_blade_spacing(twin: Twin, force_n: float = 5.0) -> dict:
+    """Median nearest-neighbour spacing of scanner points on the blade near its contact line."""
+    from scipy.spatial import cKDTree
+
+    twin.reset(0, twin.spatula, "empty")
+    press_to_force(twin, twin.T_target.copy(), force_n, iterations=6)
+    scan = twin.scan().astype(float)
+    blade = scan[scan[:, 2] > 0.0005]
+    tip = twin.ground_truth().line_world_m.mean(axis=0)
+    near = blade[np.linalg.norm(blade[:, :2] - tip[:2], axis=1) < 0.02]
+    spacing = cKDTree(near).query(near, k=2)[0][:, 1] if len(near) > 1 else np.array([np.inf])
+    return {"points_near_tip": len(near), "median_spacing_m": float(np.median(spacing))}
