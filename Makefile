@@ -38,6 +38,7 @@ lcmtypes: $(VENV)/.installed
 
 demo: setup
 	$(VENV)/bin/ecs-doctor
+	$(VENV)/bin/ecs-sim --duration-s 5
 
 test: setup
 	$(MAKE) --no-print-directory pytest ctest
