@@ -54,7 +54,7 @@ def test_rdt_records_decode_independently_and_match_the_sensor(sim):
         original(wrench)
 
     process.netft.publish = spy
-    process.run(0.2, paced=False)
+    process.run(sim_duration_s=0.2, paced=False)
     packets = drain(client)
     assert len(packets) == 50, "sample_count=50 must stop after 50 records"
     cpf, cpt = process.cfg.ft.counts_per_force, process.cfg.ft.counts_per_torque
@@ -77,18 +77,18 @@ def test_rdt_stop_and_software_bias(sim):
     client = udp_client()
     addr = ("127.0.0.1", process.netft.port)
     client.sendto(netft.encode_request(netft.CMD_START_REALTIME), addr)
-    process.run(0.05, paced=False)
+    process.run(sim_duration_s=0.05, paced=False)
     client.sendto(netft.encode_request(netft.CMD_SET_SOFTWARE_BIAS), addr)
-    process.run(0.05, paced=False)
+    process.run(sim_duration_s=0.05, paced=False)
     drain(client)
-    process.run(0.05, paced=False)
+    process.run(sim_duration_s=0.05, paced=False)
     _, _, _, wrench = netft.decode_record(drain(client)[-1], process.cfg.ft.counts_per_force,
                                           process.cfg.ft.counts_per_torque)
     assert np.linalg.norm(wrench[:3]) < 0.5  # biased to about zero (noise remains)
     client.sendto(netft.encode_request(netft.CMD_STOP), addr)
-    process.run(0.05, paced=False)
+    process.run(sim_duration_s=0.05, paced=False)
     drain(client)
-    process.run(0.05, paced=False)
+    process.run(sim_duration_s=0.05, paced=False)
     assert drain(client) == []
 
 
@@ -98,7 +98,7 @@ def test_malformed_rdt_requests_are_counted_and_ignored(sim):
     addr = ("127.0.0.1", process.netft.port)
     for junk in (b"", b"\x12", struct.pack("!HHI", 0xBEEF, 2, 0), struct.pack("!HHI", 0x1234, 0x77, 0)):
         client.sendto(junk, addr)
-    process.run(0.05, paced=False)
+    process.run(sim_duration_s=0.05, paced=False)
     assert process.netft.rejected == 4
     assert not process.netft.streaming
 
@@ -118,7 +118,7 @@ def test_arm_link_moves_the_ee_and_reports_state(sim):
     msg.position_m = list(start[:3, 3] + [0.0, 0.02, 0.03])
     msg.quaternion_wxyz = list(process.twin.data.xquat[process.twin.ee_body])
     bus.publish(channels.TWIN_ARM_SETPOINT, msg.encode())
-    process.run(1.0, paced=False)
+    process.run(sim_duration_s=1.0, paced=False)
     bus.handle_timeout(0)
     while bus.handle_timeout(0) > 0:
         pass
@@ -135,7 +135,7 @@ def test_camera_clouds_scans_and_truth_are_published(sim):
     request = ecs_lcm.scan_request_t()
     request.request_id = 42
     bus.publish(channels.SCANNER_REQUEST, request.encode())
-    process.run(0.2, paced=False)
+    process.run(sim_duration_s=0.2, paced=False)
     while bus.handle_timeout(0) > 0:
         pass
     assert len(clouds) >= 3 and [c.seq for c in clouds] == list(range(1, len(clouds) + 1))
@@ -160,7 +160,7 @@ def test_malformed_messages_are_counted_and_the_twin_keeps_running(sim, channel,
         msg.quaternion_wxyz = [1.0, 0.0, 0.0, 0.0] if payload == "nan" else [2.0, 0.0, 0.0, 0.0]
         payload = msg.encode()
     bus.publish(channel, payload)
-    stats = process.run(0.1, paced=False)
+    stats = process.run(sim_duration_s=0.1, paced=False)
     assert stats["rejected"] == {channel: 1}
     assert stats["sim_s"] > 0.09
     np.testing.assert_allclose(process.twin.ee_pose()[:3, 3], before[:3, 3], atol=1e-3)

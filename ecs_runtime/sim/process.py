@@ -121,8 +121,12 @@ class SimProcess:
         msg.detail = f"sim {self.twin.data.time:.1f} s; rejected {sum(self.rejected.values())}"
         self.bus.publish(channels.HEARTBEAT, msg.encode())
 
-    def run(self, duration_s: float | None = None, clock=time.monotonic, paced: bool = True) -> dict:
-        """Steps physics in 1 ms control ticks, paced to wall time x realtime_factor (unless paced=False)."""
+    def run(self, duration_s: float | None = None, clock=time.monotonic, paced: bool = True,
+            sim_duration_s: float | None = None) -> dict:
+        """Steps physics in 1 ms control ticks, paced to wall time x realtime_factor (unless paced=False).
+
+        Stops after duration_s of wall time or sim_duration_s of simulated time, whichever comes first.
+        """
         tw, cfg = self.twin, self.cfg
         steps_per_tick = max(1, int(round(CONTROL_PERIOD_S / cfg.timestep_s)))
         ft_every = max(1, int(round(1.0 / (cfg.ft.rdt_rate_hz * CONTROL_PERIOD_S))))
@@ -132,9 +136,10 @@ class SimProcess:
         self._stop = False
         while not self._stop:
             wall = clock() - start_wall
-            if duration_s is not None and wall >= duration_s:
-                break
             sim_elapsed = tw.data.time - start_sim
+            if (duration_s is not None and wall >= duration_s) or \
+                    (sim_duration_s is not None and sim_elapsed >= sim_duration_s - 1e-9):
+                break
             if paced and sim_elapsed > wall * cfg.realtime_factor:
                 # Ahead of wall time: wait for messages instead of spinning.
                 ready = select.select([self.bus.fileno()], [], [], min(0.0005, sim_elapsed / cfg.realtime_factor - wall))
