@@ -146,6 +146,7 @@ class SimConfig:
     timestep_s: float
     blade_damping_time_s: float  # hinge damping = stiffness * this (material loss)
     contact_timeconst_s: float  # MuJoCo contact solref time constant
+    contact_dampratio: float  # MuJoCo contact solref damping ratio (> 1 damps stick-slip hopping of the tip)
     contact_tolerance_m: float  # a blade point within this of the table counts as touching
     spatula: str  # shipped name or path to a spatula JSON file
     scene: Literal["empty", "target", "target_obstacles"]

@@ -13,6 +13,8 @@ from ecs_runtime.sim.spatula import Spatula
 
 TABLE_TOP_Z_M = 0.0  # the table surface, world frame
 SCENES = ("empty", "target", "target_obstacles")
+# MuJoCo takes the larger friction of a geom pair, so the table's is low and the spatula file's value governs.
+TABLE_FRICTION = 0.1
 
 # Collision filtering: tool geoms never collide with each other; everything else collides with the tool.
 TOOL_BITS = 'contype="1" conaffinity="0"'
@@ -124,7 +126,7 @@ def build_mjcf(spatula: Spatula, scene: str, layout: SceneLayout, *, timestep_s:
   </default>
   <worldbody>
     <geom name="table" type="box" size="0.8 0.8 0.025" pos="0.5 0 {TABLE_TOP_Z_M - 0.025}" {WORLD_BITS}
-          friction="1 0.005 0.0001" group="0"/>
+          friction="{TABLE_FRICTION} 0.005 0.0001" group="0"/>
     {_scene_xml(scene, layout)}
     <body name="ee" pos="0.5 0 0.4" gravcomp="1">
       <freejoint name="ee"/>

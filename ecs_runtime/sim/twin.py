@@ -26,6 +26,7 @@ from ecs_runtime.sim.camera import RayCastSensor
 from ecs_runtime.sim.spatula import Spatula, load_spatula
 
 GRAVITY = np.array([0.0, 0.0, -9.81])
+CONTROL_PERIOD_S = 0.001  # the Panda's torque loop
 FACE_SAMPLES = 9  # per side of each blade cell face, for the geometric contact line
 
 
@@ -76,7 +77,7 @@ class Twin:
                                   c.layout.piece_density_kg_m3, c.layout.obstacle_size_m, c.layout.obstacle_gap_m)
         xml = cell.build_mjcf(spatula, scene, layout, timestep_s=c.timestep_s, ee_mass_kg=c.arm.ee_mass_kg,
                               ee_inertia_kgm2=c.arm.ee_inertia_kgm2, ft_offset_m=c.ft.flange_to_tool_m,
-                              damping_time_s=c.blade_damping_time_s, contact_solref=(c.contact_timeconst_s, 1.0))
+                              damping_time_s=c.blade_damping_time_s, contact_solref=(c.contact_timeconst_s, c.contact_dampratio))
         return mujoco.MjModel.from_xml_string(xml)
 
     def reset(self, seed: int, spatula: str | Path | Spatula | None = None, scene: str | None = None,
@@ -130,10 +131,24 @@ class Twin:
         self._dp = 2.0 * c.damping_ratio * math.sqrt(self._kp * total_mass)
         self._dr = 2.0 * c.damping_ratio * math.sqrt(self._kr * total_inertia)
         self._ee_dof = m.jnt_dofadr[m.body_jntadr[self.ee_body]]
-        self._rot_err = np.zeros(3)
-        self._scratch = np.zeros((4, 3))
+        self._scratch = np.zeros((6, 3))
+        self._force, self._torque = np.zeros(3), np.zeros(3)
+        self._bind_views()
         self._lift = -self.tool_mass_kg * GRAVITY
+        ft = self.cfg.ft
+        self._ft_bias = np.concatenate([ft.force_bias_n, ft.torque_bias_nm])
+        self._ft_noise_std = np.array([ft.force_noise_n] * 3 + [ft.torque_noise_nm] * 3)
+        self._control_period_steps = max(1, int(round(CONTROL_PERIOD_S / self.cfg.timestep_s)))
+        self._control_countdown = 0
         self._ft_period_steps = max(1, int(round(1.0 / (self.cfg.ft.rdt_rate_hz * self.cfg.timestep_s))))
+
+    def _bind_views(self):
+        """Views into mjData that the control loop reads and writes (valid for the life of self.data)."""
+        d, ee, dof = self.data, self.ee_body, self._ee_dof
+        self._ee_xquat, self._ee_xpos, self._ee_xfrc = d.xquat[ee], d.xpos[ee], d.xfrc_applied[ee]
+        self._ee_linvel, self._ee_angvel_local = d.qvel[dof:dof + 3], d.qvel[dof + 3:dof + 6]
+        self._tool_com = d.subtree_com[self.tool_body]
+        self._sensor_force, self._sensor_torque = d.sensordata[0:3], d.sensordata[3:6]
 
     def start_pose(self) -> np.ndarray:
         """EE pose that puts the blade tip centre at start_tip_position_m, blade pitched down, pointing +x."""
@@ -183,21 +198,32 @@ class Twin:
         return np.concatenate([v, self.data.xmat[self.ee_body].reshape(3, 3) @ w_local])
 
     def _apply_control(self):
-        # Runs every physics step, so it sticks to MuJoCo's vector helpers and preallocated arrays.
-        d, ee, s = self.data, self.ee_body, self._scratch
-        mujoco.mju_subQuat(self._rot_err, self._q_setpoint, d.xquat[ee])  # in the EE frame
-        mujoco.mju_rotVecQuat(s[0], self._rot_err, d.xquat[ee])  # -> world
-        mujoco.mju_rotVecQuat(s[1], d.qvel[self._ee_dof + 3:self._ee_dof + 6], d.xquat[ee])  # angular velocity, world
+        # Runs every control tick, so it sticks to MuJoCo's 3-vector helpers on preallocated views.
+        d, s, f, tq = self.data, self._scratch, self._force, self._torque
+        xquat, xpos = self._ee_xquat, self._ee_xpos
+        mujoco.mju_subQuat(s[0], self._q_setpoint, xquat)  # orientation error, EE frame
+        mujoco.mju_rotVecQuat(s[1], s[0], xquat)  # ... in the world frame
+        mujoco.mju_rotVecQuat(s[2], self._ee_angvel_local, xquat)  # angular velocity, world
+        mujoco.mju_sub3(s[3], self._p_setpoint, xpos)
+        mujoco.mju_scl3(f, s[3], self._kp)
+        mujoco.mju_addToScl3(f, self._ee_linvel, -self._dp)
+        mujoco.mju_scl3(tq, s[1], self._kr)
+        mujoco.mju_addToScl3(tq, s[2], -self._dr)
         # Load compensation: the arm holds up the configured tool mass at the tool's centre of mass.
-        mujoco.mju_sub3(s[2], d.subtree_com[self.tool_body], d.xpos[ee])
-        mujoco.mju_cross(s[3], s[2], self._lift)
-        d.xfrc_applied[ee, :3] = (self._kp * (self._p_setpoint - d.xpos[ee])
-                                  - self._dp * d.qvel[self._ee_dof:self._ee_dof + 3] + self._lift)
-        d.xfrc_applied[ee, 3:] = self._kr * s[0] - self._dr * s[1] + s[3]
+        mujoco.mju_addTo3(f, self._lift)
+        mujoco.mju_sub3(s[4], self._tool_com, xpos)
+        mujoco.mju_cross(s[5], s[4], self._lift)
+        mujoco.mju_addTo3(tq, s[5])
+        self._ee_xfrc[:3] = f
+        self._ee_xfrc[3:] = tq
 
     def physics_step(self, n: int = 1):
+        # The controller runs at the Panda's 1 kHz and holds its wrench between ticks (zero-order hold).
         for _ in range(n):
-            self._apply_control()
+            if self._control_countdown <= 0:
+                self._apply_control()
+                self._control_countdown = self._control_period_steps
+            self._control_countdown -= 1
             mujoco.mj_step(self.model, self.data)
 
     def set_setpoint(self, T_world_setpoint: np.ndarray):
@@ -210,14 +236,13 @@ class Twin:
     def true_wrench(self) -> np.ndarray:
         """(6,) what the tool exerts on the sensor, sensor frame, noise-free and unbiased."""
         mujoco.mj_rnePostConstraint(self.model, self.data)
-        d = self.data.sensordata
-        return -np.concatenate([d[0:3], d[3:6]])
+        out = np.empty(6)
+        out[:3], out[3:] = self._sensor_force, self._sensor_torque
+        return -out
 
     def ft_reading(self) -> np.ndarray:
         """(6,) the sensor's reading: true wrench + bias + white noise."""
-        c = self.cfg.ft
-        noise = self.rng.normal(size=6) * np.array([c.force_noise_n] * 3 + [c.torque_noise_nm] * 3)
-        return self.true_wrench() + np.concatenate([c.force_bias_n, c.torque_bias_nm]) + noise
+        return self.true_wrench() + self._ft_bias + self._ft_noise_std * self.rng.standard_normal(6)
 
     def step(self, action: np.ndarray) -> Observation:
         """One quasi-static action: target = T_world_ee * exp(action), interpolated over move_s, then settle.
