@@ -281,16 +281,16 @@ class Twin:
             self._set_setpoint_pq(p0 + (p1 - p0) * s, q)
             self._tick(stream)
         n_min, n_max = int(round(c.settle_min_s / dt)), int(round(c.settle_max_s / dt))
+        v_tol2, w_tol2 = c.settle_speed_m_per_s**2, c.settle_angular_speed_rad_per_s**2
         settled, n = False, 0
         while n < n_max:
             self._tick(stream)
             n += 1
-            if n >= n_min:
-                tw = self.ee_twist()
-                if np.linalg.norm(tw[:3]) < c.settle_speed_m_per_s and np.linalg.norm(tw[3:]) < \
-                        c.settle_angular_speed_rad_per_s:
-                    settled = True
-                    break
+            # Checked once per control tick; the angular speed is frame-independent, so the local one will do.
+            if n >= n_min and n % self._control_period_steps == 0 and \
+                    self._ee_linvel @ self._ee_linvel < v_tol2 and self._ee_angvel_local @ self._ee_angvel_local < w_tol2:
+                settled = True
+                break
         return self._observe(np.array(stream).reshape(-1, 7), n * dt, settled)
 
     def _tick(self, stream: list):

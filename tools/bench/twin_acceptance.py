@@ -98,6 +98,8 @@ def main(argv=None) -> int:
     check("max static penetration (mm)", f"{stats['max_static_penetration_m'] * 1e3:.3f}", "< 1",
           stats["max_static_penetration_m"] < 1e-3)
     check("median normal force (N)", f"{stats['median_force_n']:.1f}", "-", None)
+    check("wall time per random in-contact action incl. ground truth (ms)", f"{elapsed / args.random_actions * 1e3:.1f}",
+          "-", None)
 
     print("NetFT emulation, decoded by an independent decoder")
     sim_cfg = load_config(EcsConfig, None, ["lcm.url=memq://"])
@@ -137,8 +139,8 @@ def main(argv=None) -> int:
         twin.step(a)
         twin.camera_cloud()
 
-    action = median_time(lambda: twin.step(np.zeros(6)), 15)
-    full = median_time(transition, 15)
+    action = median_time(lambda: twin.step(np.zeros(6)), 40)
+    full = median_time(transition, 40)
     check("action (move + settle + F/T stream) (ms)", f"{action * 1e3:.1f}", "-", None)
     check("transition (action + settle + F/T + cloud) (ms)", f"{full * 1e3:.1f}", "<= 40", full <= 0.040)
     check("camera cloud (ms)", f"{median_time(twin.camera_cloud, 20) * 1e3:.1f}", "-", None)
