@@ -165,12 +165,73 @@ class SimConfig:
 
 
 @dataclasses.dataclass(frozen=True)
+class NetFtConfig:
+    host: str
+    port: int
+    counts_per_force: float
+    counts_per_torque: float
+    silence_timeout_s: float
+
+    def __post_init__(self):
+        _positive("bridge.netft", self, "port", "counts_per_force", "counts_per_torque", "silence_timeout_s")
+
+
+@dataclasses.dataclass(frozen=True)
+class GuardConfig:
+    max_command_age_s: float
+    expire_s: float
+    max_step_translation_m: float
+    max_step_rotation_rad: float
+    workspace_min_m: Vec3
+    workspace_max_m: Vec3
+    max_force_n: float
+
+    def __post_init__(self):
+        _positive("bridge.guard", self, "max_command_age_s", "expire_s", "max_step_translation_m",
+                  "max_step_rotation_rad", "max_force_n")
+        if any(lo >= hi for lo, hi in zip(self.workspace_min_m, self.workspace_max_m)):
+            raise ConfigError("bridge.guard.workspace_min_m: must be below workspace_max_m")
+
+
+@dataclasses.dataclass(frozen=True)
+class MotionConfig:
+    max_speed_m_per_s: float
+    max_angular_speed_rad_per_s: float
+
+    def __post_init__(self):
+        _positive("bridge.motion", self, "max_speed_m_per_s", "max_angular_speed_rad_per_s")
+
+
+@dataclasses.dataclass(frozen=True)
+class BridgeConfig:
+    """firmware_bridge's section; the C++ bridge reads the same keys (firmware_bridge/src/config.cpp)."""
+    backend: Literal["twin", "franka"]
+    robot_ip: str
+    control_rate_hz: float
+    state_rate_hz: float
+    heartbeat_rate_hz: float
+    arm_link_timeout_s: float
+    wrench_decimation: int
+    tare_samples: int
+    netft: NetFtConfig
+    guard: GuardConfig
+    motion: MotionConfig
+
+    def __post_init__(self):
+        _positive("bridge", self, "control_rate_hz", "heartbeat_rate_hz", "arm_link_timeout_s",
+                  "wrench_decimation", "tare_samples")
+        if self.state_rate_hz < 100:
+            raise ConfigError(f"bridge.state_rate_hz: must be >= 100, got {self.state_rate_hz}")
+
+
+@dataclasses.dataclass(frozen=True)
 class EcsConfig:
     # "twin": the MuJoCo cell stands in for the hardware; "hardware": a real Panda, NetFT and camera.
     target: Literal["twin", "hardware"]
     lcm: LcmConfig
     heartbeat: HeartbeatConfig
     sim: SimConfig
+    bridge: BridgeConfig
 
 
 # --------------------------------------------------------------------------------------------------------------------

@@ -7,10 +7,16 @@ if(NOT CMAKE_BUILD_TYPE)
   set(CMAKE_BUILD_TYPE RelWithDebInfo)
 endif()
 add_compile_options(-Wall -Wextra -Werror=return-type)
+# lcm_coretypes.h decodes double arrays through int64_t pointers. Under strict aliasing GCC 12 at -O2 may then
+# drop the writes: decoded poses came out as zeros. LCM's own build uses -fno-strict-aliasing; so must we.
+add_compile_options(-fno-strict-aliasing)
 
 # LCM comes from the `lcm` wheel (headers, liblcm, lcm-gen and a CMake config); pass -Dlcm_DIR=<site-packages>/lib/lcm/cmake.
 find_package(lcm 1.5 REQUIRED CONFIG)
 find_package(GTest REQUIRED)
+find_package(Eigen3 3.3 REQUIRED NO_MODULE)
+find_package(tomlplusplus REQUIRED)
+option(ECS_WITH_LIBFRANKA "Build the libfranka (real Panda) backend; needs libfranka" OFF)
 
 # C++ message types, generated from the repository's lcmtypes/ into the build tree (never committed).
 set(ECS_LCMTYPES_DIR "${CMAKE_CURRENT_SOURCE_DIR}/../lcmtypes")
@@ -34,11 +40,24 @@ add_dependencies(ecs_lcmtypes ecs_lcmtypes_gen)
 target_include_directories(ecs_lcmtypes SYSTEM INTERFACE "${ECS_GEN_DIR}")
 target_link_libraries(ecs_lcmtypes INTERFACE lcm)
 
-add_library(ecs_bridge_headers INTERFACE)
-target_include_directories(ecs_bridge_headers INTERFACE "${CMAKE_CURRENT_SOURCE_DIR}/include")
+# Everything backend-independent, in a library the tests link.
+add_library(ecs_bridge_core STATIC src/pose.cpp src/guard.cpp src/interpolator.cpp src/netft.cpp src/config.cpp
+            src/twin_arm.cpp src/bridge.cpp)
+target_include_directories(ecs_bridge_core PUBLIC "${CMAKE_CURRENT_SOURCE_DIR}/include")
+target_link_libraries(ecs_bridge_core PUBLIC ecs_lcmtypes Eigen3::Eigen tomlplusplus::tomlplusplus)
+
+add_executable(firmware_bridge src/main.cpp)
+target_link_libraries(firmware_bridge PRIVATE ecs_bridge_core)
+
+if(ECS_WITH_LIBFRANKA)
+  message(FATAL_ERROR "ECS_WITH_LIBFRANKA: the libfranka backend is not written yet (see README: never run on a real arm)")
+endif()
 
 enable_testing()
-add_executable(test_lcmtypes test/test_lcmtypes.cpp)
-target_link_libraries(test_lcmtypes PRIVATE ecs_lcmtypes ecs_bridge_headers GTest::gtest_main)
 include(GoogleTest)
-gtest_discover_tests(test_lcmtypes)
+foreach(test_name test_lcmtypes test_guard test_interpolator test_netft test_config)
+  add_executable(${test_name} test/${test_name}.cpp)
+  target_link_libraries(${test_name} PRIVATE ecs_bridge_core GTest::gtest_main)
+  target_compile_definitions(${test_name} PRIVATE ECS_SOURCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}/..")
+  gtest_discover_tests(${test_name})
+endforeach()

@@ -9,7 +9,7 @@ import pytest
 pytest.importorskip("mujoco")
 
 from ecs_runtime import channels, ecs_lcm  # noqa: E402
-from ecs_runtime.bus import open_bus  # noqa: E402
+from ecs_runtime.bus import now_utime, open_bus  # noqa: E402
 from ecs_runtime.config import EcsConfig, load_config  # noqa: E402
 from ecs_runtime.sim import netft  # noqa: E402
 from ecs_runtime.sim.process import SimProcess  # noqa: E402
@@ -114,7 +114,7 @@ def test_arm_link_moves_the_ee_and_reports_state(sim):
     states = collect(bus, channels.TWIN_ARM_STATE)
     start = process.twin.ee_pose()
     msg = ecs_lcm.arm_setpoint_t()
-    msg.seq = 1
+    msg.utime, msg.seq = now_utime(), 1
     msg.position_m = list(start[:3, 3] + [0.0, 0.02, 0.03])
     msg.quaternion_wxyz = list(process.twin.data.xquat[process.twin.ee_body])
     bus.publish(channels.TWIN_ARM_SETPOINT, msg.encode())
@@ -149,11 +149,17 @@ def test_camera_clouds_scans_and_truth_are_published(sim):
     (channels.TWIN_ARM_SETPOINT, b"garbage"),
     (channels.TWIN_ARM_SETPOINT, "nan"),
     (channels.TWIN_ARM_SETPOINT, "bad_quaternion"),
+    (channels.TWIN_ARM_SETPOINT, "stale"),
     (channels.SCANNER_REQUEST, b"\x00" * 20),
 ])
 def test_malformed_messages_are_counted_and_the_twin_keeps_running(sim, channel, payload):
     process, bus = sim
     before = process.twin.ee_pose()
+    if payload == "stale":  # e.g. replayed from a log: a real setpoint, a second old
+        msg = ecs_lcm.arm_setpoint_t()
+        msg.utime, msg.position_m = now_utime() - 1_000_000, list(before[:3, 3] + [0.0, 0.0, 0.05])
+        msg.quaternion_wxyz = list(process.twin.data.xquat[process.twin.ee_body])
+        payload = msg.encode()
     if payload in ("nan", "bad_quaternion"):
         msg = ecs_lcm.arm_setpoint_t()
         msg.position_m = [float("nan"), 0.0, 0.0] if payload == "nan" else list(before[:3, 3])

@@ -71,6 +71,11 @@ class SimProcess:
             p = np.asarray(msg.position_m, float)
             if not (np.all(np.isfinite(p)) and np.all(np.isfinite(q)) and abs(np.linalg.norm(q) - 1.0) < 1e-3):
                 raise ValueError("non-finite position or non-unit quaternion")
+            # The Panda's link is not LCM, so nothing replayed from a log can reach it; here it could, so the
+            # twin drops setpoints that are not fresh.
+            age_s = (now_utime() - msg.utime) * 1e-6
+            if abs(age_s) > LINK_TIMEOUT_S:
+                raise ValueError(f"stale setpoint ({age_s * 1e3:.0f} ms old)")
         except ValueError as exc:
             self._reject(channel, str(exc))
             return

@@ -1,0 +1,61 @@
+// The arm behind the bridge. Backends: the twin (LCM arm link to ecs-sim) and the Panda (libfranka, optional).
+// Everything backend-independent (guard, interpolation, state conversion) lives in Bridge, which the twin
+// backend exercises in every test.
+#pragma once
+
+#include <Eigen/Core>
+#include <lcm/lcm-cpp.hpp>
+
+#include "ecs_bridge/pose.hpp"
+#include "ecs_lcm/arm_state_t.hpp"
+
+namespace ecs_bridge {
+
+struct ArmState {
+  bool valid = false;              // at least one state has arrived
+  Pose pose;                       // measured EE pose, base frame
+  Eigen::Matrix<double, 6, 1> twist = Eigen::Matrix<double, 6, 1>::Zero();  // m/s, rad/s, base frame
+  int8_t robot_mode = 0;           // ecs_lcm::robot_state_t::MODE_*
+  float command_success_rate = 1.0f;
+  double receipt_steady_s = 0.0;
+};
+
+class ArmBackend {
+ public:
+  virtual ~ArmBackend() = default;
+  virtual const char* name() const = 0;
+  virtual const ArmState& state() const = 0;
+  // Sends the setpoint the arm's impedance controller tracks until the next call.
+  virtual void SendSetpoint(const Pose& setpoint, int64_t wall_utime) = 0;
+  // Explicit error recovery (libfranka automaticErrorRecovery); only ever called on an operator's request.
+  virtual void Recover() = 0;
+  // States that arrived but could not be used (malformed, non-finite); reported in the heartbeat.
+  virtual int64_t rejected_states() const = 0;
+};
+
+// The twin's arm: ecs-sim publishes arm_state_t, the bridge answers arm_setpoint_t. The LCM instance is the
+// bridge's own; its handle loop delivers the states.
+class TwinArm final : public ArmBackend {
+ public:
+  TwinArm(lcm::LCM& bus, const std::string& state_channel, const std::string& setpoint_channel,
+          double (*steady_now_s)());
+  const char* name() const override { return "twin"; }
+  const ArmState& state() const override { return state_; }
+  void SendSetpoint(const Pose& setpoint, int64_t wall_utime) override;
+  void Recover() override {}
+  int64_t rejected_states() const override { return malformed_; }
+  int64_t received_states() const { return received_; }
+
+ private:
+  void OnState(const lcm::ReceiveBuffer* rbuf, const std::string& channel);
+
+  lcm::LCM& bus_;
+  std::string setpoint_channel_;
+  double (*steady_now_s_)();
+  ArmState state_;
+  int64_t seq_ = 0;
+  int64_t malformed_ = 0;
+  int64_t received_ = 0;
+};
+
+}  // namespace ecs_bridge

@@ -1,0 +1,81 @@
+// The bridge's one loop: targets in, guard, interpolation, setpoints out; F/T in, raw wrench out; robot state,
+// heartbeat and fault events out. Backend-independent: the arm is an ArmBackend, time is passed in.
+#pragma once
+
+#include <cstdint>
+#include <deque>
+#include <string>
+
+#include <lcm/lcm-cpp.hpp>
+
+#include "ecs_bridge/arm.hpp"
+#include "ecs_bridge/config.hpp"
+#include "ecs_bridge/guard.hpp"
+#include "ecs_bridge/interpolator.hpp"
+#include "ecs_bridge/netft.hpp"
+
+namespace ecs_bridge {
+
+struct BridgeStats {
+  int64_t targets_received = 0;
+  int64_t targets_accepted = 0;
+  int64_t targets_rejected = 0;
+  int64_t malformed_messages = 0;
+  double last_receipt_to_target_s = 0;  // command receipt -> interpolator target updated
+};
+
+class Bridge {
+ public:
+  Bridge(const BridgeConfig& config, lcm::LCM& bus, ArmBackend& arm, netft::Client& netft);
+
+  // One control tick: call at control_rate_hz after handling pending LCM messages.
+  void Tick(double now_steady_s, int64_t now_wall_utime);
+  // On shutdown: stop the NetFT stream and say so.
+  void Shutdown(int64_t now_wall_utime);
+
+  const CommandGuard& guard() const { return guard_; }
+  const BridgeStats& stats() const { return stats_; }
+
+ private:
+  void OnTarget(const lcm::ReceiveBuffer* rbuf, const std::string& channel);
+  void OnRequest(const lcm::ReceiveBuffer* rbuf, const std::string& channel);
+  void PollNetFt(double now_steady_s, int64_t now_wall_utime);
+  void CheckArmLink(double now_steady_s, int64_t now_wall_utime);
+  void PublishState(int64_t now_wall_utime);
+  void PublishHeartbeat(int64_t now_wall_utime);
+  void PublishFault(int32_t code, int8_t severity, bool latched, const std::string& message, int64_t utime);
+  void HoldAtMeasured();
+  double ForceAboveTare() const;
+  GuardInputs Inputs(double now_steady_s, int64_t now_wall_utime) const;
+
+  BridgeConfig config_;
+  lcm::LCM& bus_;
+  ArmBackend& arm_;
+  netft::Client& netft_;
+  CommandGuard guard_;
+  TargetInterpolator interpolator_;
+  BridgeStats stats_;
+
+  bool interpolator_ready_ = false;
+  bool link_lost_reported_ = false;
+  netft::SensorStatus reported_ft_status_ = netft::SensorStatus::kOk;
+  int64_t reported_short_packets_ = 0;
+  int64_t reported_lost_ = 0;
+  double last_lost_report_s_ = -1e9;
+  int8_t last_rejection_ = 0;
+  int64_t num_rejected_ = 0;
+  double last_rejection_report_s_ = -1e9;
+  int8_t last_reported_rejection_ = 0;
+  double now_steady_s_ = 0;
+  int64_t now_wall_utime_ = 0;
+  double last_state_publish_s_ = -1e9;
+  double last_heartbeat_s_ = -1e9;
+  int64_t heartbeat_seq_ = 0;
+  int64_t records_seen_ = 0;
+  bool have_wrench_ = false;
+  Wrench last_wrench_;
+  Eigen::Vector3d tare_force_n_ = Eigen::Vector3d::Zero();
+  std::deque<Eigen::Vector3d> recent_forces_;
+};
+
+}  // namespace ecs_bridge

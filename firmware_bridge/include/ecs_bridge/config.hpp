@@ -1,0 +1,39 @@
+// The bridge's settings: the [lcm] and [bridge] sections of the same TOML file the Python processes read
+// (ecs_runtime/configs/*.toml). Every key is required; unknown keys and wrong types are errors naming the key.
+#pragma once
+
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include "ecs_bridge/guard.hpp"
+#include "ecs_bridge/interpolator.hpp"
+#include "ecs_bridge/netft.hpp"
+
+namespace ecs_bridge {
+
+class ConfigError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+struct BridgeConfig {
+  std::string lcm_url;
+  std::string backend;              // "twin" or "franka"
+  std::string robot_ip;             // franka only
+  double control_rate_hz = 1000.0;
+  double state_rate_hz = 200.0;     // robot_state_t publish rate
+  double heartbeat_rate_hz = 1.0;
+  double arm_link_timeout_s = 0.05; // no arm state for this long -> latched fault
+  int wrench_decimation = 1;        // publish every Nth F/T record
+  int tare_samples = 50;            // F/T records averaged into the force tare at arming
+  netft::ClientOptions netft;
+  GuardLimits guard;
+  MotionLimits motion;
+};
+
+// Throws ConfigError (one line, naming the key) for a missing file, bad TOML, unknown, missing or mistyped keys.
+// overrides are "section.key=value" with a TOML value, applied after the file.
+BridgeConfig LoadBridgeConfig(const std::string& path, const std::vector<std::string>& overrides);
+
+}  // namespace ecs_bridge

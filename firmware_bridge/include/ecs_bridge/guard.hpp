@@ -1,0 +1,90 @@
+// The command guard: decides whether a target pose may be executed. Pure logic, no I/O, no clocks of its own:
+// every time it needs is passed in, so tests drive it with made-up times.
+#pragma once
+
+#include <cstdint>
+#include <string>
+
+#include <Eigen/Core>
+
+#include "ecs_bridge/pose.hpp"
+
+namespace ecs_bridge {
+
+struct GuardLimits {
+  double max_command_age_s = 0.5;       // a target older than this (since receipt, or by its stamp) is dropped
+  double expire_s = 2.0;                // no accepted target for this long -> hold
+  double max_step_translation_m = 0.03; // |target - measured| per command
+  double max_step_rotation_rad = 0.2;
+  Eigen::Vector3d workspace_min_m{0.25, -0.4, 0.05};  // EE position box, base frame
+  Eigen::Vector3d workspace_max_m{0.85, 0.4, 0.6};
+  double max_force_n = 30.0;            // |F| above the tare taken at arming -> latched fault
+};
+
+// Values match ecs_lcm::robot_state_t::REJECT_* (checked by a test).
+enum class Rejection : int8_t {
+  kNone = 0,
+  kNotArmed = 1,
+  kWrongSession = 2,
+  kOldSequence = 3,
+  kTooOld = 4,
+  kNotFinite = 5,
+  kStepTooLarge = 6,
+  kOutsideWorkspace = 7,
+  kForceLimit = 8,
+  kFaultLatched = 9,
+};
+
+// Values match ecs_lcm::robot_state_t::GUARD_*.
+enum class GuardState : int8_t { kDisarmed = 0, kArmed = 1, kHolding = 2, kFault = 3 };
+
+const char* ToString(Rejection r);
+
+struct TargetCommand {
+  int64_t session_id = 0;
+  int64_t seq = 0;
+  int64_t sent_utime = 0;      // sender's wall clock, us since the epoch
+  double max_age_s = 0.0;      // the sender's own limit; the guard uses min(this, limits.max_command_age_s)
+  double receipt_steady_s = 0; // bridge's steady clock at receipt
+  Pose pose;
+};
+
+struct GuardInputs {
+  double now_steady_s = 0.0;
+  int64_t now_wall_utime = 0;
+  Pose measured;
+  double force_n = 0.0;  // |F| above the tare
+};
+
+class CommandGuard {
+ public:
+  explicit CommandGuard(const GuardLimits& limits) : limits_(limits) {}
+
+  // Arms for a session (> 0). Refused (returns false) while the force is over the limit.
+  bool Arm(int64_t session_id, double force_n, double now_steady_s);
+  void Disarm();
+
+  // Checks a target against every rule; on acceptance records its sequence number and time. Never throws.
+  Rejection Offer(const TargetCommand& cmd, const GuardInputs& in);
+
+  // Periodic checks, once per control tick. Returns true when the state changed (so the caller publishes once).
+  // Force over the limit latches kFault (disarmed until re-armed); no accepted target for expire_s -> kHolding.
+  bool Tick(const GuardInputs& in);
+
+  // Latches a fault from outside the guard (e.g. the arm link is lost). Cleared only by Arm().
+  void LatchFault();
+
+  GuardState state() const { return state_; }
+  int64_t session_id() const { return session_id_; }
+  int64_t last_accepted_seq() const { return last_seq_; }
+  const GuardLimits& limits() const { return limits_; }
+
+ private:
+  GuardLimits limits_;
+  GuardState state_ = GuardState::kDisarmed;
+  int64_t session_id_ = 0;
+  int64_t last_seq_ = 0;
+  double last_accept_steady_s_ = 0.0;
+};
+
+}  // namespace ecs_bridge

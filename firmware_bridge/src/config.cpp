@@ -1,0 +1,165 @@
+#include "ecs_bridge/config.hpp"
+
+#include <cmath>
+#include <set>
+#include <sstream>
+
+#include <toml++/toml.h>
+
+namespace ecs_bridge {
+namespace {
+
+class Section {
+ public:
+  Section(const toml::table* table, std::string name) : table_(table), name_(std::move(name)) {
+    if (!table_) throw ConfigError("missing section '" + name_ + "'");
+  }
+  // Call once every key has been read: any key left over is unknown.
+  void Finish() const {
+    for (const auto& [key, value] : *table_) {
+      if (!used_.count(std::string(key.str()))) throw ConfigError("unknown key '" + Key(std::string(key.str())) + "'");
+    }
+  }
+
+  const toml::node& Node(const std::string& key) {
+    used_.insert(key);
+    const toml::node* node = table_->get(key);
+    if (!node) throw ConfigError("missing key '" + Key(key) + "'");
+    return *node;
+  }
+  double Number(const std::string& key, bool positive = true) {
+    const auto& n = Node(key);
+    double v;
+    if (auto i = n.value_exact<int64_t>()) v = static_cast<double>(*i);
+    else if (auto d = n.value_exact<double>()) v = *d;
+    else throw ConfigError("bad value for '" + Key(key) + "': expected a number");
+    if (!std::isfinite(v) || (positive && !(v > 0))) {
+      throw ConfigError("bad value for '" + Key(key) + "': expected a finite number" + (positive ? " > 0" : ""));
+    }
+    return v;
+  }
+  int Integer(const std::string& key) {
+    auto v = Node(key).value_exact<int64_t>();
+    if (!v || *v <= 0) throw ConfigError("bad value for '" + Key(key) + "': expected an integer > 0");
+    return static_cast<int>(*v);
+  }
+  std::string String(const std::string& key) {
+    auto v = Node(key).value_exact<std::string>();
+    if (!v) throw ConfigError("bad value for '" + Key(key) + "': expected a string");
+    return *v;
+  }
+  Eigen::Vector3d Vector3(const std::string& key) {
+    const auto* array = Node(key).as_array();
+    if (!array || array->size() != 3) throw ConfigError("bad value for '" + Key(key) + "': expected 3 numbers");
+    Eigen::Vector3d out;
+    for (size_t i = 0; i < 3; ++i) {
+      const auto& n = *array->get(i);
+      if (auto x = n.value<double>()) out[static_cast<int>(i)] = *x;
+      else throw ConfigError("bad value for '" + Key(key) + "': expected 3 numbers");
+    }
+    return out;
+  }
+  const toml::table* Table(const std::string& key) {
+    used_.insert(key);
+    return table_->get_as<toml::table>(key);
+  }
+  std::string Key(const std::string& key) const { return name_ + "." + key; }
+
+ private:
+  const toml::table* table_;
+  std::string name_;
+  std::set<std::string> used_;
+};
+
+void ApplyOverride(toml::table& root, const std::string& text) {
+  const auto eq = text.find('=');
+  if (eq == std::string::npos || eq == 0) throw ConfigError("--set '" + text + "': expected key=value");
+  const std::string key = text.substr(0, eq);
+  const std::string raw = text.substr(eq + 1);
+  toml::table parsed;
+  try {
+    parsed = toml::parse("v = " + raw);
+  } catch (const toml::parse_error&) {
+    parsed = toml::table{{"v", raw}};  // a bare word is a string, as in the Python loader
+  }
+  toml::table* node = &root;
+  std::stringstream parts(key);
+  std::string part, next;
+  std::getline(parts, part, '.');
+  while (std::getline(parts, next, '.')) {
+    auto* child = node->get_as<toml::table>(part);
+    if (!child) throw ConfigError("unknown key '" + key + "'");
+    node = child;
+    part = next;
+  }
+  if (!node->contains(part)) throw ConfigError("unknown key '" + key + "'");
+  node->insert_or_assign(part, *parsed.get("v"));
+}
+
+}  // namespace
+
+BridgeConfig LoadBridgeConfig(const std::string& path, const std::vector<std::string>& overrides) {
+  toml::table root;
+  try {
+    root = toml::parse_file(path);
+  } catch (const toml::parse_error& e) {
+    std::ostringstream why;
+    why << "config " << path << ": " << e.description();
+    throw ConfigError(why.str());
+  }
+  if (root.contains("extends")) throw ConfigError("config " + path + ": `extends` is not supported by the bridge");
+  for (const auto& o : overrides) ApplyOverride(root, o);
+
+  BridgeConfig c;
+  {
+    Section lcm(root.get_as<toml::table>("lcm"), "lcm");
+    c.lcm_url = lcm.String("url");
+    // [lcm] is shared with the Python processes; the bridge reads only the URL.
+  }
+  Section b(root.get_as<toml::table>("bridge"), "bridge");
+  c.backend = b.String("backend");
+  if (c.backend != "twin" && c.backend != "franka") {
+    throw ConfigError("bad value for 'bridge.backend': expected \"twin\" or \"franka\"");
+  }
+  c.robot_ip = b.String("robot_ip");
+  c.control_rate_hz = b.Number("control_rate_hz");
+  c.state_rate_hz = b.Number("state_rate_hz");
+  if (c.state_rate_hz < 100.0) throw ConfigError("bad value for 'bridge.state_rate_hz': must be >= 100");
+  c.heartbeat_rate_hz = b.Number("heartbeat_rate_hz");
+  c.arm_link_timeout_s = b.Number("arm_link_timeout_s");
+  c.wrench_decimation = b.Integer("wrench_decimation");
+  c.tare_samples = b.Integer("tare_samples");
+  {
+    Section n(b.Table("netft"), "bridge.netft");
+    c.netft.host = n.String("host");
+    c.netft.port = n.Integer("port");
+    c.netft.counts_per_force = n.Number("counts_per_force");
+    c.netft.counts_per_torque = n.Number("counts_per_torque");
+    c.netft.silence_timeout_s = n.Number("silence_timeout_s");
+    n.Finish();
+  }
+  {
+    Section g(b.Table("guard"), "bridge.guard");
+    c.guard.max_command_age_s = g.Number("max_command_age_s");
+    c.guard.expire_s = g.Number("expire_s");
+    c.guard.max_step_translation_m = g.Number("max_step_translation_m");
+    c.guard.max_step_rotation_rad = g.Number("max_step_rotation_rad");
+    c.guard.workspace_min_m = g.Vector3("workspace_min_m");
+    c.guard.workspace_max_m = g.Vector3("workspace_max_m");
+    if ((c.guard.workspace_min_m.array() >= c.guard.workspace_max_m.array()).any()) {
+      throw ConfigError("bad value for 'bridge.guard.workspace_min_m': must be below workspace_max_m");
+    }
+    c.guard.max_force_n = g.Number("max_force_n");
+    g.Finish();
+  }
+  {
+    Section m(b.Table("motion"), "bridge.motion");
+    c.motion.max_speed_m_per_s = m.Number("max_speed_m_per_s");
+    c.motion.max_angular_speed_rad_per_s = m.Number("max_angular_speed_rad_per_s");
+    m.Finish();
+  }
+  b.Finish();
+  return c;
+}
+
+}  // namespace ecs_bridge

@@ -1,0 +1,141 @@
+// firmware_bridge: the only process that talks to the arm and the F/T sensor.
+//
+//   firmware_bridge --config ecs_runtime/configs/twin.toml [--set bridge.guard.max_force_n=20 ...]
+//
+// Reads the [lcm] and [bridge] sections of the config, checks all of it before touching any hardware, then runs
+// one loop at bridge.control_rate_hz until SIGINT or SIGTERM, when it sends the NetFT stop command and exits 0.
+#include <poll.h>
+#include <time.h>
+
+#include <atomic>
+#include <chrono>
+#include <csignal>
+#include <cstdio>
+#include <cstring>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "ecs_bridge/arm.hpp"
+#include "ecs_bridge/bridge.hpp"
+#include "ecs_bridge/channels.hpp"
+#include "ecs_bridge/config.hpp"
+
+namespace {
+
+std::atomic<bool> g_stop{false};
+void OnSignal(int) { g_stop = true; }
+
+double SteadyNowS() {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+}
+int64_t WallNowUtime() {
+  return std::chrono::duration_cast<std::chrono::microseconds>(std::chrono::system_clock::now().time_since_epoch())
+      .count();
+}
+
+constexpr const char* kUsage = R"(usage: firmware_bridge --config FILE [--set section.key=value ...]
+
+The bridge between ecs and the hardware: the arm (the twin over its LCM arm link, or a Panda via libfranka) and
+the ATI NetFT F/T box (RDT over UDP). It owns the hard safety limits: a target on ECS_EE_TARGET moves the arm
+only when the bridge is armed for its session, its sequence number is new, it is fresh, finite, a small step,
+inside the workspace, and the force is under the limit. Otherwise the arm holds and ECS_FAULT says why.
+
+  --config FILE        TOML file with [lcm] url and a [bridge] section (see ecs_runtime/configs/twin.toml)
+  --set KEY=VALUE      override one value, e.g. --set bridge.guard.max_force_n=20 (repeatable)
+  --help               this text
+)";
+
+int DoMain(int argc, char** argv) {
+  std::string config_path;
+  std::vector<std::string> overrides;
+  for (int i = 1; i < argc; ++i) {
+    const std::string arg = argv[i];
+    if (arg == "--help" || arg == "-h") {
+      std::fputs(kUsage, stdout);
+      return 0;
+    } else if ((arg == "--config" || arg == "--set") && i + 1 < argc) {
+      (arg == "--config" ? config_path = argv[++i] : (overrides.emplace_back(argv[++i]), config_path));
+    } else if (arg.rfind("--config=", 0) == 0) {
+      config_path = arg.substr(9);
+    } else if (arg.rfind("--set=", 0) == 0) {
+      overrides.push_back(arg.substr(6));
+    } else {
+      std::fprintf(stderr, "firmware_bridge: unknown argument '%s' (see --help)\n", arg.c_str());
+      return 2;
+    }
+  }
+  if (config_path.empty()) {
+    std::fprintf(stderr, "firmware_bridge: --config FILE is required (see --help)\n");
+    return 2;
+  }
+  ecs_bridge::BridgeConfig config;
+  try {
+    config = ecs_bridge::LoadBridgeConfig(config_path, overrides);
+  } catch (const ecs_bridge::ConfigError& e) {
+    std::fprintf(stderr, "firmware_bridge: config error: %s\n", e.what());
+    return 2;
+  }
+  if (config.lcm_url.find("udpm://") == 0 && config.lcm_url.find("ttl=") != std::string::npos &&
+      config.lcm_url.find("ttl=0") == std::string::npos) {
+    std::fprintf(stderr, "firmware_bridge: config error: lcm.url must keep ttl=0\n");
+    return 2;
+  }
+  if (config.backend == "franka") {
+    std::fprintf(stderr, "firmware_bridge: this build has no libfranka backend (configure with "
+                         "-DECS_WITH_LIBFRANKA=ON where libfranka is installed)\n");
+    return 2;
+  }
+
+  lcm::LCM bus(config.lcm_url);
+  if (!bus.good()) {
+    std::fprintf(stderr, "firmware_bridge: cannot open LCM at '%s'\n", config.lcm_url.c_str());
+    return 1;
+  }
+  std::unique_ptr<ecs_bridge::netft::Client> netft;
+  try {
+    netft = std::make_unique<ecs_bridge::netft::Client>(config.netft);
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "firmware_bridge: %s\n", e.what());
+    return 1;
+  }
+  ecs_bridge::TwinArm arm(bus, ecs_bridge::channels::kTwinArmState, ecs_bridge::channels::kTwinArmSetpoint,
+                          &SteadyNowS);
+  ecs_bridge::Bridge bridge(config, bus, arm, *netft);
+
+  std::signal(SIGINT, OnSignal);
+  std::signal(SIGTERM, OnSignal);
+  std::fprintf(stderr, "firmware_bridge: running, backend %s, NetFT %s:%d, %.0f Hz\n", arm.name(),
+               config.netft.host.c_str(), config.netft.port, config.control_rate_hz);
+  netft->StartStreaming(SteadyNowS());
+
+  const double period = 1.0 / config.control_rate_hz;
+  double next_tick = SteadyNowS();
+  pollfd fds[2] = {{bus.getFileno(), POLLIN, 0}, {netft->fd(), POLLIN, 0}};
+  while (!g_stop) {
+    // Handle whatever arrives until the tick is due, then tick. Messages never wait longer than one period.
+    while (!g_stop) {
+      const double wait = next_tick - SteadyNowS();
+      if (wait <= 0) break;
+      const int timeout_ms = static_cast<int>(wait * 1e3);
+      if (::poll(fds, 2, timeout_ms) > 0 && (fds[0].revents & POLLIN)) bus.handleTimeout(0);
+      if (timeout_ms == 0) {
+        timespec ts{0, static_cast<long>(wait * 1e9)};
+        nanosleep(&ts, nullptr);
+      }
+    }
+    while (bus.handleTimeout(0) > 0) {
+    }
+    bridge.Tick(SteadyNowS(), WallNowUtime());
+    next_tick += period;
+    // After a stall (debugger, overloaded machine) do not try to catch up with a burst of ticks.
+    if (SteadyNowS() - next_tick > 10 * period) next_tick = SteadyNowS() + period;
+  }
+  bridge.Shutdown(WallNowUtime());
+  std::fprintf(stderr, "firmware_bridge: stopped\n");
+  return 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) { return DoMain(argc, argv); }

@@ -1,0 +1,65 @@
+#include <gtest/gtest.h>
+
+#include <fstream>
+#include <string>
+
+#include "ecs_bridge/config.hpp"
+
+namespace ecs_bridge {
+namespace {
+
+const std::string kTwinConfig = std::string(ECS_SOURCE_DIR) + "/ecs_runtime/configs/twin.toml";
+
+TEST(Config, LoadsTheTwinConfig) {
+  const BridgeConfig c = LoadBridgeConfig(kTwinConfig, {});
+  EXPECT_EQ(c.backend, "twin");
+  EXPECT_NE(c.lcm_url.find("ttl=0"), std::string::npos);
+  EXPECT_GT(c.guard.max_force_n, 0);
+  EXPECT_GE(c.state_rate_hz, 100);
+  EXPECT_NE(c.netft.counts_per_force, c.netft.counts_per_torque);
+}
+
+TEST(Config, OverridesApply) {
+  const BridgeConfig c = LoadBridgeConfig(kTwinConfig, {"bridge.guard.max_force_n=12.5", "bridge.netft.port=5000"});
+  EXPECT_DOUBLE_EQ(c.guard.max_force_n, 12.5);
+  EXPECT_EQ(c.netft.port, 5000);
+}
+
+void ExpectError(const std::vector<std::string>& overrides, const std::string& fragment) {
+  try {
+    LoadBridgeConfig(kTwinConfig, overrides);
+    FAIL() << "no error for " << overrides[0];
+  } catch (const ConfigError& e) {
+    EXPECT_NE(std::string(e.what()).find(fragment), std::string::npos) << e.what();
+  }
+}
+
+TEST(Config, ErrorsNameTheKey) {
+  ExpectError({"bridge.guard.max_forse_n=1"}, "bridge.guard.max_forse_n");
+  ExpectError({"bridge.guard.max_force_n=-1"}, "bridge.guard.max_force_n");
+  ExpectError({"bridge.guard.max_force_n=abc"}, "bridge.guard.max_force_n");
+  ExpectError({"bridge.backend=robot"}, "bridge.backend");
+  ExpectError({"bridge.state_rate_hz=50"}, "bridge.state_rate_hz");
+  ExpectError({"bridge.guard.workspace_min_m=[1, 1]"}, "bridge.guard.workspace_min_m");
+  ExpectError({"nonsense"}, "expected key=value");
+}
+
+TEST(Config, UnknownKeyInTheFile) {
+  const std::string path = ::testing::TempDir() + "/bridge_bad.toml";
+  {
+    std::ifstream in(kTwinConfig);
+    std::ofstream out(path);
+    out << in.rdbuf() << "\n[bridge.extra]\nvalue = 1\n";
+  }
+  try {
+    LoadBridgeConfig(path, {});
+    FAIL();
+  } catch (const ConfigError& e) {
+    EXPECT_NE(std::string(e.what()).find("bridge.extra"), std::string::npos) << e.what();
+  }
+}
+
+TEST(Config, MissingFile) { EXPECT_THROW(LoadBridgeConfig("/no/such/file.toml", {}), ConfigError); }
+
+}  // namespace
+}  // namespace ecs_bridge

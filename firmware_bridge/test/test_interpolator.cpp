@@ -1,0 +1,41 @@
+#include <gtest/gtest.h>
+
+#include "ecs_bridge/interpolator.hpp"
+
+namespace ecs_bridge {
+namespace {
+
+TEST(Interpolator, RateLimitsTranslationAndRotation) {
+  MotionLimits limits{0.1, 0.5};
+  TargetInterpolator interp(limits);
+  Pose start;
+  start.position_m = {0.5, 0, 0.2};
+  interp.Reset(start);
+  Pose target = start;
+  target.position_m += Eigen::Vector3d(0.01, 0, 0);
+  target.orientation = Eigen::Quaterniond(Eigen::AngleAxisd(0.05, Eigen::Vector3d::UnitX()));
+  interp.SetTarget(target);
+  Pose previous = interp.setpoint();
+  int ticks = 0;
+  while (!interp.AtTarget() && ticks < 1000) {
+    const Pose& now = interp.Step(0.001);
+    EXPECT_LE((now.position_m - previous.position_m).norm(), 0.1 * 0.001 + 1e-12);
+    EXPECT_LE(RotationAngle(now.orientation, previous.orientation), 0.5 * 0.001 + 1e-9);
+    previous = now;
+    ++ticks;
+  }
+  EXPECT_TRUE(interp.AtTarget());
+  EXPECT_EQ(ticks, 100);  // 1 cm at 0.1 m/s is the slower axis: 0.05 rad at 0.5 rad/s is also 100 ms
+}
+
+TEST(Interpolator, ResetJumps) {
+  TargetInterpolator interp(MotionLimits{});
+  Pose p;
+  p.position_m = {1, 2, 3};
+  interp.Reset(p);
+  EXPECT_TRUE(interp.AtTarget());
+  EXPECT_DOUBLE_EQ(interp.setpoint().position_m.z(), 3.0);
+}
+
+}  // namespace
+}  // namespace ecs_bridge

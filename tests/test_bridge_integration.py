@@ -1,0 +1,165 @@
+"""firmware_bridge + the twin as real processes, LCM on loopback (a private port), NetFT on 127.0.0.1."""
+import math
+import signal
+import subprocess
+import time
+
+import numpy as np
+import pytest
+
+pytest.importorskip("mujoco")
+
+from bridge_harness import (REPO, Processes, Recorder, arm, free_udp_port, output, private_lcm_url,  # noqa: E402
+                            start_bridge, start_sim, target)
+from ecs_runtime import channels, ecs_lcm  # noqa: E402
+from ecs_runtime.bus import now_utime  # noqa: E402
+
+SESSION = 7001
+
+
+# The twin's start pose puts the flange at z = 0.090 m; a ceiling 5 mm above it lets a small step leave the box.
+LOW_CEILING = "bridge.guard.workspace_max_m=[0.85, 0.4, 0.095]"
+
+
+@pytest.fixture()
+def cell(request):
+    url, port = private_lcm_url(), free_udp_port()
+    procs = Processes()
+    rec = Recorder(url)
+    sim = start_sim(procs, url, port)
+    bridge = start_bridge(procs, url, port, getattr(request, "param", ()))
+    try:
+        rec.wait_for(lambda: (s := rec.latest(channels.ROBOT_STATE)) is not None
+                     and s.robot_mode == ecs_lcm.robot_state_t.MODE_MOVE, 20.0, "robot state from the twin")
+        rec.wait_for(lambda: (w := rec.latest(channels.WRENCH_RAW)) is not None
+                     and w.sensor_status == ecs_lcm.wrench_t.SENSOR_OK, 5.0, "F/T stream")
+        time.sleep(0.2)  # let the tare buffer fill
+        yield {"url": url, "rec": rec, "sim": sim, "bridge": bridge, "procs": procs}
+    except AssertionError:
+        raise AssertionError("start-up failed:\n" + output(sim) + output(bridge))
+    finally:
+        procs.stop_all()
+        rec.close()
+
+
+def ee_position(rec):
+    return np.array(rec.latest(channels.ROBOT_STATE).ee_position_m)
+
+
+def ee_quaternion(rec):
+    return list(rec.latest(channels.ROBOT_STATE).ee_quaternion_wxyz)
+
+
+def test_a_target_moves_the_twin_ee_there(cell):
+    rec = cell["rec"]
+    arm(rec, SESSION)
+    start = ee_position(rec)
+    goal = start + [0.0, 0.015, 0.02]
+    rec.publish(channels.EE_TARGET, target(SESSION, 1, goal, ee_quaternion(rec)))
+    rec.wait_for(lambda: np.linalg.norm(ee_position(rec) - goal) < 2e-3, 5.0, "the EE to reach the target")
+    state = rec.latest(channels.ROBOT_STATE)
+    assert state.last_accepted_seq == 1 and state.num_rejected == 0
+
+
+def test_netft_stream_has_no_gaps_for_10_s(cell):
+    rec = cell["rec"]
+    rec.clear(channels.WRENCH_RAW)
+    time.sleep(10.0)
+    samples = [m for _, m in rec.get(channels.WRENCH_RAW)]
+    seqs = np.array([m.rdt_sequence for m in samples], dtype=np.int64)
+    gaps = int(np.sum(np.diff(seqs) - 1))
+    loss = samples[-1].num_lost - samples[0].num_lost
+    print(f"\nNetFT over 10 s: {len(samples)} records, {gaps} gaps seen here, {loss} lost at the bridge "
+          f"({loss / max(1, len(samples)) * 100:.3f} %)")
+    assert len(samples) > 9000  # 1 kHz for 10 s, allowing for start-up
+    assert loss == 0 and gaps == 0
+    assert all(m.sensor_status == ecs_lcm.wrench_t.SENSOR_OK for m in samples)
+
+
+def test_killing_the_twin_raises_a_fault_within_100_ms(cell):
+    rec = cell["rec"]
+    arm(rec, SESSION)
+    rec.clear(channels.FAULT)
+    killed = time.monotonic()
+    cell["sim"].send_signal(signal.SIGKILL)
+    rec.wait_for(lambda: any(m.code == ecs_lcm.fault_t.FAULT_ARM_LINK_LOST for _, m in rec.get(channels.FAULT)),
+                 2.0, "an arm-link fault")
+    when = next(t for t, m in rec.get(channels.FAULT) if m.code == ecs_lcm.fault_t.FAULT_ARM_LINK_LOST)
+    print(f"\nfault {1e3 * (when - killed):.0f} ms after the kill")
+    assert when - killed < 0.1
+    fault = next(m for _, m in rec.get(channels.FAULT) if m.code == ecs_lcm.fault_t.FAULT_ARM_LINK_LOST)
+    assert fault.latched
+    rec.wait_for(lambda: rec.latest(channels.ROBOT_STATE).guard_state == ecs_lcm.robot_state_t.GUARD_FAULT, 1.0,
+                 "guard state FAULT")
+
+
+def bad_targets(position, quaternion):
+    """(name, message, expected rejection) for every kind of bad target, from an armed session at seq 1.
+
+    Each would be accepted but for its one fault (the workspace case under LOW_CEILING)."""
+    q = quaternion
+    R = ecs_lcm.robot_state_t
+    near = position + [0.005, 0, 0]
+    return [
+        ("repeated sequence", target(SESSION, 1, near, q), R.REJECT_OLD_SEQUENCE),
+        ("lower sequence", target(SESSION, 0, near, q), R.REJECT_OLD_SEQUENCE),
+        ("stale timestamp", target(SESSION, 10, near, q, utime=now_utime() - 2_000_000), R.REJECT_TOO_OLD),
+        ("NaN", target(SESSION, 11, [math.nan, near[1], near[2]], q), R.REJECT_NOT_FINITE),
+        ("10 cm jump", target(SESSION, 12, position + [0.1, 0, 0], q), R.REJECT_STEP_TOO_LARGE),
+        ("outside the workspace", target(SESSION, 13, position + [0, 0, 0.01], q), R.REJECT_OUTSIDE_WORKSPACE),
+        ("wrong session", target(SESSION + 1, 14, near, q), R.REJECT_WRONG_SESSION),
+    ]
+
+
+@pytest.mark.parametrize("cell", [(LOW_CEILING,)], indirect=True)
+def test_bad_targets_are_rejected_and_nothing_moves(cell):
+    rec = cell["rec"]
+    arm(rec, SESSION)
+    q = ee_quaternion(rec)
+    start = ee_position(rec)
+    first = start + [0.003, 0, 0]  # one good target, so "repeated" and "lower" have something to repeat
+    rec.publish(channels.EE_TARGET, target(SESSION, 1, first, q))
+    rec.wait_for(lambda: np.linalg.norm(ee_position(rec) - first) < 1e-3, 5.0, "the first target")
+    time.sleep(0.3)
+    here = ee_position(rec)
+    for name, msg, expected in bad_targets(here, q):
+        before = rec.latest(channels.ROBOT_STATE).num_rejected
+        rec.publish(channels.EE_TARGET, msg)
+        state = rec.wait_for(lambda: (s := rec.latest(channels.ROBOT_STATE)).num_rejected > before and s, 2.0,
+                             f"rejection of the {name} target")
+        assert state.last_rejection == expected, name
+        assert state.last_accepted_seq == 1, name
+    time.sleep(0.3)
+    assert np.linalg.norm(ee_position(rec) - here) < 1e-3
+    assert any(m.code == ecs_lcm.fault_t.FAULT_COMMAND_REJECTED for _, m in rec.get(channels.FAULT))
+
+
+def test_replaying_a_log_while_armed_moves_nothing(cell, tmp_path):
+    rec, url = cell["rec"], cell["url"]
+    log = tmp_path / "earlier.lcmlog"
+    logger = subprocess.Popen([str(REPO / ".venv" / "bin" / "lcm-logger"), f"--lcm-url={url}", "-f", str(log)],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        time.sleep(0.5)
+        arm(rec, SESSION)
+        start = ee_position(rec)
+        q = ee_quaternion(rec)
+        for seq in range(1, 6):  # an earlier run: five accepted targets, 5 mm apart
+            rec.publish(channels.EE_TARGET, target(SESSION, seq, start + [0, 0.005 * seq, 0], q))
+            time.sleep(0.2)
+        rec.wait_for(lambda: rec.latest(channels.ROBOT_STATE).last_accepted_seq == 5, 3.0, "five targets")
+    finally:
+        logger.send_signal(signal.SIGINT)
+        logger.wait(timeout=5)
+    assert log.stat().st_size > 0
+    time.sleep(0.5)
+    arm(rec, SESSION + 1)  # a new session, armed
+    here = ee_position(rec)
+    rejected = rec.latest(channels.ROBOT_STATE).num_rejected
+    subprocess.run([str(REPO / ".venv" / "bin" / "lcm-logplayer"), f"--lcm-url={url}", str(log)], timeout=30,
+                   check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    time.sleep(0.5)
+    state = rec.latest(channels.ROBOT_STATE)
+    assert state.last_accepted_seq == 0
+    assert state.num_rejected >= rejected + 5
+    assert np.linalg.norm(ee_position(rec) - here) < 1e-3
