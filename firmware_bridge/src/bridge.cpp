@@ -2,6 +2,7 @@
 
 #include <unistd.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <limits>
@@ -226,9 +227,10 @@ void Bridge::Tick(double now_steady_s, int64_t now_wall_utime) {
   if (interpolator_ready_ && !link_lost_reported_) {
     arm_.SendSetpoint(interpolator_.Step(std::max(0.0, std::min(dt, 0.01))), now_wall_utime);
   }
-  if (now_steady_s - last_state_publish_s_ >= 1.0 / config_.state_rate_hz - 1e-6) {
+  // On a fixed schedule, not "period since the last one": ticks come a little late, and that must not lower the rate.
+  if (now_steady_s >= next_state_publish_s_) {
     PublishState(now_wall_utime);
-    last_state_publish_s_ = now_steady_s;
+    next_state_publish_s_ = std::max(next_state_publish_s_ + 1.0 / config_.state_rate_hz, now_steady_s - 0.5 / config_.state_rate_hz);
   }
   if (now_steady_s - last_heartbeat_s_ >= 1.0 / config_.heartbeat_rate_hz) {
     PublishHeartbeat(now_wall_utime);
