@@ -203,6 +203,18 @@ class MotionConfig:
 
 
 @dataclasses.dataclass(frozen=True)
+class FrankaConfig:
+    translational_stiffness_n_per_m: float
+    rotational_stiffness_nm_per_rad: float
+    collision_torque_threshold_nm: float
+    collision_force_threshold_n: float
+
+    def __post_init__(self):
+        _positive("bridge.franka", self, "translational_stiffness_n_per_m", "rotational_stiffness_nm_per_rad",
+                  "collision_torque_threshold_nm", "collision_force_threshold_n")
+
+
+@dataclasses.dataclass(frozen=True)
 class BridgeConfig:
     """firmware_bridge's section; the C++ bridge reads the same keys (firmware_bridge/src/config.cpp)."""
     backend: Literal["twin", "franka"]
@@ -216,6 +228,7 @@ class BridgeConfig:
     netft: NetFtConfig
     guard: GuardConfig
     motion: MotionConfig
+    franka: FrankaConfig
 
     def __post_init__(self):
         _positive("bridge", self, "control_rate_hz", "heartbeat_rate_hz", "arm_link_timeout_s",

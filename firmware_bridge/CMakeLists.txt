@@ -50,7 +50,11 @@ add_executable(firmware_bridge src/main.cpp)
 target_link_libraries(firmware_bridge PRIVATE ecs_bridge_core)
 
 if(ECS_WITH_LIBFRANKA)
-  message(FATAL_ERROR "ECS_WITH_LIBFRANKA: the libfranka backend is not written yet (see README: never run on a real arm)")
+  # Never configured here: no libfranka on this machine. See README, "What never ran on real hardware".
+  find_package(Franka REQUIRED)
+  target_sources(firmware_bridge PRIVATE src/franka_arm.cpp)
+  target_link_libraries(firmware_bridge PRIVATE Franka::Franka)
+  target_compile_definitions(firmware_bridge PRIVATE ECS_WITH_LIBFRANKA=1)
 endif()
 
 enable_testing()

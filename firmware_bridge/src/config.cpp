@@ -158,6 +158,14 @@ BridgeConfig LoadBridgeConfig(const std::string& path, const std::vector<std::st
     c.motion.max_angular_speed_rad_per_s = m.Number("max_angular_speed_rad_per_s");
     m.Finish();
   }
+  {
+    Section f(b.Table("franka"), "bridge.franka");
+    c.franka.translational_stiffness_n_per_m = f.Number("translational_stiffness_n_per_m");
+    c.franka.rotational_stiffness_nm_per_rad = f.Number("rotational_stiffness_nm_per_rad");
+    c.franka.collision_torque_threshold_nm = f.Number("collision_torque_threshold_nm");
+    c.franka.collision_force_threshold_n = f.Number("collision_force_threshold_n");
+    f.Finish();
+  }
   b.Finish();
   return c;
 }

@@ -20,6 +20,11 @@
 #include "ecs_bridge/bridge.hpp"
 #include "ecs_bridge/channels.hpp"
 #include "ecs_bridge/config.hpp"
+#ifdef ECS_WITH_LIBFRANKA
+#include <franka/exception.h>
+
+#include "ecs_bridge/franka_arm.hpp"
+#endif
 
 namespace {
 
@@ -45,6 +50,35 @@ inside the workspace, and the force is under the limit. Otherwise the arm holds 
   --set KEY=VALUE      override one value, e.g. --set bridge.guard.max_force_n=20 (repeatable)
   --help               this text
 )";
+
+#ifdef ECS_WITH_LIBFRANKA
+// libfranka owns the 1 kHz loop: each of its control cycles handles LCM and runs the same Bridge::Tick.
+int RunFranka(const ecs_bridge::BridgeConfig& config, lcm::LCM& bus, ecs_bridge::netft::Client& netft) {
+  ecs_bridge::FrankaOptions options;
+  options.robot_ip = config.robot_ip;
+  options.translational_stiffness_n_per_m = config.franka.translational_stiffness_n_per_m;
+  options.rotational_stiffness_nm_per_rad = config.franka.rotational_stiffness_nm_per_rad;
+  options.collision_torque_threshold_nm = config.franka.collision_torque_threshold_nm;
+  options.collision_force_threshold_n = config.franka.collision_force_threshold_n;
+  try {
+    ecs_bridge::FrankaArm arm(options);
+    ecs_bridge::Bridge bridge(config, bus, arm, netft);
+    netft.StartStreaming(SteadyNowS());
+    arm.Run([&] {
+      while (bus.handleTimeout(0) > 0) {
+      }
+      bridge.Tick(SteadyNowS(), WallNowUtime());
+      return !g_stop.load();
+    });
+    bridge.Shutdown(WallNowUtime());
+  } catch (const franka::Exception& e) {
+    netft.StopStreaming();
+    std::fprintf(stderr, "firmware_bridge: libfranka: %s\n", e.what());
+    return 1;
+  }
+  return 0;
+}
+#endif
 
 int DoMain(int argc, char** argv) {
   std::string config_path;
@@ -81,11 +115,13 @@ int DoMain(int argc, char** argv) {
     std::fprintf(stderr, "firmware_bridge: config error: lcm.url must keep ttl=0\n");
     return 2;
   }
+#ifndef ECS_WITH_LIBFRANKA
   if (config.backend == "franka") {
     std::fprintf(stderr, "firmware_bridge: this build has no libfranka backend (configure with "
                          "-DECS_WITH_LIBFRANKA=ON where libfranka is installed)\n");
     return 2;
   }
+#endif
 
   lcm::LCM bus(config.lcm_url);
   if (!bus.good()) {
@@ -99,12 +135,14 @@ int DoMain(int argc, char** argv) {
     std::fprintf(stderr, "firmware_bridge: %s\n", e.what());
     return 1;
   }
+  std::signal(SIGINT, OnSignal);
+  std::signal(SIGTERM, OnSignal);
+#ifdef ECS_WITH_LIBFRANKA
+  if (config.backend == "franka") return RunFranka(config, bus, *netft);
+#endif
   ecs_bridge::TwinArm arm(bus, ecs_bridge::channels::kTwinArmState, ecs_bridge::channels::kTwinArmSetpoint,
                           &SteadyNowS);
   ecs_bridge::Bridge bridge(config, bus, arm, *netft);
-
-  std::signal(SIGINT, OnSignal);
-  std::signal(SIGTERM, OnSignal);
   std::fprintf(stderr, "firmware_bridge: running, backend %s, NetFT %s:%d, %.0f Hz\n", arm.name(),
                config.netft.host.c_str(), config.netft.port, config.control_rate_hz);
   netft->StartStreaming(SteadyNowS());

@@ -17,6 +17,14 @@ class ConfigError : public std::runtime_error {
   using std::runtime_error::runtime_error;
 };
 
+// The Panda's impedance and reflex settings (backend "franka" only).
+struct FrankaConfig {
+  double translational_stiffness_n_per_m = 600.0;
+  double rotational_stiffness_nm_per_rad = 30.0;
+  double collision_torque_threshold_nm = 20.0;
+  double collision_force_threshold_n = 20.0;
+};
+
 struct BridgeConfig {
   std::string lcm_url;
   std::string backend;              // "twin" or "franka"
@@ -30,6 +38,7 @@ struct BridgeConfig {
   netft::ClientOptions netft;
   GuardLimits guard;
   MotionLimits motion;
+  FrankaConfig franka;
 };
 
 // Throws ConfigError (one line, naming the key) for a missing file, bad TOML, unknown, missing or mistyped keys.
