@@ -142,6 +142,18 @@ class SceneLayoutConfig:
 
 
 @dataclasses.dataclass(frozen=True)
+class CalibrationSphereConfig:
+    """The camera calibration target: a sphere on a rod from the flange (the twin's ground truth)."""
+    radius_m: float
+    offset_in_ee_m: Vec3  # sphere centre, EE frame: what camera calibration must find
+    rod_radius_m: float
+    start_ee_position_m: Vec3  # EE at reset with the sphere mounted (flange pointing down)
+
+    def __post_init__(self):
+        _positive("sim.calibration_sphere", self, "radius_m", "rod_radius_m")
+
+
+@dataclasses.dataclass(frozen=True)
 class SimConfig:
     timestep_s: float
     blade_damping_time_s: float  # hinge damping = stiffness * this (material loss)
@@ -149,6 +161,7 @@ class SimConfig:
     contact_dampratio: float  # MuJoCo contact solref damping ratio (> 1 damps stick-slip hopping of the tip)
     contact_tolerance_m: float  # a blade point within this of the table counts as touching
     spatula: str  # shipped name or path to a spatula JSON file
+    tool: Literal["spatula", "sphere"]  # "sphere": the camera calibration target instead of the spatula
     scene: Literal["empty", "target", "target_obstacles"]
     seed: int
     realtime_factor: float  # ecs-sim paces physics at this multiple of wall time
@@ -157,6 +170,7 @@ class SimConfig:
     camera: DepthCameraConfig
     scanner: DepthCameraConfig
     layout: SceneLayoutConfig
+    calibration_sphere: CalibrationSphereConfig
 
     def __post_init__(self):
         _positive("sim", self, "timestep_s", "contact_timeconst_s", "contact_tolerance_m", "realtime_factor")
@@ -238,6 +252,67 @@ class BridgeConfig:
 
 
 @dataclasses.dataclass(frozen=True)
+class FtNodeConfig:
+    """ecs-ft: raw wrench -> filtered, gravity-compensated wrench (see ecs_runtime/ft_filter.py for the tuning)."""
+    publish_rate_hz: float
+    measurement_std_force_n: float  # sensor noise, per axis
+    measurement_std_torque_nm: float
+    process_std_force_n: float  # random-walk step per sample; 0.16 x measurement gives ~3.5x less noise, ~6 ms
+    process_std_torque_nm: float
+    spike_gate_sigma: float
+    spike_max_consecutive: int
+    sensor_in_ee_m: Vec3  # F/T sensor origin in the EE (flange) frame; the axes are the EE's
+    robot_state_timeout_s: float  # no EE orientation this recent -> no compensated output
+
+    def __post_init__(self):
+        _positive("ft_node", self, "publish_rate_hz", "measurement_std_force_n", "measurement_std_torque_nm",
+                  "process_std_force_n", "process_std_torque_nm", "spike_gate_sigma", "spike_max_consecutive",
+                  "robot_state_timeout_s")
+
+
+@dataclasses.dataclass(frozen=True)
+class CalibrationFilesConfig:
+    """Calibration files, relative to this config file. Made by `ecs-calibrate ft` and `ecs-calibrate camera`."""
+    ft_file: str
+    camera_file: str
+
+
+@dataclasses.dataclass(frozen=True)
+class CalibrateConfig:
+    """The install-time procedures."""
+    settle_s: float  # wait after each pose before averaging
+    ft_samples_per_pose: int
+    ft_poses_deg: tuple[tuple[float, float, float], ...]  # EE rotation vectors (deg) about the start pose, base frame
+    ft_center_m: Vec3  # EE position for the F/T poses (tool in the air)
+    camera_clouds_per_pose: int
+    sphere_radius_m: float  # the calibration sphere on the flange
+    camera_positions_m: tuple[Vec3, ...]  # EE positions for the camera poses, base frame
+    camera_rotations_deg: tuple[Vec3, ...]  # EE rotation vectors (deg) cycled over the positions
+    camera_max_residual_m: float
+    camera_max_condition: float
+    ft_max_condition: float
+
+    def __post_init__(self):
+        _positive("calibrate", self, "settle_s", "ft_samples_per_pose", "camera_clouds_per_pose", "sphere_radius_m",
+                  "camera_max_residual_m", "camera_max_condition", "ft_max_condition")
+
+
+@dataclasses.dataclass(frozen=True)
+class CameraNodeConfig:
+    """ecs-camera: a RealSense D435 through pyrealsense2 (the [camera] extra)."""
+    rate_hz: float
+    width_px: int
+    height_px: int
+    fps: int
+    decimation: int  # keep every n-th pixel in both directions
+    roi_min_m: Vec3  # crop box in the camera frame
+    roi_max_m: Vec3
+
+    def __post_init__(self):
+        _positive("camera_node", self, "rate_hz", "width_px", "height_px", "fps", "decimation")
+
+
+@dataclasses.dataclass(frozen=True)
 class EcsConfig:
     # "twin": the MuJoCo cell stands in for the hardware; "hardware": a real Panda, NetFT and camera.
     target: Literal["twin", "hardware"]
@@ -245,6 +320,10 @@ class EcsConfig:
     heartbeat: HeartbeatConfig
     sim: SimConfig
     bridge: BridgeConfig
+    ft_node: FtNodeConfig
+    calibration: CalibrationFilesConfig
+    calibrate: CalibrateConfig
+    camera_node: CameraNodeConfig
 
 
 # --------------------------------------------------------------------------------------------------------------------

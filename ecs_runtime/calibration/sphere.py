@@ -38,9 +38,29 @@ def fit_sphere(points: np.ndarray, radius_m: float | None = None) -> SphereFit:
     return SphereFit(center, radius, rms, len(p))
 
 
-def find_sphere(cloud: np.ndarray, radius_m: float, *, plane_distance_m: float = 0.004, cluster_eps_m: float = 0.01,
-                min_points: int = 30, radius_tolerance: float = 0.15, max_rms_m: float = 0.003,
-                max_skew_deg: float = 25.0) -> SphereFit:
+def fit_known_sphere(points: np.ndarray, radius_m: float, inlier_band_m: float, iterations: int = 4):
+    """Fixed-radius fit that trims what is not on the sphere (the rod holding it, edge pixels).
+
+    Returns (fit on the inliers, inlier mask). The first guess sits r/2 behind the centroid, away from the camera
+    at the origin: a visible cap's centroid is about that far in front of the centre."""
+    p = np.asarray(points, float)
+    centroid = p.mean(axis=0)
+    center = centroid + 0.5 * radius_m * centroid / np.linalg.norm(centroid)
+    inliers = np.ones(len(p), bool)
+    for _ in range(iterations):
+        center = least_squares(lambda c: np.linalg.norm(p[inliers] - c, axis=1) - radius_m, center,
+                               loss="soft_l1", f_scale=inlier_band_m).x
+        inliers = np.abs(np.linalg.norm(p - center, axis=1) - radius_m) < inlier_band_m
+        if inliers.sum() < 10:
+            break
+    rms = float(np.sqrt(np.mean((np.linalg.norm(p[inliers] - center, axis=1) - radius_m) ** 2))) if inliers.any() \
+        else float("inf")
+    return SphereFit(center, radius_m, rms, int(inliers.sum())), inliers
+
+
+def find_sphere(cloud: np.ndarray, radius_m: float, *, plane_distance_m: float = 0.005, cluster_eps_m: float = 0.02,
+                min_points: int = 40, min_inlier_fraction: float = 0.6, inlier_band_m: float = 0.008,
+                radius_tolerance: float = 0.15, max_rms_m: float = 0.005, max_skew_deg: float = 25.0) -> SphereFit:
     """The sphere's centre in the camera frame (the cloud must be in it: the camera is at the origin).
 
     CalibrationError if it is missing, the wrong size, or only partly seen: a sphere cut off by the image edge or
@@ -62,14 +82,18 @@ def find_sphere(cloud: np.ndarray, radius_m: float, *, plane_distance_m: float =
     for label in sorted(set(labels.tolist()) - {-1}):
         cluster = pts[labels == label]
         if len(cluster) < min_points:
-            why = f"largest candidate has {len(cluster)} points"
+            why = f"largest candidate has {len(cluster)} points (need {min_points})"
             continue
-        free = fit_sphere(cluster)
-        if abs(free.radius_m - radius_m) > radius_tolerance * radius_m or free.rms_m > max_rms_m:
-            why = f"candidate radius {free.radius_m * 1e3:.1f} mm, rms {free.rms_m * 1e3:.2f} mm"
+        fit, mask = fit_known_sphere(cluster, radius_m, inlier_band_m)
+        if fit.points < min_points or mask.mean() < min_inlier_fraction or fit.rms_m > max_rms_m:
+            why = (f"candidate fits a {radius_m * 1e3:.0f} mm sphere poorly ({fit.points} of {len(cluster)} points "
+                   f"within {inlier_band_m * 1e3:.0f} mm, rms {fit.rms_m * 1e3:.1f} mm)")
             continue
-        fit = fit_sphere(cluster, radius_m)
-        normals = (cluster - fit.center) / np.linalg.norm(cluster - fit.center, axis=1, keepdims=True)
+        free = fit_sphere(cluster[mask])
+        if abs(free.radius_m - radius_m) > radius_tolerance * radius_m:
+            why = f"candidate radius {free.radius_m * 1e3:.1f} mm, expected {radius_m * 1e3:.0f} mm"
+            continue
+        normals = (cluster[mask] - fit.center) / radius_m
         to_camera = -fit.center / np.linalg.norm(fit.center)
         mean_normal = normals.mean(axis=0)
         skew = np.degrees(np.arccos(np.clip(mean_normal @ to_camera / np.linalg.norm(mean_normal), -1, 1)))

@@ -110,13 +110,33 @@ def _scene_xml(scene: str, layout: SceneLayout) -> str:
     return xml
 
 
+@dataclasses.dataclass(frozen=True)
+class CalibrationSphere:
+    radius_m: float
+    offset_in_ee_m: tuple[float, float, float]
+    rod_radius_m: float
+    mass_kg: float = 0.15
+
+
+def _sphere_tool_xml(sphere: CalibrationSphere, ft_offset_m: float) -> str:
+    """The camera calibration target in place of the spatula: a rod from the sensor's tool face to a sphere."""
+    c = np.asarray(sphere.offset_in_ee_m, float) - [0.0, 0.0, ft_offset_m]  # in the tool body frame
+    return (f'<geom name="calib_rod" type="capsule" fromto="0 0 0 {_f(c)}" size="{sphere.rod_radius_m:.6g}" '
+            f'mass="0.02" {TOOL_BITS} group="1"/>'
+            f'<geom name="calib_sphere" type="sphere" pos="{_f(c)}" size="{sphere.radius_m:.6g}" '
+            f'mass="{sphere.mass_kg:.6g}" {TOOL_BITS} group="1"/>')
+
+
 def build_mjcf(spatula: Spatula, scene: str, layout: SceneLayout, *, timestep_s: float, ee_mass_kg: float,
                ee_inertia_kgm2: float, ft_offset_m: float, damping_time_s: float,
-               contact_solref: tuple[float, float]) -> str:
+               contact_solref: tuple[float, float], sphere: CalibrationSphere | None = None) -> str:
     if scene not in SCENES:
         raise ValueError(f"unknown scene {scene!r}; expected one of {', '.join(SCENES)}")
     handle_mass = spatula.handle_mass_kg
     r, h = spatula.handle_radius_m, spatula.handle_length_m
+    tool = _sphere_tool_xml(sphere, ft_offset_m) if sphere is not None else (
+        f'<geom name="handle" type="capsule" fromto="0 0 {r:.9g} 0 0 {h:.9g}" size="{r:.9g}" '
+        f'mass="{handle_mass:.9g}" {TOOL_BITS} group="1"/>{_blade_xml(spatula, damping_time_s)}')
     return f"""
 <mujoco model="ecs_cell">
   <compiler angle="radian" autolimits="true"/>
@@ -133,9 +153,7 @@ def build_mjcf(spatula: Spatula, scene: str, layout: SceneLayout, *, timestep_s:
       <inertial pos="0 0 0" mass="{ee_mass_kg:.9g}" diaginertia="{_f([ee_inertia_kgm2] * 3)}"/>
       <body name="tool" pos="0 0 {ft_offset_m:.9g}">
         <site name="ft" pos="0 0 0"/>
-        <geom name="handle" type="capsule" fromto="0 0 {r:.9g} 0 0 {h:.9g}" size="{r:.9g}" mass="{handle_mass:.9g}"
-              {TOOL_BITS} group="1"/>
-        {_blade_xml(spatula, damping_time_s)}
+        {tool}
       </body>
     </body>
   </worldbody>

@@ -75,9 +75,14 @@ class Twin:
         c = self.cfg
         layout = cell.SceneLayout(c.layout.target_center_m, c.layout.target_size_m, c.layout.piece_size_m,
                                   c.layout.piece_density_kg_m3, c.layout.obstacle_size_m, c.layout.obstacle_gap_m)
+        sphere = None
+        if c.tool == "sphere":
+            s = c.calibration_sphere
+            sphere = cell.CalibrationSphere(s.radius_m, s.offset_in_ee_m, s.rod_radius_m)
         xml = cell.build_mjcf(spatula, scene, layout, timestep_s=c.timestep_s, ee_mass_kg=c.arm.ee_mass_kg,
                               ee_inertia_kgm2=c.arm.ee_inertia_kgm2, ft_offset_m=c.ft.flange_to_tool_m,
-                              damping_time_s=c.blade_damping_time_s, contact_solref=(c.contact_timeconst_s, c.contact_dampratio))
+                              damping_time_s=c.blade_damping_time_s,
+                              contact_solref=(c.contact_timeconst_s, c.contact_dampratio), sphere=sphere)
         return mujoco.MjModel.from_xml_string(xml)
 
     def reset(self, seed: int, spatula: str | Path | Spatula | None = None, scene: str | None = None,
@@ -111,9 +116,13 @@ class Twin:
         self.tool_body = m.body("tool").id
         self.ft_site = m.site("ft").id
         self.table_geom = m.geom("table").id
-        names = cell.blade_cell_names(self.spatula)
-        self.blade_geoms = np.array([m.geom(n).id for n in names])
-        self.tool_geoms = set(self.blade_geoms.tolist()) | {m.geom("handle").id}
+        if self.cfg.tool == "sphere":
+            self.blade_geoms = np.zeros(0, int)
+            self.tool_geoms = {m.geom("calib_rod").id, m.geom("calib_sphere").id}
+        else:
+            names = cell.blade_cell_names(self.spatula)
+            self.blade_geoms = np.array([m.geom(n).id for n in names])
+            self.tool_geoms = set(self.blade_geoms.tolist()) | {m.geom("handle").id}
         self.obstacle_geoms = {g for g in range(m.ngeom) if m.geom(g).name.startswith("obstacle")}
         self.piece_bodies = np.array([b for b in range(m.nbody) if m.body(b).name.startswith("piece")], int)
         half = np.array([self.spatula.cell_length_m / 2, self.spatula.cell_width_m / 2, self.spatula.thickness_m / 2])
@@ -151,7 +160,11 @@ class Twin:
         self._sensor_force, self._sensor_torque = d.sensordata[0:3], d.sensordata[3:6]
 
     def start_pose(self) -> np.ndarray:
-        """EE pose that puts the blade tip centre at start_tip_position_m, blade pitched down, pointing +x."""
+        """EE pose that puts the blade tip centre at start_tip_position_m, blade pitched down, pointing +x.
+
+        With the calibration sphere: flange pointing down above the work area, the sphere hanging below it."""
+        if self.cfg.tool == "sphere":
+            return se3.make_pose(se3.rotvec_to_matrix([math.pi, 0.0, 0.0]), self.cfg.calibration_sphere.start_ee_position_m)
         T_tool_root = cell.blade_frame_in_tool(self.spatula)
         T_ee_tool = se3.make_pose(np.eye(3), [0, 0, self.cfg.ft.flange_to_tool_m])
         T_ee_root = T_ee_tool @ T_tool_root
@@ -334,7 +347,7 @@ class Twin:
         in_contact = bool(table) and force[2] > 1e-6
         penetration = max([-dist for _, dist in table], default=0.0)
         line = None
-        if in_contact:
+        if in_contact and len(self.blade_geoms):
             pts = self.blade_points()
             touching = pts[pts[:, 2] <= cell.TABLE_TOP_Z_M + self.cfg.contact_tolerance_m]
             if len(touching) >= 1:

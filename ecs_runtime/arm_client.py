@@ -1,0 +1,148 @@
+"""Driving the arm through firmware_bridge over LCM: arm a session, send targets in steps the guard accepts,
+wait for them to be reached and settled, read the F/T and clouds. Used by calibration and data collection on LCM."""
+from __future__ import annotations
+
+import collections
+import random
+import select
+import time
+
+import numpy as np
+
+from ecs_runtime import channels, ecs_lcm, se3
+from ecs_runtime.bus import now_utime
+
+
+class ArmClientError(RuntimeError):
+    pass
+
+
+class ArmClient:
+    def __init__(self, bus, max_step_m: float, max_step_rad: float, max_age_s: float = 0.3):
+        self.bus = bus
+        self.max_step_m, self.max_step_rad, self.max_age_s = max_step_m, max_step_rad, max_age_s
+        self.session_id = random.randint(1, 2**62)
+        self.seq = 0
+        self.state: ecs_lcm.robot_state_t | None = None
+        self.faults: list[ecs_lcm.fault_t] = []
+        self.wrenches: collections.deque = collections.deque(maxlen=5000)
+        self.clouds: collections.deque = collections.deque(maxlen=4)
+        for channel, handler in ((channels.ROBOT_STATE, self._on_state), (channels.FAULT, self._on_fault),
+                                 (channels.WRENCH_RAW, self._on_wrench), (channels.CAMERA_CLOUD, self._on_cloud)):
+            bus.subscribe(channel, handler).set_queue_capacity(5000)
+
+    def _on_state(self, _c, data):
+        self.state = ecs_lcm.robot_state_t.decode(data)
+
+    def _on_fault(self, _c, data):
+        self.faults.append(ecs_lcm.fault_t.decode(data))
+
+    def _on_wrench(self, _c, data):
+        m = ecs_lcm.wrench_t.decode(data)
+        self.wrenches.append((time.monotonic(), m))
+
+    def _on_cloud(self, _c, data):
+        self.clouds.append((time.monotonic(), ecs_lcm.point_cloud_t.decode(data)))
+
+    def spin(self, seconds: float) -> None:
+        deadline = time.monotonic() + seconds
+        while True:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return
+            if select.select([self.bus.fileno()], [], [], min(left, 0.02))[0]:
+                self.bus.handle_timeout(0)
+
+    def wait_for(self, predicate, timeout_s: float, what: str):
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            value = predicate()
+            if value:
+                return value
+            self.spin(0.005)
+        raise ArmClientError(f"timed out after {timeout_s:.0f} s waiting for {what}")
+
+    def pose(self) -> np.ndarray:
+        if self.state is None:
+            raise ArmClientError("no robot state")
+        return se3.pose_from_pq(self.state.ee_position_m, self.state.ee_quaternion_wxyz)
+
+    def arm(self) -> None:
+        self.wait_for(lambda: self.state is not None, 10.0, "robot state from firmware_bridge")
+        self.spin(0.3)  # fill the bridge's force tare
+        req = ecs_lcm.bridge_request_t()
+        req.utime, req.session_id, req.request, req.reason = now_utime(), self.session_id, req.REQUEST_ARM, "ecs"
+        self.bus.publish(channels.BRIDGE_REQUEST, req.encode())
+        self.wait_for(lambda: self.state.session_id == self.session_id and
+                      self.state.guard_state == ecs_lcm.robot_state_t.GUARD_ARMED, 5.0, "the bridge to arm")
+
+    def disarm(self) -> None:
+        req = ecs_lcm.bridge_request_t()
+        req.utime, req.session_id, req.request, req.reason = now_utime(), self.session_id, req.REQUEST_DISARM, "done"
+        self.bus.publish(channels.BRIDGE_REQUEST, req.encode())
+        self.spin(0.05)
+
+    def send(self, T: np.ndarray) -> int:
+        p, q = se3.pose_to_pq(T)
+        self.seq += 1
+        msg = ecs_lcm.ee_target_t()
+        msg.utime, msg.session_id, msg.seq = now_utime(), self.session_id, self.seq
+        msg.position_m, msg.quaternion_wxyz, msg.max_age_s = list(p), list(q), self.max_age_s
+        self.bus.publish(channels.EE_TARGET, msg.encode())
+        return self.seq
+
+    def _check(self):
+        s = self.state
+        if s.guard_state == ecs_lcm.robot_state_t.GUARD_FAULT:
+            reason = self.faults[-1].message if self.faults else "fault"
+            raise ArmClientError(f"bridge fault: {reason}")
+
+    def move_to(self, T_goal: np.ndarray, settle_s: float, timeout_s: float = 30.0,
+                tolerance_m: float = 0.003, tolerance_rad: float = 0.02) -> None:
+        """Steps toward T_goal from the measured pose (each step within the guard's limits), then settles."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            self._check()
+            T = self.pose()
+            delta = se3.log6(se3.inverse(T) @ T_goal)
+            dist, angle = np.linalg.norm(T_goal[:3, 3] - T[:3, 3]), np.linalg.norm(delta[3:])
+            if dist < tolerance_m and angle < tolerance_rad:
+                break
+            scale = min(1.0, 0.8 * self.max_step_m / max(dist, 1e-9), 0.8 * self.max_step_rad / max(angle, 1e-9))
+            step = T.copy()
+            step[:3, 3] = T[:3, 3] + scale * (T_goal[:3, 3] - T[:3, 3])
+            step[:3, :3] = T[:3, :3] @ se3.rotvec_to_matrix(scale * delta[3:])
+            rejected_before = self.state.num_rejected
+            seq = self.send(step if scale < 1.0 else T_goal)
+            self.wait_for(lambda: self.state.last_accepted_seq >= seq or self.state.num_rejected > rejected_before,
+                          2.0, "the bridge to answer the target")
+            if self.state.last_accepted_seq < seq:
+                raise ArmClientError(f"bridge rejected target {seq} (robot_state_t reject code "
+                                     f"{self.state.last_rejection})")
+            self.wait_for(lambda: self.state.setpoint_at_target, 10.0, "the setpoint to reach the target")
+            self.spin(0.05)
+            if time.monotonic() > deadline:
+                raise ArmClientError("could not reach the pose (controller error or a blocked path)")
+            if scale >= 1.0:
+                # Last step sent: the impedance controller stops short under load, so accept what it reaches.
+                self.wait_for(lambda: np.linalg.norm(self.state.ee_twist[:3]) < 0.002, 10.0, "the arm to stop")
+                break
+        self.spin(settle_s)
+
+    def raw_wrenches_since(self, t_monotonic: float) -> tuple[np.ndarray, list]:
+        rows = [(m, t) for t, m in self.wrenches if t >= t_monotonic]
+        return np.array([list(m.force_n) + list(m.torque_nm) for m, _ in rows]).reshape(-1, 6), [m for m, _ in rows]
+
+    def cloud_after(self, t_monotonic: float, timeout_s: float = 3.0) -> np.ndarray:
+        got = self.wait_for(lambda: next(((t, c) for t, c in reversed(self.clouds) if t > t_monotonic), None),
+                            timeout_s, "a camera cloud")
+        cloud = got[1]
+        return np.frombuffer(cloud.data, "<f4").reshape(-1, 3).astype(float)
+
+
+def rotation_about_base(T: np.ndarray, rotvec_deg) -> np.ndarray:
+    """T with its orientation turned by rotvec (deg, base frame) about its own origin."""
+    out = T.copy()
+    out[:3, :3] = se3.rotvec_to_matrix(np.radians(rotvec_deg)) @ T[:3, :3]
+    return out
+

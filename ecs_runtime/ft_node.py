@@ -1,0 +1,114 @@
+"""ecs-ft: raw wrench (ECS_WRENCH_RAW, from the bridge) -> filtered, gravity-compensated wrench in the EE frame
+(ECS_WRENCH_FILTERED) at ft_node.publish_rate_hz. Needs the F/T calibration file (`ecs-calibrate ft`) and a fresh
+EE orientation (ECS_ROBOT_STATE); without one it publishes nothing and says so in its heartbeat."""
+from __future__ import annotations
+
+import argparse
+import os
+import select
+import signal
+import sys
+import time
+
+import numpy as np
+
+from ecs_runtime import channels, ecs_lcm, se3
+from ecs_runtime.bus import BusError, now_utime, open_bus
+from ecs_runtime.calibration.files import CalibrationFileError, load_ft, resolve
+from ecs_runtime.config import EcsConfig, FtNodeConfig, add_config_args, config_from_args, default_config_path
+from ecs_runtime.ft_filter import FtCalibration, FtPipeline, WrenchFilter
+
+
+def make_pipeline(cfg: FtNodeConfig, calib: FtCalibration) -> FtPipeline:
+    """The one F/T pipeline, shared by ecs-ft and the in-process data collection."""
+    wf = WrenchFilter([cfg.process_std_force_n] * 3 + [cfg.process_std_torque_nm] * 3,
+                      [cfg.measurement_std_force_n] * 3 + [cfg.measurement_std_torque_nm] * 3,
+                      cfg.spike_gate_sigma, cfg.spike_max_consecutive)
+    return FtPipeline(wf, calib, cfg.sensor_in_ee_m, int(round(1e6 / cfg.publish_rate_hz)))
+
+
+class FtNode:
+    def __init__(self, cfg: FtNodeConfig, calib: FtCalibration, bus):
+        self.cfg, self.bus = cfg, bus
+        self.pipeline = make_pipeline(cfg, calib)
+        self.R_base_ee: np.ndarray | None = None
+        self.state_time = -1e9
+        self.rejected = 0
+        self.published = 0
+        self.stale = False
+        bus.subscribe(channels.WRENCH_RAW, self._on_raw).set_queue_capacity(2000)
+        bus.subscribe(channels.ROBOT_STATE, self._on_state)
+
+    def _on_state(self, _c, data):
+        try:
+            msg = ecs_lcm.robot_state_t.decode(data)
+        except ValueError:
+            self.rejected += 1
+            return
+        self.R_base_ee = se3.quat_to_matrix(msg.ee_quaternion_wxyz)
+        self.state_time = time.monotonic()
+
+    def _on_raw(self, _c, data):
+        try:
+            msg = ecs_lcm.wrench_t.decode(data)
+            raw = np.array(list(msg.force_n) + list(msg.torque_nm))
+            if msg.sensor_status != ecs_lcm.wrench_t.SENSOR_OK:
+                raise ValueError("sensor status not OK")
+        except ValueError:
+            self.rejected += 1
+            return
+        self.stale = self.R_base_ee is None or time.monotonic() - self.state_time > self.cfg.robot_state_timeout_s
+        if self.stale:
+            return
+        try:
+            out = self.pipeline.push(msg.utime, raw, self.R_base_ee)
+        except ValueError:  # NaN from the sensor: counted, never filtered in
+            self.rejected += 1
+            return
+        if out is None:
+            return
+        filtered = ecs_lcm.wrench_t()
+        filtered.utime, filtered.kind, filtered.frame = msg.utime, filtered.KIND_FILTERED, "ee"
+        filtered.force_n, filtered.torque_nm = list(out[:3]), list(out[3:])
+        filtered.rdt_sequence, filtered.ft_sequence = msg.rdt_sequence, msg.ft_sequence
+        filtered.status_word, filtered.num_lost, filtered.sensor_status = msg.status_word, msg.num_lost, 0
+        self.bus.publish(channels.WRENCH_FILTERED, filtered.encode())
+        self.published += 1
+
+    def heartbeat(self, seq: int):
+        msg = ecs_lcm.heartbeat_t()
+        msg.utime, msg.process, msg.pid, msg.seq = now_utime(), "ecs-ft", os.getpid(), seq
+        msg.state = msg.STATE_DEGRADED if self.stale else msg.STATE_RUNNING
+        msg.detail = (f"published {self.published}, rejected {self.rejected}, spikes {self.pipeline.filter.rejected}"
+                      + ("; no fresh EE orientation" if self.stale else ""))
+        self.bus.publish(channels.HEARTBEAT, msg.encode())
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="ecs-ft", description=__doc__)
+    add_config_args(parser)
+    args = parser.parse_args(argv)
+    config = config_from_args(args, EcsConfig, "ecs-ft")
+    try:
+        calib = load_ft(resolve(args.config or default_config_path(), config.calibration.ft_file))
+        bus = open_bus(config.lcm.url)
+    except (CalibrationFileError, BusError) as exc:
+        print(f"ecs-ft: {exc}", file=sys.stderr)
+        return 2
+    node = FtNode(config.ft_node, calib, bus)
+    stop = []
+    signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
+    signal.signal(signal.SIGINT, lambda *_: stop.append(1))
+    seq, next_beat = 0, 0.0
+    while not stop:
+        if select.select([bus.fileno()], [], [], 0.05)[0]:
+            bus.handle_timeout(0)
+        if time.monotonic() >= next_beat:
+            seq += 1
+            node.heartbeat(seq)
+            next_beat = time.monotonic() + 1.0
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

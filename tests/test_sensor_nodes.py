@@ -1,0 +1,119 @@
+"""ecs-ft and ecs-camera as I/O shells over the pure pieces; calibration files."""
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from ecs_runtime import channels, ecs_lcm, se3
+from ecs_runtime.bus import open_bus
+from ecs_runtime.calibration.camera import CameraSolution
+from ecs_runtime.calibration.files import CalibrationFileError, load_camera, load_ft, write_camera, write_ft
+from ecs_runtime.calibration.ft import FtSolution
+from ecs_runtime.camera_node import depth_to_points
+from ecs_runtime.config import EcsConfig, load_config
+from ecs_runtime.ft_filter import FtCalibration
+from ecs_runtime.ft_node import FtNode
+
+CALIB = FtCalibration(np.array([0.8, -0.5, 1.2]), np.array([0.02, 0.03, -0.01]), 0.2, np.array([0.0, 0.0, 0.09]))
+
+
+def pump(bus, seconds=0.05):
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        bus.handle_timeout(5)
+
+
+def test_ft_node_filters_and_compensates_over_lcm():
+    cfg = load_config(EcsConfig).ft_node
+    bus = open_bus("memq://")
+    node = FtNode(cfg, CALIB, bus)
+    out = []
+    bus.subscribe(channels.WRENCH_FILTERED, lambda c, d: out.append(ecs_lcm.wrench_t.decode(d)))
+    R = se3.rotvec_to_matrix([0.3, -0.2, 0.1])
+    state = ecs_lcm.robot_state_t()
+    _, state.ee_quaternion_wxyz = se3.pose_to_pq(se3.make_pose(R, np.zeros(3)))
+    bus.publish(channels.ROBOT_STATE, state.encode())
+    pump(bus)
+    g_s = R.T @ [0, 0, -9.81]
+    contact = np.array([0.0, 0.0, 4.0])
+    rng = np.random.default_rng(0)
+    for k in range(400):
+        raw = ecs_lcm.wrench_t()
+        raw.utime, raw.rdt_sequence = 1_000_000 + 1000 * k, k
+        f = CALIB.force_bias_n + CALIB.tool_mass_kg * g_s + contact + rng.normal(size=3) * 0.06
+        t = CALIB.torque_bias_nm + np.cross(CALIB.tool_com_m, CALIB.tool_mass_kg * g_s)
+        raw.force_n, raw.torque_nm = list(f), list(t)
+        if k == 200:
+            raw.force_n = [float("nan"), 0.0, 0.0]  # counted and dropped
+        bus.publish(channels.WRENCH_RAW, raw.encode())
+        pump(bus, 0.0)
+        if k % 50 == 0:
+            bus.publish(channels.ROBOT_STATE, state.encode())
+    pump(bus, 0.2)
+    assert 35 <= len(out) <= 41  # 100 Hz over 0.4 s of samples
+    last = out[-1]
+    assert last.kind == ecs_lcm.wrench_t.KIND_FILTERED and last.frame == "ee"
+    np.testing.assert_allclose(last.force_n, contact, atol=0.1)
+    assert node.rejected == 1
+
+
+def test_ft_node_publishes_nothing_without_a_fresh_ee_orientation():
+    bus = open_bus("memq://")
+    node = FtNode(load_config(EcsConfig).ft_node, CALIB, bus)
+    out = []
+    bus.subscribe(channels.WRENCH_FILTERED, lambda c, d: out.append(d))
+    raw = ecs_lcm.wrench_t()
+    for k in range(30):
+        raw.utime = 1000 * k
+        bus.publish(channels.WRENCH_RAW, raw.encode())
+    pump(bus, 0.1)
+    assert out == [] and node.stale
+
+
+def test_depth_to_points_uses_the_intrinsics_decimation_and_roi():
+    depth = np.full((8, 8), 2.0)
+    depth[0, 0] = 0.0  # invalid
+    pts = depth_to_points(depth, fx=4.0, fy=4.0, cx=3.5, cy=3.5, decimation=2, roi_min_m=[-10, -10, 0],
+                          roi_max_m=[10, 10, 10])
+    assert len(pts) == 15 and pts.dtype == np.float32
+    np.testing.assert_allclose(sorted(set(np.round(pts[:, 0], 6))), [-1.5, -0.5, 0.5, 1.5])  # (u - cx) z / fx
+    cropped = depth_to_points(depth, 4.0, 4.0, 3.5, 3.5, 2, [0.0, -10, 0], [10, 10, 10])
+    assert np.all(cropped[:, 0] >= 0) and len(cropped) == 8
+
+
+def test_camera_node_without_a_device_says_so_and_exits_nonzero():
+    proc = subprocess.run([sys.executable, "-m", "ecs_runtime.camera_node", "--set", "lcm.url=memq://"],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 1
+    assert "pyrealsense2 is not installed" in proc.stderr or "no RealSense device" in proc.stderr
+    assert "Traceback" not in proc.stderr
+
+
+def test_calibration_files_round_trip_and_name_the_command(tmp_path):
+    write_ft(tmp_path / "ft.toml", FtSolution(CALIB, 0.01, 0.001, 20.0, 12), "test")
+    got = load_ft(tmp_path / "ft.toml")
+    np.testing.assert_allclose(got.force_bias_n, CALIB.force_bias_n)
+    assert got.tool_mass_kg == pytest.approx(0.2)
+    assert "made_utc" in (tmp_path / "ft.toml").read_text()
+    T = se3.make_pose(se3.rotvec_to_matrix([1.0, 2.0, 0.5]), [1.0, 0.2, 0.4])
+    write_camera(tmp_path / "cam.toml", CameraSolution(T, np.zeros(3), 2e-4, 5e-4, 3.0, 16), "test", 1)
+    np.testing.assert_allclose(load_camera(tmp_path / "cam.toml"), T, atol=1e-8)
+    with pytest.raises(CalibrationFileError, match="ecs-calibrate ft"):
+        load_ft(tmp_path / "none.toml")
+    (tmp_path / "bad.toml").write_text('kind = "ft"\nforce_bias_n = [1, 2]\n')
+    with pytest.raises(CalibrationFileError, match="force_bias_n"):
+        load_ft(tmp_path / "bad.toml")
+    with pytest.raises(CalibrationFileError, match="not a camera calibration"):
+        load_camera(tmp_path / "ft.toml")
+
+
+def test_shipped_twin_calibrations_load(repo):
+    cfg = load_config(EcsConfig)
+    from ecs_runtime.calibration.files import resolve
+    from ecs_runtime.config import default_config_path
+    ft = load_ft(resolve(default_config_path(), cfg.calibration.ft_file))
+    T = load_camera(resolve(default_config_path(), cfg.calibration.camera_file))
+    assert ft.tool_mass_kg > 0 and T.shape == (4, 4)
+    assert "ecs-calibrate ft on the twin" in (repo / "calib" / "twin_ft.toml").read_text()
