@@ -313,6 +313,34 @@ class CameraNodeConfig:
 
 
 @dataclasses.dataclass(frozen=True)
+class CollectConfig:
+    """Self-supervised data collection on the twin (tools/collect.py)."""
+    out_dir: str  # relative to the repository root (or absolute)
+    spatulas: tuple[str, ...]
+    trajectories_per_spatula: int
+    heldout_spatula: str
+    heldout_trajectories: int
+    actions_per_trajectory: int
+    workers: int
+    max_translation_m: Vec3  # per-axis bound of a random action, EE frame
+    max_rotation_deg: Vec3
+    contact_force_n: float  # below this |F| the heuristic presses down ...
+    press_step_m: float  # ... by this much, along world -z
+    max_force_n: float  # above this it lifts
+    max_drift_m: float  # pulled back toward the start when the EE wanders further (table plane)
+    max_tilt_deg: float  # pulled back toward the start orientation beyond this
+    start_offset_m: Vec3  # random start offset bound (x, y, z) around the twin's start pose
+    start_rotation_deg: Vec3  # random start rotation bound (roll about the blade, pitch, yaw)
+    scan_half_width_m: float  # scanner ROI: +- this around the tool tip (from the EE pose and tool geometry)
+    scan_height_m: float  # ... from just above the table up to this height
+
+    def __post_init__(self):
+        _positive("collect", self, "trajectories_per_spatula", "actions_per_trajectory", "workers",
+                  "contact_force_n", "press_step_m", "max_force_n", "max_drift_m", "max_tilt_deg",
+                  "scan_half_width_m", "scan_height_m")
+
+
+@dataclasses.dataclass(frozen=True)
 class EcsConfig:
     # "twin": the MuJoCo cell stands in for the hardware; "hardware": a real Panda, NetFT and camera.
     target: Literal["twin", "hardware"]
@@ -324,6 +352,7 @@ class EcsConfig:
     calibration: CalibrationFilesConfig
     calibrate: CalibrateConfig
     camera_node: CameraNodeConfig
+    collect: CollectConfig
 
 
 # --------------------------------------------------------------------------------------------------------------------

@@ -67,27 +67,61 @@ class RayCastSensor:
         self._dist = np.zeros(n)
         self._normal = np.zeros(3 * n)
 
-    def true_depth(self, model: mujoco.MjModel, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
-        """Per pixel: true depth (NaN where nothing is hit) and the cosine between ray and surface normal."""
-        n = len(self._dist)
-        mujoco.mj_multiRay(model, data, self.T_world_sensor[:3, 3].copy(), self._vec, None, True, -1,
-                           self._geomid, self._dist, self._normal, n, self.cfg.max_depth_m * 2.0)
-        hit = self._geomid != NO_HIT
-        depth = np.where(hit, self._dist * self._ray_z, np.nan)
-        cos = np.abs(np.sum(self._normal.reshape(-1, 3) * self._unit_world, axis=1))
+    def true_depth(self, model: mujoco.MjModel, data: mujoco.MjData,
+                   pixels: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Per pixel (all, or the given indices): true depth (NaN where nothing is hit) and |cos| of the angle
+        between ray and surface normal."""
+        if pixels is None:
+            vec, geomid, dist, normal, unit, ray_z = (self._vec, self._geomid, self._dist, self._normal,
+                                                      self._unit_world, self._ray_z)
+        else:
+            unit, ray_z = self._unit_world[pixels], self._ray_z[pixels]
+            vec = np.ascontiguousarray(unit.reshape(-1))
+            geomid, dist, normal = np.zeros(len(pixels), np.int32), np.zeros(len(pixels)), np.zeros(3 * len(pixels))
+        mujoco.mj_multiRay(model, data, self.T_world_sensor[:3, 3].copy(), vec, None, True, -1,
+                           geomid, dist, normal, len(dist), self.cfg.max_depth_m * 2.0)
+        hit = geomid != NO_HIT
+        depth = np.where(hit, dist * ray_z, np.nan)
+        cos = np.abs(np.sum(normal.reshape(-1, 3) * unit, axis=1))
         return depth, cos
 
-    def cloud(self, model, data, rng: np.random.Generator | None, frame: str = "sensor") -> np.ndarray:
-        """(N, 3) float32 valid points, in the sensor's optical frame or ("world") the world frame."""
-        depth, cos = self.true_depth(model, data)
+    def pixels_seeing(self, box_min_world, box_max_world) -> np.ndarray:
+        """Indices of the pixels inside the image rectangle that bounds a world box's projection (a sensor ROI)."""
+        corners = np.array([[x, y, z] for x in (box_min_world[0], box_max_world[0])
+                            for y in (box_min_world[1], box_max_world[1]) for z in (box_min_world[2], box_max_world[2])])
+        c = se3.transform_points(se3.inverse(self.T_world_sensor), corners)
+        c = c[c[:, 2] > 1e-6]
+        if len(c) == 0:
+            return np.zeros(0, int)
+        u = c[:, 0] / c[:, 2] * self.cfg.fx_px + self.cfg.cx_px
+        v = c[:, 1] / c[:, 2] * self.cfg.fy_px + self.cfg.cy_px
+        u0, u1 = np.clip([np.floor(u.min()), np.ceil(u.max())], 0, self.cfg.width_px).astype(int)
+        v0, v1 = np.clip([np.floor(v.min()), np.ceil(v.max())], 0, self.cfg.height_px).astype(int)
+        uu, vv = np.meshgrid(np.arange(u0, u1), np.arange(v0, v1))
+        return (vv * self.cfg.width_px + uu).ravel()
+
+    def cloud(self, model, data, rng: np.random.Generator | None, frame: str = "sensor",
+              box_world: tuple | None = None) -> np.ndarray:
+        """(N, 3) float32 valid points, in the sensor's optical frame or ("world") the world frame.
+
+        box_world = (min, max): cast only the rays that can see the box and keep only the points inside it,
+        as a scanner's 3-D region of interest does."""
+        pixels = None if box_world is None else self.pixels_seeing(*box_world)
+        depth, cos = self.true_depth(model, data, pixels)
+        rays = self._rays_sensor if pixels is None else self._rays_sensor[pixels]
         if rng is not None:
             depth = apply_depth_model(depth, cos, self.cfg, rng)
         else:
             depth = np.where((depth >= self.cfg.min_depth_m) & (depth <= self.cfg.max_depth_m), depth, np.nan)
         valid = np.isfinite(depth)
-        points = self._rays_sensor[valid] * depth[valid, None]
-        if frame == "world":
-            points = se3.transform_points(self.T_world_sensor, points)
-        elif frame != "sensor":
+        points = rays[valid] * depth[valid, None]
+        if frame == "world" or box_world is not None:
+            world = se3.transform_points(self.T_world_sensor, points)
+            if box_world is not None:
+                inside = np.all((world >= box_world[0]) & (world <= box_world[1]), axis=1)
+                world, points = world[inside], points[inside]
+            if frame == "world":
+                points = world
+        if frame not in ("sensor", "world"):
             raise ValueError(f"frame must be 'sensor' or 'world', got {frame!r}")
         return points.astype(np.float32)

@@ -159,6 +159,12 @@ class Twin:
         self._tool_com = d.subtree_com[self.tool_body]
         self._sensor_force, self._sensor_torque = d.sensordata[0:3], d.sensordata[3:6]
 
+    def rigid_tip_world(self, T_world_ee: np.ndarray) -> np.ndarray:
+        """Where an unbent blade's tip-edge centre would be for this EE pose (tool geometry only, no physics)."""
+        T_ee_tool = se3.make_pose(np.eye(3), [0, 0, self.cfg.ft.flange_to_tool_m])
+        T = T_world_ee @ T_ee_tool @ cell.blade_frame_in_tool(self.spatula)
+        return se3.transform_points(T, [[self.spatula.length_m, 0.0, 0.0]])[0]
+
     def start_pose(self) -> np.ndarray:
         """EE pose that puts the blade tip centre at start_tip_position_m, blade pitched down, pointing +x.
 
@@ -404,9 +410,9 @@ class Twin:
         """(N, 3) float32, camera optical frame, D435-like noise."""
         return self.camera.cloud(self.model, self.data, self.rng, "sensor")
 
-    def scan(self) -> np.ndarray:
-        """(M, 3) float32, world frame, noise-free dense scan."""
-        return self.scanner.cloud(self.model, self.data, None, "world")
+    def scan(self, box_world: tuple | None = None) -> np.ndarray:
+        """(M, 3) float32, world frame, noise-free dense scan; box_world = (min, max) limits it to a 3-D ROI."""
+        return self.scanner.cloud(self.model, self.data, None, "world", box_world)
 
     def _observe(self, stream: np.ndarray, settle_s: float, settled: bool) -> Observation:
         return Observation(self.data.time, self.ee_pose(), self.T_target.copy(), self.ee_twist(), self.ft_reading(),

@@ -1,0 +1,185 @@
+"""Self-supervised data collection on the twin (paper Sec. 3.3), written as LCM logs of the robot's messages.
+
+One trajectory = one log (lcm.EventLog, the lcm-logger format) + a JSON sidecar. Per action the log holds the
+commanded action (planner_status_t.action, model "collection"), the settled robot state (realized and commanded
+EE pose), the raw F/T stream, the filtered F/T stream (the ecs-ft pipeline), the camera cloud, the scanner cloud
+(its 3-D ROI around the tool) and the twin's ground truth. Logs are written to *.part and renamed when complete,
+so a killed run leaves no half log behind and a rerun skips what is done.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import time
+from pathlib import Path
+
+import lcm
+import numpy as np
+
+from ecs_runtime import channels, ecs_lcm, se3
+from ecs_runtime.calibration.ft import solve_ft
+from ecs_runtime.config import CollectConfig, EcsConfig
+from ecs_runtime.ft_filter import FtCalibration
+from ecs_runtime.ft_node import make_pipeline
+
+BASE_UTIME = 1_700_000_000_000_000  # logs are stamped with simulated time from this epoch
+
+
+def heuristic_action(rng: np.random.Generator, cfg: CollectConfig, T_world_ee: np.ndarray,
+                     T_world_start: np.ndarray, force_n: float) -> np.ndarray:
+    """A random EE-frame pose delta, nudged to keep the tool near or in contact and near where it started."""
+    bound = np.concatenate([cfg.max_translation_m, np.radians(cfg.max_rotation_deg)])
+    a = rng.uniform(-1.0, 1.0, 6) * bound
+    R = T_world_ee[:3, :3]
+    nudge = np.zeros(3)
+    if force_n < cfg.contact_force_n:
+        nudge[2] -= cfg.press_step_m
+    elif force_n > cfg.max_force_n:
+        nudge[2] += cfg.press_step_m
+    drift = T_world_start[:2, 3] - T_world_ee[:2, 3]
+    if np.linalg.norm(drift) > cfg.max_drift_m:
+        nudge[:2] += 0.5 * drift
+    a[:3] += R.T @ nudge
+    tilt = se3.matrix_to_rotvec(T_world_start[:3, :3] @ R.T)  # world frame
+    if np.linalg.norm(tilt) > math.radians(cfg.max_tilt_deg):
+        a[3:] += R.T @ (0.3 * tilt)
+    limit = np.concatenate([np.array(cfg.max_translation_m) + cfg.press_step_m, 2 * bound[3:]])
+    return np.clip(a, -limit, limit)
+
+
+def calibrate_ft_in_process(twin, center_m, poses_deg) -> FtCalibration:
+    """What `ecs-calibrate ft` does, on the in-process twin with the trajectory's tool (its mass differs per tool)."""
+    start = twin.start_pose()
+    rotations, means = [], []
+    for rv in poses_deg:
+        T = start.copy()
+        T[:3, 3] = center_m
+        T[:3, :3] = se3.rotvec_to_matrix(np.radians(rv)) @ start[:3, :3]
+        twin.move_to(T)
+        twin.physics_step(200)
+        samples = np.array([twin.ft_reading() for _ in range(200)])
+        rotations.append(twin.ee_pose()[:3, :3])
+        means.append(samples.mean(axis=0))
+    return solve_ft(np.array(rotations), np.array(means)).calibration
+
+
+def git_commit() -> str:
+    try:
+        return subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5,
+                              cwd=Path(__file__).resolve().parents[2]).stdout.strip()
+    except OSError:
+        return "unknown"
+
+
+class Recorder:
+    def __init__(self, path: Path):
+        self.log = lcm.EventLog(str(path), "w", overwrite=True)
+
+    def write(self, utime: int, channel: str, msg) -> None:
+        self.log.write_event(int(utime), channel, msg.encode())
+
+    def close(self):
+        self.log.close()
+
+
+def _cloud_msg(points, seq, source, frame, utime):
+    msg = ecs_lcm.point_cloud_t()
+    data = np.ascontiguousarray(points, "<f4").tobytes()
+    msg.utime, msg.seq, msg.source, msg.frame = utime, seq, source, frame
+    msg.num_points, msg.num_bytes, msg.data = len(points), len(data), data
+    return msg
+
+
+def _state_msg(T_ee, T_target, twist, utime, seq):
+    msg = ecs_lcm.robot_state_t()
+    msg.utime, msg.session_id, msg.last_accepted_seq = utime, 1, seq
+    msg.ee_position_m, msg.ee_quaternion_wxyz = [list(v) for v in se3.pose_to_pq(T_ee)]
+    msg.target_position_m, msg.target_quaternion_wxyz = [list(v) for v in se3.pose_to_pq(T_target)]
+    msg.setpoint_position_m, msg.setpoint_quaternion_wxyz = msg.target_position_m, msg.target_quaternion_wxyz
+    msg.ee_twist, msg.setpoint_at_target = list(twist), True
+    msg.robot_mode, msg.command_success_rate = msg.MODE_MOVE, 1.0
+    msg.guard_state = msg.GUARD_ARMED
+    return msg
+
+
+def _wrench_msg(w, utime, kind, seq):
+    msg = ecs_lcm.wrench_t()
+    msg.utime, msg.kind = utime, kind
+    msg.frame = "ft_sensor" if kind == ecs_lcm.wrench_t.KIND_RAW else "ee"
+    msg.force_n, msg.torque_nm = list(w[:3]), list(w[3:])
+    msg.rdt_sequence = msg.ft_sequence = seq
+    return msg
+
+
+def _truth_msg(truth, utime, index):
+    msg = ecs_lcm.contact_state_t()
+    msg.utime, msg.source, msg.producer, msg.action_index, msg.num_steps = utime, msg.SOURCE_GROUND_TRUTH, "twin", index, 1
+    msg.contact_probability = [1.0 if truth.in_contact else 0.0]
+    line = truth.line_world_m if truth.line_world_m is not None else np.zeros((2, 3))
+    msg.line_world_m = [list(np.asarray(line).ravel())]
+    msg.wrench = [list(truth.contact_force_world_n) + [0.0, 0.0, 0.0]]
+    return msg
+
+
+def collect_trajectory(twin, config: EcsConfig, calib: FtCalibration, spatula: str, seed: int, out: Path) -> dict:
+    """Runs one trajectory and writes out (.lcmlog) and its sidecar (.json). Returns the sidecar."""
+    cfg = config.collect
+    rng = np.random.default_rng(seed)
+    twin.reset(seed, spatula, "empty")
+    start = twin.start_pose()
+    offset = rng.uniform(-1, 1, 3) * cfg.start_offset_m
+    rot = np.radians(rng.uniform(-1, 1, 3) * cfg.start_rotation_deg)
+    start = se3.make_pose(se3.rotvec_to_matrix(rot) @ start[:3, :3], start[:3, 3] + offset)
+    twin.reset(seed, spatula, "empty", start)
+    pipeline = make_pipeline(config.ft_node, calib)
+    part = out.with_suffix(".lcmlog.part")
+    rec = Recorder(part)
+    t0 = time.monotonic()
+    raw_seq, in_contact = 0, 0
+    ee_to_world = twin.ee_pose
+    try:
+        force = 0.0
+        for index in range(cfg.actions_per_trajectory):
+            T_before = ee_to_world()
+            action = heuristic_action(rng, cfg, T_before, start, force)
+            obs = twin.step(action)
+            utime_end = BASE_UTIME + int(obs.time_s * 1e6)
+            status = ecs_lcm.planner_status_t()
+            status.utime, status.action_index, status.action = utime_end, index, list(action)
+            status.model, status.message = "collection", f"spatula {spatula} seed {seed}"
+            rec.write(utime_end, channels.PLANNER_STATUS, status)
+            R = obs.T_world_ee[:3, :3]
+            for row in obs.wrench_stream:
+                raw_seq += 1
+                u = BASE_UTIME + int(row[0] * 1e6)
+                rec.write(u, channels.WRENCH_RAW, _wrench_msg(row[1:], u, ecs_lcm.wrench_t.KIND_RAW, raw_seq))
+                out_w = pipeline.push(u, row[1:], R)
+                if out_w is not None:
+                    rec.write(u, channels.WRENCH_FILTERED, _wrench_msg(out_w, u, ecs_lcm.wrench_t.KIND_FILTERED, raw_seq))
+            force = float(np.linalg.norm(pipeline.history.after(0, 1)[-1][:3])) if len(pipeline.history) else 0.0
+            rec.write(utime_end, channels.ROBOT_STATE,
+                      _state_msg(obs.T_world_ee, obs.T_world_target, obs.ee_twist, utime_end, index + 1))
+            rec.write(utime_end, channels.CAMERA_CLOUD, _cloud_msg(twin.camera_cloud(), index + 1,
+                                                                   ecs_lcm.point_cloud_t.SOURCE_CAMERA, "camera",
+                                                                   utime_end))
+            tip = twin.rigid_tip_world(obs.T_world_ee)
+            h = cfg.scan_half_width_m
+            box = (np.array([tip[0] - h, tip[1] - h, 0.0001]), np.array([tip[0] + h, tip[1] + h, cfg.scan_height_m]))
+            rec.write(utime_end, channels.SCANNER_CLOUD, _cloud_msg(twin.scan(box), index + 1,
+                                                                    ecs_lcm.point_cloud_t.SOURCE_SCANNER, "base",
+                                                                    utime_end))
+            rec.write(utime_end, channels.TWIN_CONTACT_TRUTH, _truth_msg(obs.truth, utime_end, index))
+            in_contact += int(obs.truth.in_contact)
+    finally:
+        rec.close()
+    os.replace(part, out)
+    sidecar = {"seed": seed, "spatula": spatula, "scene": "empty", "actions": cfg.actions_per_trajectory,
+               "in_contact_steps": in_contact, "wall_s": round(time.monotonic() - t0, 2),
+               "config": {"collect": {k: getattr(cfg, k) for k in ("max_translation_m", "max_rotation_deg",
+                                                                  "contact_force_n", "max_force_n")},
+                          "sim_timestep_s": config.sim.timestep_s},
+               "git_commit": git_commit(), "status": "complete"}
+    out.with_suffix(".json").write_text(json.dumps(sidecar, indent=1))
+    return sidecar

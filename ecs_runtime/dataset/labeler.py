@@ -1,0 +1,87 @@
+"""Contact labels from a high-fidelity scan (pure; paper Sec. 3.3).
+
+  1. keep scan points just above the table (min_height_m < z - table_z < max_height_m): the part of the tool at
+     the table, without the table itself;
+  2. keep those within radius_m of the EE in the table plane (the region around the tool);
+  3. cluster (open3d DBSCAN) and keep the largest cluster, dropping speckle;
+  4. the scanner sees the tool from above, so its lowest visible layer (within edge_band_m of the cluster's lowest
+     point) is the edge that touches; the contact line is that layer's two furthest points, dropped onto the table
+     plane (the contact is on it);
+  5. binary contact: a line was found AND the F/T says the tool pushes on something (|F| > min_force_n).
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import open3d as o3d
+from scipy.spatial import ConvexHull, QhullError
+
+
+@dataclasses.dataclass(frozen=True)
+class LabelerConfig:
+    table_z_m: float = 0.0
+    min_height_m: float = 0.0002
+    max_height_m: float = 0.004
+    radius_m: float = 0.3
+    cluster_eps_m: float = 0.002
+    cluster_min_points: int = 5
+    min_cluster_points: int = 15
+    min_force_n: float = 0.1  # ~3 sigma of the filtered, compensated |F|
+    edge_band_m: float = 0.0008
+
+
+@dataclasses.dataclass(frozen=True)
+class Label:
+    in_contact: bool
+    line_world_m: np.ndarray | None  # (2, 3)
+    cluster_points: int
+    force_n: float
+
+
+def furthest_pair(points: np.ndarray) -> np.ndarray:
+    """(2, 3): the two points furthest apart, searched on the convex hull of the xy projection."""
+    if len(points) == 1:
+        return np.stack([points[0], points[0]])
+    candidates = points
+    if len(points) > 3:
+        try:
+            candidates = points[ConvexHull(points[:, :2]).vertices]
+        except QhullError:  # collinear in xy
+            d = points[:, :2] - points[:, :2].mean(axis=0)
+            axis = np.linalg.svd(d, full_matrices=False)[2][0]
+            proj = d @ axis
+            candidates = points[[np.argmin(proj), np.argmax(proj)]]
+    diff = candidates[:, None, :] - candidates[None, :, :]
+    i, j = np.unravel_index(np.argmax(np.einsum("ijk,ijk->ij", diff, diff)), (len(candidates),) * 2)
+    return np.stack([candidates[i], candidates[j]])
+
+
+def label_scan(scan_world: np.ndarray, ee_position_m: np.ndarray, force_n: float,
+               cfg: LabelerConfig = LabelerConfig()) -> Label:
+    pts = np.asarray(scan_world, float)
+    pts = pts[np.all(np.isfinite(pts), axis=1)]
+    h = pts[:, 2] - cfg.table_z_m
+    pts = pts[(h > cfg.min_height_m) & (h < cfg.max_height_m)]
+    pts = pts[np.linalg.norm(pts[:, :2] - np.asarray(ee_position_m)[:2], axis=1) < cfg.radius_m]
+    if len(pts) < cfg.min_cluster_points:
+        return Label(False, None, len(pts), force_n)
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
+    labels = np.asarray(pcd.cluster_dbscan(eps=cfg.cluster_eps_m, min_points=cfg.cluster_min_points))
+    valid = labels[labels >= 0]
+    if len(valid) == 0:
+        return Label(False, None, 0, force_n)
+    main = pts[labels == np.bincount(valid).argmax()]
+    if len(main) < cfg.min_cluster_points:
+        return Label(False, None, len(main), force_n)
+    edge = main[main[:, 2] <= main[:, 2].min() + cfg.edge_band_m]
+    line = furthest_pair(edge)
+    line[:, 2] = cfg.table_z_m
+    return Label(bool(force_n > cfg.min_force_n), line, len(main), force_n)
+
+
+def endpoint_error(line_a: np.ndarray, line_b: np.ndarray) -> float:
+    """Mean endpoint distance between two lines, endpoints matched the cheaper way round (paper's d)."""
+    direct = np.linalg.norm(line_a - line_b, axis=1).mean()
+    swapped = np.linalg.norm(line_a - line_b[::-1], axis=1).mean()
+    return float(min(direct, swapped))

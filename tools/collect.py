@@ -1,0 +1,93 @@
+#!/usr/bin/env python3
+"""Collects the training data set on the twin, in parallel worker processes, resumably.
+
+    .venv/bin/python tools/collect.py [--config FILE] [--set collect.workers=2 ...] [--heldout-only]
+
+Writes data/raw/<spatula>/traj_<seed>.lcmlog (+ .json sidecar). Re-running skips finished trajectories; a killed
+run loses at most the trajectories in flight. Prints progress, transitions per second and wall time.
+"""
+from __future__ import annotations
+
+import argparse
+import multiprocessing as mp
+import sys
+import zlib
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from ecs_runtime.config import EcsConfig, add_config_args, config_from_args  # noqa: E402
+
+_worker = {}
+
+
+def _init(config):
+    from ecs_runtime.sim.twin import Twin
+
+    _worker["config"] = config
+    _worker["twin"] = Twin(config.sim)
+    _worker["calib"] = {}
+
+
+def _run(task):
+    from ecs_runtime.dataset.collection import calibrate_ft_in_process, collect_trajectory
+
+    spatula, seed, out = task
+    cfg, twin = _worker["config"], _worker["twin"]
+    if spatula not in _worker["calib"]:
+        twin.reset(0, spatula, "empty")
+        _worker["calib"][spatula] = calibrate_ft_in_process(twin, cfg.calibrate.ft_center_m, cfg.calibrate.ft_poses_deg)
+    try:
+        return collect_trajectory(twin, cfg, _worker["calib"][spatula], spatula, seed, Path(out))
+    except Exception as exc:  # noqa: BLE001 - one bad trajectory must not end the run; it is reported
+        return {"spatula": spatula, "seed": seed, "status": f"failed: {exc}"}
+
+
+def tasks(config: EcsConfig, out_dir: Path, heldout_only: bool):
+    c = config.collect
+    plan = [] if heldout_only else [(s, c.trajectories_per_spatula, 0) for s in c.spatulas]
+    plan.append((c.heldout_spatula, c.heldout_trajectories, 100_000))
+    for spatula, count, seed0 in plan:
+        folder = out_dir / spatula
+        folder.mkdir(parents=True, exist_ok=True)
+        for k in range(count):
+            seed = seed0 + zlib.crc32(spatula.encode()) % 1000 * 1000 + k  # stable across runs, unlike hash()
+            out = folder / f"traj_{seed}.lcmlog"
+            if not (out.exists() and out.with_suffix(".json").exists()):
+                yield spatula, seed, str(out)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_config_args(parser)
+    parser.add_argument("--heldout-only", action="store_true", help="only the held-out spatula")
+    args = parser.parse_args(argv)
+    config = config_from_args(args, EcsConfig, "collect")
+    out_dir = Path(config.collect.out_dir)
+    out_dir = out_dir if out_dir.is_absolute() else REPO / out_dir
+    todo = list(tasks(config, out_dir, args.heldout_only))
+    print(f"collect: {len(todo)} trajectories to do in {out_dir} with {config.collect.workers} workers", flush=True)
+    t0, done, transitions, failed = time.monotonic(), 0, 0, 0
+    with mp.get_context("spawn").Pool(config.collect.workers, _init, (config,)) as pool:
+        for result in pool.imap_unordered(_run, todo):
+            done += 1
+            if result.get("status") != "complete":
+                failed += 1
+                print(f"collect: {result['spatula']} seed {result['seed']}: {result['status']}", flush=True)
+                continue
+            transitions += result["actions"]
+            elapsed = time.monotonic() - t0
+            rate = transitions / elapsed
+            eta = (len(todo) - done) * config.collect.actions_per_trajectory / rate if rate else 0
+            print(f"collect: {done}/{len(todo)} trajectories, {transitions} transitions, {rate:.1f}/s, "
+                  f"elapsed {elapsed / 60:.1f} min, eta {eta / 60:.1f} min", flush=True)
+    elapsed = time.monotonic() - t0
+    print(f"collect: finished {done - failed} trajectories ({transitions} transitions) in {elapsed / 60:.1f} min, "
+          f"{transitions / max(elapsed, 1e-9):.1f} transitions/s; {failed} failed", flush=True)
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
