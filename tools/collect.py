@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import multiprocessing as mp
+import os
 import sys
 import zlib
 import time
@@ -60,6 +61,9 @@ def tasks(config: EcsConfig, out_dir: Path, heldout_only: bool):
 
 
 def main(argv=None) -> int:
+    # One thread per worker: BLAS or OpenMP threads in each of N workers on N cores only fight each other.
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_config_args(parser)
     parser.add_argument("--heldout-only", action="store_true", help="only the held-out spatula")

@@ -159,6 +159,11 @@ def collect_trajectory(twin, config: EcsConfig, calib: FtCalibration, spatula: s
                 if out_w is not None:
                     rec.write(u, channels.WRENCH_FILTERED, _wrench_msg(out_w, u, ecs_lcm.wrench_t.KIND_FILTERED, raw_seq))
             force = float(np.linalg.norm(pipeline.history.after(0, 1)[-1][:3])) if len(pipeline.history) else 0.0
+            # The state when the move ended (the action completed), then the settled state: the model's wrench input
+            # is the last 4 filtered readings after the first (WrenchHistory.after), as in the runtime.
+            utime_move_end = BASE_UTIME + int(obs.move_end_time_s * 1e6)
+            rec.write(utime_move_end, channels.ROBOT_STATE,
+                      _state_msg(obs.T_world_ee_at_move_end, obs.T_world_target, np.zeros(6), utime_move_end, index + 1))
             rec.write(utime_end, channels.ROBOT_STATE,
                       _state_msg(obs.T_world_ee, obs.T_world_target, obs.ee_twist, utime_end, index + 1))
             rec.write(utime_end, channels.CAMERA_CLOUD, _cloud_msg(twin.camera_cloud(), index + 1,

@@ -51,6 +51,8 @@ class Observation:
     truth: GroundTruth
     settle_s: float  # how long the last action took to settle after its move (0 if none)
     settled: bool  # whether it settled before settle_max_s
+    move_end_time_s: float  # when the setpoint reached the target (the action "completed"; settling follows)
+    T_world_ee_at_move_end: np.ndarray  # (4, 4) realized EE pose then
 
 
 class TwinError(RuntimeError):
@@ -108,7 +110,7 @@ class Twin:
         self.T_setpoint = T
         mujoco.mj_forward(self.model, self.data)
         self._material_before = self.material_state() if scene != "empty" else None
-        return self._observe(np.zeros((0, 7)), 0.0, True)
+        return self._observe(np.zeros((0, 7)), 0.0, True, self.data.time, self.ee_pose())
 
     def _index_model(self):
         m = self.model
@@ -299,6 +301,7 @@ class Twin:
             mujoco.mju_mulQuat(q, q0, dq)
             self._set_setpoint_pq(p0 + (p1 - p0) * s, q)
             self._tick(stream)
+        move_end, T_move_end = self.data.time, self.ee_pose()
         n_min, n_max = int(round(c.settle_min_s / dt)), int(round(c.settle_max_s / dt))
         v_tol2, w_tol2 = c.settle_speed_m_per_s**2, c.settle_angular_speed_rad_per_s**2
         settled, n = False, 0
@@ -310,7 +313,7 @@ class Twin:
                     self._ee_linvel @ self._ee_linvel < v_tol2 and self._ee_angvel_local @ self._ee_angvel_local < w_tol2:
                 settled = True
                 break
-        return self._observe(np.array(stream).reshape(-1, 7), n * dt, settled)
+        return self._observe(np.array(stream).reshape(-1, 7), n * dt, settled, move_end, T_move_end)
 
     def _tick(self, stream: list):
         self.physics_step()
@@ -414,9 +417,10 @@ class Twin:
         """(M, 3) float32, world frame, noise-free dense scan; box_world = (min, max) limits it to a 3-D ROI."""
         return self.scanner.cloud(self.model, self.data, None, "world", box_world)
 
-    def _observe(self, stream: np.ndarray, settle_s: float, settled: bool) -> Observation:
+    def _observe(self, stream: np.ndarray, settle_s: float, settled: bool, move_end_time_s: float,
+                 T_move_end: np.ndarray) -> Observation:
         return Observation(self.data.time, self.ee_pose(), self.T_target.copy(), self.ee_twist(), self.ft_reading(),
-                           stream, self.ground_truth(), settle_s, settled)
+                           stream, self.ground_truth(), settle_s, settled, move_end_time_s, T_move_end)
 
 
 def furthest_pair(points: np.ndarray) -> np.ndarray:
