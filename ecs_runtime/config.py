@@ -341,6 +341,30 @@ class CollectConfig:
 
 
 @dataclasses.dataclass(frozen=True)
+class CloudConfig:
+    """Camera cloud -> model input, shared by the data set and the runtime (ecs_runtime/dataset/cloud.py)."""
+    box_min_m: Vec3  # crop box in the EE frame (paper: ~0.5 m^3 around the EE)
+    box_max_m: Vec3
+    voxel_m: float  # voxel downsampling first ...
+    num_points: int  # ... then farthest-point sampling to exactly this many (P)
+
+
+@dataclasses.dataclass(frozen=True)
+class DatasetConfig:
+    raw_dir: str  # logs from tools/collect.py (relative to the repository root, or absolute)
+    out_dir: str
+    horizon: int  # T: examples are T + 1 steps
+    split: tuple[float, float, float]  # train / val / test, by trajectory
+    workers: int
+    cloud: CloudConfig
+
+    def __post_init__(self):
+        _positive("dataset", self, "horizon", "workers")
+        if abs(sum(self.split) - 1.0) > 1e-9:
+            raise ConfigError(f"dataset.split: must sum to 1, got {self.split}")
+
+
+@dataclasses.dataclass(frozen=True)
 class EcsConfig:
     # "twin": the MuJoCo cell stands in for the hardware; "hardware": a real Panda, NetFT and camera.
     target: Literal["twin", "hardware"]
@@ -353,6 +377,7 @@ class EcsConfig:
     calibrate: CalibrateConfig
     camera_node: CameraNodeConfig
     collect: CollectConfig
+    dataset: DatasetConfig
 
 
 # --------------------------------------------------------------------------------------------------------------------

@@ -1,0 +1,160 @@
+"""Labeler, collection logs, data set builder and augmentation."""
+import json
+import subprocess
+import sys
+
+import lcm
+import numpy as np
+import pytest
+
+from conftest import REPO
+from ecs_runtime import channels, se3
+from ecs_runtime.config import EcsConfig, load_config
+from ecs_runtime.dataset import builder
+from ecs_runtime.dataset.augment import occlude
+from ecs_runtime.dataset.cloud import EmptyCloudError, prepare_cloud
+from ecs_runtime.dataset.labeler import endpoint_error, label_scan
+
+rng = np.random.default_rng(0)
+
+
+def blade_scan(x0=0.5, width=0.08, tilt_deg=0.0, lift_m=0.0):
+    """Top surface of a blade tip resting on the table, rising at 30 deg behind its edge, plus a table."""
+    u, v = np.meshgrid(np.linspace(-width / 2, width / 2, 160), np.linspace(0, 0.02, 40))
+    x = x0 - v * np.cos(np.radians(30))
+    z = 0.0017 + lift_m + v * np.sin(np.radians(30)) + np.tan(np.radians(tilt_deg)) * (u + width / 2)
+    blade = np.column_stack([x.ravel(), u.ravel(), z.ravel()])
+    tx, ty = np.meshgrid(np.linspace(0.3, 0.7, 100), np.linspace(-0.2, 0.2, 100))
+    table = np.column_stack([tx.ravel(), ty.ravel(), np.zeros(tx.size)])
+    return np.concatenate([blade, table, rng.uniform([0.3, -0.2, 0.001], [0.7, 0.2, 0.003], (5, 3))])
+
+
+def test_labeler_finds_the_edge_line_on_the_table():
+    label = label_scan(blade_scan(), np.array([0.45, 0.0, 0.2]), force_n=3.0)
+    assert label.in_contact
+    truth = np.array([[0.5, -0.04, 0.0], [0.5, 0.04, 0.0]])
+    assert endpoint_error(label.line_world_m, truth) < 1e-3
+    assert np.all(label.line_world_m[:, 2] == 0.0)
+
+
+def test_labeler_binary_needs_both_the_scan_and_the_force():
+    ee = np.array([0.45, 0.0, 0.2])
+    assert not label_scan(blade_scan(), ee, force_n=0.02).in_contact  # touching the scan, no force
+    assert not label_scan(blade_scan(lift_m=0.01), ee, force_n=3.0).in_contact  # force from elsewhere, no scan
+    far = label_scan(blade_scan(x0=0.5), np.array([0.0, 0.0, 0.2]), force_n=3.0)
+    assert not far.in_contact  # outside the region around the EE
+
+
+def test_labeler_tilted_blade_gives_a_shorter_line():
+    flat = label_scan(blade_scan(), np.array([0.45, 0, 0.2]), 3.0)
+    tilted = label_scan(blade_scan(tilt_deg=4.0), np.array([0.45, 0, 0.2]), 3.0)
+    length = lambda l: np.linalg.norm(l.line_world_m[1] - l.line_world_m[0])  # noqa: E731
+    assert length(tilted) < 0.5 * length(flat)
+
+
+def test_endpoint_error_matches_endpoints_either_way():
+    a = np.array([[0, 0, 0], [1, 0, 0]], float)
+    assert endpoint_error(a, a[::-1]) == 0.0
+    assert endpoint_error(a, a + [0, 0.002, 0]) == pytest.approx(0.002)
+
+
+def test_prepare_cloud_gives_p_points_in_the_ee_frame():
+    cfg = load_config(EcsConfig).dataset.cloud
+    T_bc = se3.make_pose(se3.rotvec_to_matrix([2.0, 0, 0]), [1.0, 0.0, 0.5])
+    T_be = se3.make_pose(np.eye(3), [0.5, 0.0, 0.2])
+    world = rng.uniform([0.2, -0.3, 0.0], [0.8, 0.3, 0.3], (20000, 3))
+    cam = se3.transform_points(se3.inverse(T_bc), world)
+    out = prepare_cloud(cam, T_bc, T_be, cfg)
+    assert out.shape == (cfg.num_points, 3) and out.dtype == np.float32
+    assert np.all(out >= np.array(cfg.box_min_m) - 1e-6) and np.all(out <= np.array(cfg.box_max_m) + 1e-6)
+    few = prepare_cloud(cam[:10], T_bc, T_be, cfg)
+    assert few.shape == (cfg.num_points, 3)
+    with pytest.raises(EmptyCloudError):
+        prepare_cloud(cam + 100.0, T_bc, T_be, cfg)
+
+
+def test_occlusion_hides_what_is_behind_an_ellipsoid():
+    x, y = np.meshgrid(np.linspace(-0.1, 0.1, 60), np.linspace(-0.1, 0.1, 60))
+    wall = np.column_stack([x.ravel(), y.ravel(), np.full(x.size, 1.0)])
+    out = occlude(wall, np.zeros(3), np.random.default_rng(3), num_ellipsoids=3, radius_range_m=(0.03, 0.05))
+    wall_left = np.sum(np.isclose(out[:, 2], 1.0))
+    assert wall_left < len(wall)  # part of the wall is hidden
+    assert len(out) > wall_left  # the ellipsoids' visible faces are in
+
+
+def test_split_is_deterministic_by_trajectory():
+    names = [f"traj_{k}" for k in range(400)]
+    splits = [builder.split_of(n, (0.8, 0.1, 0.1)) for n in names]
+    assert splits == [builder.split_of(n, (0.8, 0.1, 0.1)) for n in names]
+    assert 0.7 < splits.count("train") / 400 < 0.9
+
+
+@pytest.fixture(scope="module")
+def collected(tmp_path_factory):
+    pytest.importorskip("mujoco")
+    out = tmp_path_factory.mktemp("raw")
+    args = [sys.executable, str(REPO / "tools" / "collect.py"), "--set", f"collect.out_dir={out}",
+            "--set", "collect.spatulas=[\"train_a\"]", "--set", "collect.trajectories_per_spatula=2",
+            "--set", "collect.heldout_trajectories=0", "--set", "collect.actions_per_trajectory=8",
+            "--set", "collect.workers=1"]
+    first = subprocess.run(args, capture_output=True, text=True, timeout=300)
+    assert first.returncode == 0, first.stdout + first.stderr
+    second = subprocess.run(args, capture_output=True, text=True, timeout=300)
+    assert "0 trajectories to do" in second.stdout  # resumable: nothing is redone
+    return out
+
+
+def test_collected_logs_decode_and_have_sidecars(collected):
+    logs = sorted(collected.glob("train_a/traj_*.lcmlog"))
+    assert len(logs) == 2
+    seen = set()
+    for event in lcm.EventLog(str(logs[0]), "r"):
+        channels.decode(event.channel, event.data)
+        seen.add(event.channel)
+    assert seen == builder.STEP_CHANNELS
+    side = json.loads(logs[0].with_suffix(".json").read_text())
+    assert side["spatula"] == "train_a" and side["status"] == "complete" and side["actions"] == 8
+    player = REPO / ".venv" / "bin" / "lcm-logplayer"
+    proc = subprocess.run([str(player), "--lcm-url=memq://", str(logs[0])], capture_output=True, timeout=60)
+    assert proc.returncode == 0
+
+
+def test_builder_turns_a_log_into_steps(collected):
+    cfg = load_config(EcsConfig)
+    from ecs_runtime.calibration.files import load_camera, resolve
+    from ecs_runtime.config import default_config_path
+    T_bc = load_camera(resolve(default_config_path(), cfg.calibration.camera_file))
+    log = sorted(collected.glob("train_a/traj_*.lcmlog"))[0]
+    arrays = builder.process_trajectory(builder.read_trajectory(log), T_bc, cfg.dataset)
+    n = int(arrays["num_steps"])
+    assert n == 8
+    assert arrays["cloud"].shape == (n, cfg.dataset.cloud.num_points, 3)
+    assert arrays["wrench"].shape == (n, 4, 6) and arrays["line"].shape == (n, 2, 3)
+    np.testing.assert_array_equal(arrays["offset"][0], 0)
+    assert np.any(arrays["offset"][1:] != 0)  # the impedance controller does not execute commands exactly
+
+
+def test_bad_logs_are_skipped_with_a_reason(collected, tmp_path):
+    log = sorted(collected.glob("train_a/traj_*.lcmlog"))[0]
+    data = log.read_bytes()
+    truncated = tmp_path / "truncated.lcmlog"
+    truncated.write_bytes(data[: len(data) // 2])
+    with pytest.raises(builder.TrajectoryError, match="truncated|incomplete"):
+        builder.read_trajectory(truncated)
+    foreign = tmp_path / "foreign.lcmlog"
+    w = lcm.EventLog(str(foreign), "w", overwrite=True)
+    for event in lcm.EventLog(str(log), "r"):
+        w.write_event(event.timestamp, event.channel, event.data)
+    w.write_event(0, "SOMEONE_ELSES", b"\x00" * 8)
+    w.close()
+    with pytest.raises(builder.TrajectoryError, match="foreign channel 'SOMEONE_ELSES'"):
+        builder.read_trajectory(foreign)
+    steps = builder.read_trajectory(log)
+    for s in steps:
+        s.scan = s.scan[:0]  # the scanner saw nothing: no contact ever
+    cfg = load_config(EcsConfig)
+    from ecs_runtime.calibration.files import load_camera, resolve
+    from ecs_runtime.config import default_config_path
+    T_bc = load_camera(resolve(default_config_path(), cfg.calibration.camera_file))
+    with pytest.raises(builder.TrajectoryError, match="never touched"):
+        builder.process_trajectory(steps, T_bc, cfg.dataset)
