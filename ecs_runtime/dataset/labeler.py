@@ -22,13 +22,13 @@ from scipy.spatial import ConvexHull, QhullError
 class LabelerConfig:
     table_z_m: float = 0.0
     min_height_m: float = 0.0002
-    max_height_m: float = 0.004
+    max_height_m: float = 0.006
     radius_m: float = 0.3
     cluster_eps_m: float = 0.002
     cluster_min_points: int = 5
     min_cluster_points: int = 15
     min_force_n: float = 0.1  # ~3 sigma of the filtered, compensated |F|
-    edge_band_m: float = 0.0008
+    edge_band_m: float = 0.001  # "touching": within 1 mm of the table, the twin's contact tolerance too
 
 
 @dataclasses.dataclass(frozen=True)

@@ -358,7 +358,11 @@ class Twin:
         line = None
         if in_contact and len(self.blade_geoms):
             pts = self.blade_points()
-            touching = pts[pts[:, 2] <= cell.TABLE_TOP_Z_M + self.cfg.contact_tolerance_m]
+            # Touching = within the tolerance of the contact surface. MuJoCo's contacts are soft: the blade sinks
+            # up to ~0.6 mm into the table, so the surface under it is where its deepest point is, not z = 0
+            # (on a rigid table the two agree, and so does the labeler's "lowest visible layer").
+            surface = min(cell.TABLE_TOP_Z_M, float(pts[:, 2].min()))
+            touching = pts[pts[:, 2] <= surface + self.cfg.contact_tolerance_m]
             if len(touching) >= 1:
                 line = furthest_pair(touching)
         obstacles = sum(1 for _, other, _, _ in contacts if other in self.obstacle_geoms)
