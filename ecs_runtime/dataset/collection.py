@@ -44,9 +44,19 @@ def heuristic_action(rng: np.random.Generator, cfg: CollectConfig, T_world_ee: n
     a[:3] += R.T @ nudge
     tilt = se3.matrix_to_rotvec(T_world_start[:3, :3] @ R.T)  # world frame
     if np.linalg.norm(tilt) > math.radians(cfg.max_tilt_deg):
-        a[3:] += R.T @ (0.3 * tilt)
+        a[3:] += R.T @ (0.5 * tilt)
     limit = np.concatenate([np.array(cfg.max_translation_m) + cfg.press_step_m, 2 * bound[3:]])
     return np.clip(a, -limit, limit)
+
+
+def keep_in_workspace(T_world_ee: np.ndarray, action: np.ndarray, box_min, box_max) -> np.ndarray:
+    """The action, shortened so the target stays inside the bridge's workspace box (as it would on LCM)."""
+    T = T_world_ee @ se3.exp6(action)
+    clamped = np.clip(T[:3, 3], box_min, box_max)
+    if np.allclose(clamped, T[:3, 3]):
+        return action
+    T[:3, 3] = clamped
+    return se3.log6(se3.inverse(T_world_ee) @ T)
 
 
 def calibrate_ft_in_process(twin, center_m, poses_deg) -> FtCalibration:
@@ -143,7 +153,8 @@ def collect_trajectory(twin, config: EcsConfig, calib: FtCalibration, spatula: s
         force = 0.0
         for index in range(cfg.actions_per_trajectory):
             T_before = ee_to_world()
-            action = heuristic_action(rng, cfg, T_before, start, force)
+            action = keep_in_workspace(T_before, heuristic_action(rng, cfg, T_before, start, force),
+                                       config.bridge.guard.workspace_min_m, config.bridge.guard.workspace_max_m)
             obs = twin.step(action)
             utime_end = BASE_UTIME + int(obs.time_s * 1e6)
             status = ecs_lcm.planner_status_t()
