@@ -13,6 +13,7 @@ import numpy as np
 from ecs_runtime import channels, ecs_lcm
 from ecs_runtime.bus import BusError, now_utime, open_bus
 from ecs_runtime.config import CameraNodeConfig, EcsConfig, add_config_args, config_from_args
+from ecs_runtime.messages import cloud_message
 
 
 def depth_to_points(depth_m: np.ndarray, fx: float, fy: float, cx: float, cy: float, decimation: int,
@@ -28,13 +29,6 @@ def depth_to_points(depth_m: np.ndarray, fx: float, fy: float, cx: float, cy: fl
     keep = np.all((pts >= roi_min_m) & (pts <= roi_max_m), axis=1)
     return pts[keep].astype(np.float32)
 
-
-def cloud_message(points: np.ndarray, seq: int, utime: int) -> ecs_lcm.point_cloud_t:
-    msg = ecs_lcm.point_cloud_t()
-    data = np.ascontiguousarray(points, "<f4").tobytes()
-    msg.utime, msg.seq, msg.source, msg.frame = utime, seq, msg.SOURCE_CAMERA, "camera"
-    msg.num_points, msg.num_bytes, msg.data = len(points), len(data), data
-    return msg
 
 
 def open_device(cfg: CameraNodeConfig):
@@ -77,7 +71,8 @@ def main(argv=None) -> int:
             points = depth_to_points(np.asanyarray(depth.get_data()) * scale, intr.fx, intr.fy, intr.ppx, intr.ppy,
                                      cfg.decimation, cfg.roi_min_m, cfg.roi_max_m)
             seq += 1
-            bus.publish(channels.CAMERA_CLOUD, cloud_message(points, seq, utime).encode())
+            bus.publish(channels.CAMERA_CLOUD,
+                        cloud_message(points, seq, ecs_lcm.point_cloud_t.SOURCE_CAMERA, "camera", utime).encode())
             time.sleep(max(0.0, period - (time.monotonic() - start)))
     except KeyboardInterrupt:
         return 0

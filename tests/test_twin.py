@@ -11,7 +11,8 @@ pytest.importorskip("mujoco")
 from ecs_runtime.config import EcsConfig, load_config  # noqa: E402
 from ecs_runtime.sim import experiments as ex  # noqa: E402
 from ecs_runtime.sim.spatula import SPATULA_DIR, SpatulaError, load_spatula, shipped_spatulas  # noqa: E402
-from ecs_runtime.sim.twin import Twin, TwinError, furthest_pair  # noqa: E402
+from ecs_runtime.geometry import furthest_pair  # noqa: E402
+from ecs_runtime.sim.twin import Twin, TwinError  # noqa: E402
 
 
 @pytest.fixture(scope="module")

@@ -23,6 +23,7 @@ from ecs_runtime.calibration.ft import solve_ft
 from ecs_runtime.config import CollectConfig, EcsConfig
 from ecs_runtime.ft_filter import FtCalibration
 from ecs_runtime.ft_node import make_pipeline
+from ecs_runtime.messages import cloud_message
 
 BASE_UTIME = 1_700_000_000_000_000  # logs are stamped with simulated time from this epoch
 
@@ -93,13 +94,6 @@ class Recorder:
     def close(self):
         self.log.close()
 
-
-def _cloud_msg(points, seq, source, frame, utime):
-    msg = ecs_lcm.point_cloud_t()
-    data = np.ascontiguousarray(points, "<f4").tobytes()
-    msg.utime, msg.seq, msg.source, msg.frame = utime, seq, source, frame
-    msg.num_points, msg.num_bytes, msg.data = len(points), len(data), data
-    return msg
 
 
 def _state_msg(T_ee, T_target, twist, utime, seq):
@@ -177,13 +171,13 @@ def collect_trajectory(twin, config: EcsConfig, calib: FtCalibration, spatula: s
                       _state_msg(obs.T_world_ee_at_move_end, obs.T_world_target, np.zeros(6), utime_move_end, index + 1))
             rec.write(utime_end, channels.ROBOT_STATE,
                       _state_msg(obs.T_world_ee, obs.T_world_target, obs.ee_twist, utime_end, index + 1))
-            rec.write(utime_end, channels.CAMERA_CLOUD, _cloud_msg(twin.camera_cloud(), index + 1,
+            rec.write(utime_end, channels.CAMERA_CLOUD, cloud_message(twin.camera_cloud(), index + 1,
                                                                    ecs_lcm.point_cloud_t.SOURCE_CAMERA, "camera",
                                                                    utime_end))
             tip = twin.rigid_tip_world(obs.T_world_ee)
             h = cfg.scan_half_width_m
             box = (np.array([tip[0] - h, tip[1] - h, 0.0001]), np.array([tip[0] + h, tip[1] + h, cfg.scan_height_m]))
-            rec.write(utime_end, channels.SCANNER_CLOUD, _cloud_msg(twin.scan(box), index + 1,
+            rec.write(utime_end, channels.SCANNER_CLOUD, cloud_message(twin.scan(box), index + 1,
                                                                     ecs_lcm.point_cloud_t.SOURCE_SCANNER, "base",
                                                                     utime_end))
             rec.write(utime_end, channels.TWIN_CONTACT_TRUTH, _truth_msg(obs.truth, utime_end, index))

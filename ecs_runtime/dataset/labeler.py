@@ -15,7 +15,8 @@ import dataclasses
 
 import numpy as np
 import open3d as o3d
-from scipy.spatial import ConvexHull, QhullError
+
+from ecs_runtime.geometry import furthest_pair
 
 
 @dataclasses.dataclass(frozen=True)
@@ -37,24 +38,6 @@ class Label:
     line_world_m: np.ndarray | None  # (2, 3)
     cluster_points: int
     force_n: float
-
-
-def furthest_pair(points: np.ndarray) -> np.ndarray:
-    """(2, 3): the two points furthest apart, searched on the convex hull of the xy projection."""
-    if len(points) == 1:
-        return np.stack([points[0], points[0]])
-    candidates = points
-    if len(points) > 3:
-        try:
-            candidates = points[ConvexHull(points[:, :2]).vertices]
-        except QhullError:  # collinear in xy
-            d = points[:, :2] - points[:, :2].mean(axis=0)
-            axis = np.linalg.svd(d, full_matrices=False)[2][0]
-            proj = d @ axis
-            candidates = points[[np.argmin(proj), np.argmax(proj)]]
-    diff = candidates[:, None, :] - candidates[None, :, :]
-    i, j = np.unravel_index(np.argmax(np.einsum("ijk,ijk->ij", diff, diff)), (len(candidates),) * 2)
-    return np.stack([candidates[i], candidates[j]])
 
 
 def label_scan(scan_world: np.ndarray, ee_position_m: np.ndarray, force_n: float,

@@ -27,18 +27,12 @@ from ecs_runtime.config import EcsConfig, add_config_args, config_from_args
 from ecs_runtime.sim.netft import NetFtEmulator
 from ecs_runtime.sim.spatula import SpatulaError
 from ecs_runtime.sim.twin import Twin, TwinError
+from ecs_runtime.messages import cloud_message
 
 log = logging.getLogger("ecs-sim")
 CONTROL_PERIOD_S = 0.001  # the Panda's 1 kHz control tick
 LINK_TIMEOUT_S = 0.1
 
-
-def cloud_message(points: np.ndarray, seq: int, source: int, frame: str, utime: int) -> ecs_lcm.point_cloud_t:
-    msg = ecs_lcm.point_cloud_t()
-    msg.utime, msg.seq, msg.source, msg.frame = utime, seq, source, frame
-    data = np.ascontiguousarray(points, dtype="<f4").tobytes()
-    msg.num_points, msg.num_bytes, msg.data = len(points), len(data), data
-    return msg
 
 
 class SimProcess:

@@ -17,10 +17,10 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
-from scipy.spatial import ConvexHull, QhullError
 
 from ecs_runtime import se3
 from ecs_runtime.config import SimConfig
+from ecs_runtime.geometry import furthest_pair
 from ecs_runtime.sim import model as cell
 from ecs_runtime.sim.camera import RayCastSensor
 from ecs_runtime.sim.spatula import Spatula, load_spatula
@@ -426,20 +426,3 @@ class Twin:
         return Observation(self.data.time, self.ee_pose(), self.T_target.copy(), self.ee_twist(), self.ft_reading(),
                            stream, self.ground_truth(), settle_s, settled, move_end_time_s, T_move_end)
 
-
-def furthest_pair(points: np.ndarray) -> np.ndarray:
-    """(2, 3) the two points furthest apart (on the convex hull of the xy projection; exact for planar sets)."""
-    if len(points) == 1:
-        return np.stack([points[0], points[0]])
-    candidates = points
-    if len(points) > 3:
-        try:
-            candidates = points[ConvexHull(points[:, :2]).vertices]
-        except QhullError:  # collinear in xy: the extremes along the principal direction
-            d = points[:, :2] - points[:, :2].mean(axis=0)
-            axis = np.linalg.svd(d, full_matrices=False)[2][0]
-            proj = d @ axis
-            candidates = points[[np.argmin(proj), np.argmax(proj)]]
-    diff = candidates[:, None, :] - candidates[None, :, :]
-    i, j = np.unravel_index(np.argmax(np.einsum("ijk,ijk->ij", diff, diff)), (len(candidates),) * 2)
-    return np.stack([candidates[i], candidates[j]])

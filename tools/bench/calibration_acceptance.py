@@ -17,6 +17,7 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(REPO / "tools" / "bench"))
 
 from ecs_runtime import se3  # noqa: E402
 from ecs_runtime.arm_client import ArmClient  # noqa: E402
@@ -25,20 +26,15 @@ from ecs_runtime.calibration import procedure  # noqa: E402
 from ecs_runtime.calibration.camera import solve_camera, solve_linear  # noqa: E402
 from ecs_runtime.calibration.files import load_camera, load_ft, write_ft  # noqa: E402
 from ecs_runtime.calibration.ft import CalibrationError, check_samples, solve_ft  # noqa: E402
+from report import Report  # noqa: E402
 from ecs_runtime.config import EcsConfig, default_config_path, load_config  # noqa: E402
 from ecs_runtime.ft_node import make_pipeline  # noqa: E402
 from ecs_runtime.launcher import Cell  # noqa: E402
 from ecs_runtime.sim.camera import look_at  # noqa: E402
 from ecs_runtime.sim.twin import Twin  # noqa: E402
 
-failures = 0
-
-
-def row(name, value, target, ok):
-    global failures
-    failures += 0 if ok in (None, True) else 1
-    mark = "" if ok is None else ("PASS" if ok else "FAIL")
-    print(f"  {name:<54} {value:>20}   target {target:<16} {mark}")
+_report = Report()
+row = _report.row
 
 
 def filter_figures(config):
@@ -133,8 +129,7 @@ def main() -> int:
         except Exception as exc:  # noqa: BLE001 - shown, not handled
             row("missing camera file names the command", "yes" if "ecs-calibrate camera" in str(exc) else "no",
                 "yes", "ecs-calibrate camera" in str(exc))
-    print(f"{failures} target(s) missed")
-    return 1 if failures else 0
+    return _report.summary()
 
 
 if __name__ == "__main__":

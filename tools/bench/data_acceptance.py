@@ -20,20 +20,16 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(REPO / "tools" / "bench"))
 
+from report import Report  # noqa: E402
 from ecs_runtime.config import EcsConfig, load_config  # noqa: E402
 from ecs_runtime.dataset import builder  # noqa: E402
 from ecs_runtime.dataset.labeler import endpoint_error, label_scan  # noqa: E402
 from ecs_runtime.ft_filter import MODEL_WRENCH_HISTORY, WrenchHistory  # noqa: E402
 
-failures = 0
-
-
-def row(name, value, target, ok):
-    global failures
-    failures += 0 if ok in (None, True) else 1
-    mark = "" if ok is None else ("PASS" if ok else "FAIL")
-    print(f"  {name:<52} {value:>22}   target {target:<18} {mark}")
+_report = Report()
+row = _report.row
 
 
 def main(argv=None) -> int:
@@ -112,8 +108,7 @@ def main(argv=None) -> int:
                 row(name, "accepted", "skipped", False)
             except builder.TrajectoryError as exc:
                 row(name, str(exc)[:22], "skipped", True)
-    print(f"{failures} target(s) missed")
-    return 1 if failures else 0
+    return _report.summary()
 
 
 if __name__ == "__main__":

@@ -1,0 +1,24 @@
+"""Small geometry helpers shared by the twin's ground truth and the labeler (pure)."""
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import ConvexHull, QhullError
+
+
+def furthest_pair(points: np.ndarray) -> np.ndarray:
+    """(2, 3): the two points furthest apart, searched on the convex hull of the xy projection (exact for the
+    near-planar point sets of a contact on the table)."""
+    if len(points) == 1:
+        return np.stack([points[0], points[0]])
+    candidates = points
+    if len(points) > 3:
+        try:
+            candidates = points[ConvexHull(points[:, :2]).vertices]
+        except QhullError:  # collinear in xy: the extremes along the principal direction
+            d = points[:, :2] - points[:, :2].mean(axis=0)
+            axis = np.linalg.svd(d, full_matrices=False)[2][0]
+            proj = d @ axis
+            candidates = points[[np.argmin(proj), np.argmax(proj)]]
+    diff = candidates[:, None, :] - candidates[None, :, :]
+    i, j = np.unravel_index(np.argmax(np.einsum("ijk,ijk->ij", diff, diff)), (len(candidates),) * 2)
+    return np.stack([candidates[i], candidates[j]])
