@@ -47,7 +47,8 @@ class Cell:
     def __init__(self, config: EcsConfig, config_path: Path, overrides: list[str], bus, need=("sim", "bridge"),
                  extra_overrides: list[str] = ()):
         self.config, self.config_path, self.bus = config, Path(config_path), bus
-        self.overrides = list(overrides) + list(extra_overrides)
+        # The job's own overrides first, so that what the user set on the command line wins.
+        self.overrides = list(extra_overrides) + list(overrides)
         self.need = need
         self.children: list[subprocess.Popen] = []
 

@@ -150,7 +150,11 @@ def test_replaying_a_log_while_armed_moves_nothing(cell, tmp_path):
         rec.wait_for(lambda: rec.latest(channels.ROBOT_STATE).last_accepted_seq == 5, 3.0, "five targets")
     finally:
         logger.send_signal(signal.SIGINT)
-        logger.wait(timeout=5)
+        try:
+            logger.wait(timeout=5)
+        except subprocess.TimeoutExpired:  # lcm-logger can sit in a blocking read; the log is flushed as it goes
+            logger.kill()
+            logger.wait(timeout=5)
     assert log.stat().st_size > 0
     time.sleep(0.5)
     arm(rec, SESSION + 1)  # a new session, armed

@@ -60,7 +60,8 @@ def fit_known_sphere(points: np.ndarray, radius_m: float, inlier_band_m: float, 
 
 def find_sphere(cloud: np.ndarray, radius_m: float, *, plane_distance_m: float = 0.005, cluster_eps_m: float = 0.02,
                 min_points: int = 40, min_inlier_fraction: float = 0.6, inlier_band_m: float = 0.008,
-                radius_tolerance: float = 0.15, max_rms_m: float = 0.005, max_skew_deg: float = 25.0) -> SphereFit:
+                radius_tolerance: float = 0.15, max_rms_m: float = 0.005, max_skew_deg: float = 25.0,
+                min_cap_deg: float = 45.0) -> SphereFit:
     """The sphere's centre in the camera frame (the cloud must be in it: the camera is at the origin).
 
     CalibrationError if it is missing, the wrong size, or only partly seen: a sphere cut off by the image edge or
@@ -99,6 +100,13 @@ def find_sphere(cloud: np.ndarray, radius_m: float, *, plane_distance_m: float =
         skew = np.degrees(np.arccos(np.clip(mean_normal @ to_camera / np.linalg.norm(mean_normal), -1, 1)))
         if skew > max_skew_deg:
             why = f"sphere only partly visible (seen cap leans {skew:.0f} deg from the camera)"
+            continue
+        # A real sphere shows a wide cap; a flat or gently curved patch of something else can fit a sphere's
+        # radius within the band, but its surface normals stay close together.
+        cap = np.degrees(np.percentile(np.arccos(np.clip(normals @ (mean_normal / np.linalg.norm(mean_normal)),
+                                                         -1, 1)), 90))
+        if cap < min_cap_deg:
+            why = f"candidate is too flat for a sphere (90 % of its normals within {cap:.0f} deg)"
             continue
         if best is None or fit.points > best.points:
             best = fit
