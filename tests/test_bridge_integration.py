@@ -2,7 +2,10 @@
 import math
 import signal
 import subprocess
+import threading
 import time
+
+import lcm
 
 import numpy as np
 import pytest
@@ -136,11 +139,20 @@ def test_bad_targets_are_rejected_and_nothing_moves(cell):
 
 def test_replaying_a_log_while_armed_moves_nothing(cell, tmp_path):
     rec, url = cell["rec"], cell["url"]
-    log = tmp_path / "earlier.lcmlog"
-    logger = subprocess.Popen([str(REPO / ".venv" / "bin" / "lcm-logger"), f"--lcm-url={url}", "-f", str(log)],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    log_path = tmp_path / "earlier.lcmlog"
+    # Record every channel of an earlier run, as lcm-logger would (same file format).
+    writer = lcm.EventLog(str(log_path), "w", overwrite=True)
+    tap = lcm.LCM(url)
+    tap.subscribe(".*", lambda ch, data: writer.write_event(now_utime(), ch, data))
+    stop = threading.Event()
+
+    def pump():
+        while not stop.is_set():
+            tap.handle_timeout(10)
+
+    thread = threading.Thread(target=pump, daemon=True)
+    thread.start()
     try:
-        time.sleep(0.5)
         arm(rec, SESSION)
         start = ee_position(rec)
         q = ee_quaternion(rec)
@@ -149,18 +161,15 @@ def test_replaying_a_log_while_armed_moves_nothing(cell, tmp_path):
             time.sleep(0.2)
         rec.wait_for(lambda: rec.latest(channels.ROBOT_STATE).last_accepted_seq == 5, 3.0, "five targets")
     finally:
-        logger.send_signal(signal.SIGINT)
-        try:
-            logger.wait(timeout=5)
-        except subprocess.TimeoutExpired:  # lcm-logger can sit in a blocking read; the log is flushed as it goes
-            logger.kill()
-            logger.wait(timeout=5)
-    assert log.stat().st_size > 0
+        stop.set()
+        thread.join(timeout=2)
+        writer.close()
+    assert log_path.stat().st_size > 0
     time.sleep(0.5)
     arm(rec, SESSION + 1)  # a new session, armed
     here = ee_position(rec)
     rejected = rec.latest(channels.ROBOT_STATE).num_rejected
-    subprocess.run([str(REPO / ".venv" / "bin" / "lcm-logplayer"), f"--lcm-url={url}", str(log)], timeout=30,
+    subprocess.run([str(REPO / ".venv" / "bin" / "lcm-logplayer"), f"--lcm-url={url}", str(log_path)], timeout=60,
                    check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     time.sleep(0.5)
     state = rec.latest(channels.ROBOT_STATE)
