@@ -65,7 +65,6 @@ void Bridge::OnTarget(const lcm::ReceiveBuffer* rbuf, const std::string& channel
     cmd.pose.orientation.normalize();
     interpolator_.SetTarget(cmd.pose);
     ++stats_.targets_accepted;
-    stats_.last_receipt_to_target_s = now_steady_s_ - receipt;
     return;
   }
   ++stats_.targets_rejected;

@@ -19,17 +19,13 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(REPO / "tests"))
+sys.path.insert(0, str(REPO / "tools" / "bench"))
 sys.path.insert(0, str(REPO))
 
+from report import Report  # noqa: E402
 from bridge_harness import (Processes, Recorder, arm, free_udp_port, private_lcm_url, start_bridge,  # noqa: E402
                             start_sim, target)
 from ecs_runtime import channels, ecs_lcm  # noqa: E402
-
-
-def row(name, value, target_text, ok):
-    mark = "" if ok is None else ("PASS" if ok else "FAIL")
-    print(f"  {name:<60} {value:>18}   target {target_text:<18} {mark}")
-    return ok is not False
 
 
 def run_ctest():
@@ -83,10 +79,11 @@ def timing(seconds=10.0):
 
 
 def main() -> int:
-    ok = True
+    report = Report()
+    row = report.row
     print("C++ tests (guard rules, RDT codec against hand-written bytes, sequence wrap-around, config)")
     passed, total = run_ctest()
-    ok &= row("ctest passed", f"{passed}/{total}", "all", total > 0 and passed == total)
+    row("ctest passed", f"{passed}/{total}", "all", total > 0 and passed == total)
 
     print("Bridge + twin (real processes, loopback)")
     good, out = run_pytest(REPO / "tests" / "test_bridge_integration.py")
@@ -96,18 +93,18 @@ def main() -> int:
     loss = re.search(r"NetFT over 10 s: (\d+) records, (\d+) gaps seen here, (\d+) lost at the bridge \(([\d.]+) %\)",
                      out)
     kill = re.search(r"fault (\d+) ms after the kill", out)
-    ok &= row("integration suite", "pass" if good else "FAIL", "pass", good)
+    row("integration suite", "pass" if good else "FAIL", "pass", good)
     if loss:
-        ok &= row("NetFT loss rate over 10 s", f"{loss.group(4)} % of {loss.group(1)}", "0 gaps",
+        row("NetFT loss rate over 10 s", f"{loss.group(4)} % of {loss.group(1)}", "0 gaps",
                   loss.group(2) == "0" and loss.group(3) == "0")
     if kill:
-        ok &= row("twin killed -> bridge fault published", f"{kill.group(1)} ms", "<= 100 ms", int(kill.group(1)) <= 100)
+        row("twin killed -> bridge fault published", f"{kill.group(1)} ms", "<= 100 ms", int(kill.group(1)) <= 100)
     for name in names if good else []:
         row(name, "pass", "pass", None)
 
     print("Bridge + fake NetFT box (silent, bad status, skipped and wrapped sequence, short packets, stop)")
     good, _ = run_pytest(REPO / "tests" / "test_bridge_netft.py")
-    ok &= row("fake NetFT suite: survives and reports each", "pass" if good else "FAIL", "pass", good)
+    row("fake NetFT suite: survives and reports each", "pass" if good else "FAIL", "pass", good)
 
     print("Timing (bridge + twin, 1 kHz control, 200 Hz state)")
     latencies, intervals = timing()
@@ -119,8 +116,7 @@ def main() -> int:
     row("robot_state interval std / p99 |dev| (ms)",
         f"{iv.std():.3f} / {np.percentile(np.abs(iv - 5.0), 99):.3f}", "-", None)
     row("robot_state rate (Hz)", f"{1e3 / statistics.median(iv):.1f}", ">= 100", 1e3 / statistics.median(iv) >= 100)
-    print("all targets met" if ok else "some targets missed")
-    return 0 if ok else 1
+    return report.summary()
 
 
 if __name__ == "__main__":

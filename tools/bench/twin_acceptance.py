@@ -18,18 +18,15 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+from report import Report  # noqa: E402
 from ecs_runtime.bus import open_bus  # noqa: E402
 from ecs_runtime.config import EcsConfig, load_config  # noqa: E402
 from ecs_runtime.sim import experiments as ex  # noqa: E402
 from ecs_runtime.sim import netft  # noqa: E402
 from ecs_runtime.sim.process import SimProcess  # noqa: E402
 from ecs_runtime.sim.twin import Twin  # noqa: E402
-
-
-def row(name: str, value: str, target: str, ok: bool | None) -> None:
-    mark = "" if ok is None else ("PASS" if ok else "FAIL")
-    print(f"  {name:<58} {value:>22}   target {target:<22} {mark}")
 
 
 def median_time(fn, repeats: int) -> float:
@@ -48,12 +45,8 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     cfg = load_config(EcsConfig)
     twin = Twin(cfg.sim)
-    failures = 0
-
-    def check(name, value, target, ok):
-        nonlocal failures
-        failures += 0 if ok in (None, True) else 1
-        row(name, value, target, ok)
+    report = Report()
+    check = report.row
 
     print("Press a spatula into the table (tip deflection, F/T vs summed contact force, controller error)")
     for spatula in ("train_a", "train_b", "train_c", "unseen"):
@@ -152,8 +145,8 @@ def main(argv=None) -> int:
           capacity["realtime_factor"] >= 1.0)
     # Paced, ecs-sim runs at exactly wall time by design; capacity above is what says it keeps up.
     check("ecs-sim paced real-time factor, camera 10 Hz", f"{paced['realtime_factor']:.3f}", "1 (paced)", None)
-    print(f"random-action run took {elapsed:.0f} s; {failures} target(s) missed")
-    return 1 if failures else 0
+    print(f"random-action run took {elapsed:.0f} s")
+    return report.summary()
 
 
 if __name__ == "__main__":

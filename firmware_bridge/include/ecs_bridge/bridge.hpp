@@ -21,7 +21,6 @@ struct BridgeStats {
   int64_t targets_accepted = 0;
   int64_t targets_rejected = 0;
   int64_t malformed_messages = 0;
-  double last_receipt_to_target_s = 0;  // command receipt -> interpolator target updated
 };
 
 class Bridge {
