@@ -22,3 +22,10 @@ def furthest_pair(points: np.ndarray) -> np.ndarray:
     diff = candidates[:, None, :] - candidates[None, :, :]
     i, j = np.unravel_index(np.argmax(np.einsum("ijk,ijk->ij", diff, diff)), (len(candidates),) * 2)
     return np.stack([candidates[i], candidates[j]])
+
+
+def line_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Mean endpoint distance between lines (..., 2, 3), endpoints matched the cheaper way round (the paper's d)."""
+    direct = np.linalg.norm(a - b, axis=-1).mean(axis=-1)
+    swapped = np.linalg.norm(a - b[..., ::-1, :], axis=-1).mean(axis=-1)
+    return np.minimum(direct, swapped)

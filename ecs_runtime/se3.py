@@ -139,3 +139,20 @@ def rotation_angle(R: np.ndarray) -> np.ndarray:
     """Angle in rad of rotation matrices (..., 3, 3)."""
     cos = (np.trace(R, axis1=-2, axis2=-1) - 1.0) / 2.0
     return np.arccos(np.clip(cos, -1.0, 1.0))
+
+
+def propagate_frames(T0: np.ndarray, actions: np.ndarray, offsets: np.ndarray | None = None) -> np.ndarray:
+    """EE frames along a rollout: T_t = T_{t-1} exp6(a_t) exp6(delta a_t), t = 1..T (paper Sec. 3.2).
+
+    T0 (4, 4) or (K, 4, 4); actions and offsets (K, T, 6) -> (K, T, 4, 4)."""
+    actions = np.asarray(actions, float)
+    step = exp6(actions)
+    if offsets is not None:
+        step = step @ exp6(offsets)
+    K, T = actions.shape[:2]
+    out = np.empty((K, T, 4, 4))
+    frame = np.broadcast_to(np.asarray(T0, float), (K, 4, 4))
+    for t in range(T):
+        frame = frame @ step[:, t]
+        out[:, t] = frame
+    return out

@@ -10,7 +10,7 @@ pytest.importorskip("mujoco")
 
 from ecs_runtime.config import EcsConfig, load_config  # noqa: E402
 from ecs_runtime.sim import experiments as ex  # noqa: E402
-from ecs_runtime.sim.spatula import SPATULA_DIR, SpatulaError, load_spatula, shipped_spatulas  # noqa: E402
+from ecs_runtime.spatula import SPATULA_DIR, SpatulaError, load_spatula, shipped_spatulas  # noqa: E402
 from ecs_runtime.geometry import furthest_pair  # noqa: E402
 from ecs_runtime.sim.twin import Twin, TwinError  # noqa: E402
 

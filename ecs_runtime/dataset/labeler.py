@@ -16,7 +16,7 @@ import dataclasses
 import numpy as np
 import open3d as o3d
 
-from ecs_runtime.geometry import furthest_pair
+from ecs_runtime.geometry import furthest_pair, line_distance
 
 
 @dataclasses.dataclass(frozen=True)
@@ -65,6 +65,4 @@ def label_scan(scan_world: np.ndarray, ee_position_m: np.ndarray, force_n: float
 
 def endpoint_error(line_a: np.ndarray, line_b: np.ndarray) -> float:
     """Mean endpoint distance between two lines, endpoints matched the cheaper way round (paper's d)."""
-    direct = np.linalg.norm(line_a - line_b, axis=1).mean()
-    swapped = np.linalg.norm(line_a - line_b[::-1], axis=1).mean()
-    return float(min(direct, swapped))
+    return float(line_distance(np.asarray(line_a, float), np.asarray(line_b, float)))

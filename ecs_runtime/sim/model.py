@@ -9,7 +9,7 @@ import math
 import numpy as np
 
 from ecs_runtime import se3
-from ecs_runtime.sim.spatula import Spatula
+from ecs_runtime.spatula import Spatula, blade_frame_in_tool
 
 TABLE_TOP_Z_M = 0.0  # the table surface, world frame
 SCENES = ("empty", "target", "target_obstacles")
@@ -35,14 +35,6 @@ class SceneLayout:
 
 def _f(values) -> str:
     return " ".join(f"{v:.9g}" for v in values)
-
-
-def blade_frame_in_tool(spatula: Spatula) -> np.ndarray:
-    """T_tool_bladeroot: x along the blade, y across it, z its normal; at the end of the handle."""
-    b = math.radians(spatula.bend_deg)
-    x = np.array([math.sin(b), 0.0, math.cos(b)])
-    y = np.array([0.0, 1.0, 0.0])
-    return se3.make_pose(np.stack([x, y, np.cross(x, y)], axis=1), [0.0, 0.0, spatula.handle_length_m])
 
 
 def blade_cell_names(spatula: Spatula) -> list[str]:

@@ -25,7 +25,7 @@ from ecs_runtime import channels, ecs_lcm
 from ecs_runtime.bus import BusError, now_utime, open_bus
 from ecs_runtime.config import EcsConfig, add_config_args, config_from_args
 from ecs_runtime.sim.netft import NetFtEmulator
-from ecs_runtime.sim.spatula import SpatulaError
+from ecs_runtime.spatula import SpatulaError
 from ecs_runtime.sim.twin import Twin, TwinError
 from ecs_runtime.messages import cloud_message
 

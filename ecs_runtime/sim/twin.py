@@ -23,7 +23,7 @@ from ecs_runtime.config import SimConfig
 from ecs_runtime.geometry import furthest_pair
 from ecs_runtime.sim import model as cell
 from ecs_runtime.sim.camera import RayCastSensor
-from ecs_runtime.sim.spatula import Spatula, load_spatula
+from ecs_runtime.spatula import Spatula, blade_frame_in_tool, load_spatula
 
 GRAVITY = np.array([0.0, 0.0, -9.81])
 CONTROL_PERIOD_S = 0.001  # the Panda's torque loop
@@ -164,7 +164,7 @@ class Twin:
     def rigid_tip_world(self, T_world_ee: np.ndarray) -> np.ndarray:
         """Where an unbent blade's tip-edge centre would be for this EE pose (tool geometry only, no physics)."""
         T_ee_tool = se3.make_pose(np.eye(3), [0, 0, self.cfg.ft.flange_to_tool_m])
-        T = T_world_ee @ T_ee_tool @ cell.blade_frame_in_tool(self.spatula)
+        T = T_world_ee @ T_ee_tool @ blade_frame_in_tool(self.spatula)
         return se3.transform_points(T, [[self.spatula.length_m, 0.0, 0.0]])[0]
 
     def start_pose(self) -> np.ndarray:
@@ -173,7 +173,7 @@ class Twin:
         With the calibration sphere: flange pointing down above the work area, the sphere hanging below it."""
         if self.cfg.tool == "sphere":
             return se3.make_pose(se3.rotvec_to_matrix([math.pi, 0.0, 0.0]), self.cfg.calibration_sphere.start_ee_position_m)
-        T_tool_root = cell.blade_frame_in_tool(self.spatula)
+        T_tool_root = blade_frame_in_tool(self.spatula)
         T_ee_tool = se3.make_pose(np.eye(3), [0, 0, self.cfg.ft.flange_to_tool_m])
         T_ee_root = T_ee_tool @ T_tool_root
         tip_in_ee = se3.transform_points(T_ee_root, [[self.spatula.length_m, 0, 0]])[0]
@@ -375,7 +375,7 @@ class Twin:
         tip_world = self.data.geom_xpos[g] + self.data.geom_xmat[g].reshape(3, 3) @ tip_local
         T_world_tool = se3.make_pose(self.data.xmat[self.tool_body].reshape(3, 3), self.data.xpos[self.tool_body])
         tip_tool = se3.transform_points(se3.inverse(T_world_tool), tip_world[None])[0]
-        rest = se3.transform_points(cell.blade_frame_in_tool(self.spatula), [[self.spatula.length_m, 0, 0]])[0]
+        rest = se3.transform_points(blade_frame_in_tool(self.spatula), [[self.spatula.length_m, 0, 0]])[0]
         return float(np.linalg.norm(tip_tool - rest))
 
     def material_state(self) -> dict:

@@ -11,6 +11,10 @@ import json
 import math
 from pathlib import Path
 
+import numpy as np
+
+from ecs_runtime import se3
+
 SPATULA_DIR = Path(__file__).resolve().parent / "spatulas"
 
 
@@ -140,3 +144,20 @@ def load_spatula(source: str | Path) -> Spatula:
 
 def shipped_spatulas() -> list[str]:
     return sorted(p.stem for p in SPATULA_DIR.glob("*.json"))
+
+
+def blade_frame_in_tool(spatula: Spatula) -> np.ndarray:
+    """T_tool_bladeroot: x along the blade, y across it, z its normal; at the end of the handle."""
+    b = math.radians(spatula.bend_deg)
+    x = np.array([math.sin(b), 0.0, math.cos(b)])
+    y = np.array([0.0, 1.0, 0.0])
+    return se3.make_pose(np.stack([x, y, np.cross(x, y)], axis=1), [0.0, 0.0, spatula.handle_length_m])
+
+
+def blade_points_in_tool(spatula: Spatula, spacing_m: float) -> np.ndarray:
+    """(N, 3) points on the unbent blade's two faces, tool frame: the rigid baseline's model of the tool."""
+    xs = np.linspace(0.0, spatula.length_m, max(2, int(round(spatula.length_m / spacing_m)) + 1))
+    ys = np.linspace(-spatula.width_m / 2, spatula.width_m / 2, max(2, int(round(spatula.width_m / spacing_m)) + 1))
+    zs = np.array([-spatula.thickness_m / 2, spatula.thickness_m / 2])
+    grid = np.stack(np.meshgrid(xs, ys, zs, indexing="ij"), axis=-1).reshape(-1, 3)
+    return se3.transform_points(blade_frame_in_tool(spatula), grid)

@@ -1,0 +1,78 @@
+"""Offline evaluation on held-out splits, per horizon step t = 0..T, for any ContactModel (torch-free: the learned
+variants are evaluated through their exported ONNX graphs, exactly as the runtime runs them).
+
+Lines are compared in the world frame: the prediction is mapped out of its predicted EE_t frame (propagated with the
+commanded actions and, where the model predicts them, the action offsets), the label out of the measured EE_t frame.
+So a model that ignores the offsets drifts with t, as in the paper's Fig. 3.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ecs_runtime import se3
+from ecs_runtime.geometry import line_distance
+from ecs_runtime.model.onnx_model import OnnxContactModel
+from ecs_runtime.model.rigid import RigidContactModel
+from ecs_train.data import Split, windows
+
+METRICS = ("binary_accuracy", "line_error_mm", "force_error_n", "torque_error_nm")
+
+
+def predict(model, split: Split, ids: np.ndarray, horizon: int) -> dict[str, np.ndarray]:
+    """-> probability (E, T+1), line_world (E, T+1, 2, 3), wrench (E, T+1, 6)."""
+    w = windows(split, ids, horizon)
+    T0 = w["T_world_ee"][:, 0]
+    if isinstance(model, OnnxContactModel):
+        z, f0 = model.encode_batch(w["cloud"][:, 0], w["wrench"][:, 0])
+        roll = model.rollout_batch(z, w["action"])
+        T0_batch = T0
+    elif isinstance(model, RigidContactModel):
+        f0 = model.features_at(T0)
+        steps = [model.rollout(T, a[None]) for T, a in zip(T0, w["action"])]
+        roll = type(steps[0])(*(np.concatenate([getattr(s, k) for s in steps]) for k in
+                                ("probability", "line_ee", "wrench", "offset")))
+        T0_batch = T0
+    else:
+        raise TypeError(f"no batched evaluation for {type(model).__name__}")
+    frames = se3.propagate_frames(T0_batch, w["action"], roll.offset)  # (E, T, 4, 4)
+    all_frames = np.concatenate([T0[:, None], frames], axis=1)
+    line_ee = np.concatenate([f0.line_ee[:, None], roll.line_ee], axis=1)
+    line_world = np.einsum("etij,etkj->etki", all_frames[..., :3, :3], line_ee) + all_frames[:, :, None, :3, 3]
+    return {"probability": np.concatenate([np.reshape(f0.probability, (-1, 1)), roll.probability], axis=1),
+            "line_world": line_world,
+            "wrench": np.concatenate([f0.wrench[:, None], roll.wrench], axis=1)}
+
+
+def score(pred: dict, split: Split, ids: np.ndarray, horizon: int) -> dict[str, list[float]]:
+    """Per t: binary accuracy (%), mean endpoint distance on in-contact labels (mm), |force error| (N),
+    |torque error| (N m) against the labels."""
+    w = windows(split, ids, horizon)
+    label_world = np.einsum("etij,etkj->etki", w["T_world_ee"][..., :3, :3], w["line"]) \
+        + w["T_world_ee"][:, :, None, :3, 3]
+    contact = w["contact"]
+    out = {m: [] for m in METRICS}
+    for t in range(horizon + 1):
+        c = contact[:, t]
+        out["binary_accuracy"].append(100.0 * float(np.mean((pred["probability"][:, t] > 0.5) == c)))
+        err = line_distance(pred["line_world"][c, t], label_world[c, t])
+        out["line_error_mm"].append(1000.0 * float(err.mean()) if len(err) else float("nan"))
+        dw = pred["wrench"][:, t] - w["label_wrench"][:, t]
+        out["force_error_n"].append(float(np.linalg.norm(dw[:, :3], axis=1).mean()))
+        out["torque_error_nm"].append(float(np.linalg.norm(dw[:, 3:], axis=1).mean()))
+    return out
+
+
+def evaluate(model_for_spatula, split: Split, horizon: int, batch: int = 512) -> dict[str, list[float]]:
+    """model_for_spatula(name) -> ContactModel (the rigid baseline needs each trajectory's tool)."""
+    preds, id_sets = [], []
+    example_spatula = np.asarray(split.spatulas)[split.example_trajectory]
+    for name in sorted(set(split.spatulas)):
+        model = model_for_spatula(name)
+        ids = np.nonzero(example_spatula == name)[0]
+        for start in range(0, len(ids), batch):
+            chunk = ids[start:start + batch]
+            preds.append(predict(model, split, chunk, horizon))
+            id_sets.append(chunk)
+    pred = {k: np.concatenate([p[k] for p in preds]) for k in preds[0]}
+    return score(pred, split, np.concatenate(id_sets), horizon)
+

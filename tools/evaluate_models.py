@@ -1,0 +1,129 @@
+#!/usr/bin/env python3
+"""Offline evaluation of every trained variant and the rigid baseline on the test split and the unseen spatula.
+
+  .venv/bin/python tools/evaluate_models.py          # -> docs/model_evaluation.{md,png,json}
+Writes the Full model's figures into models/full/metadata.json ("evaluation"). Torch-free: it runs the ONNX graphs.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import numpy as np  # noqa: E402
+
+from ecs_runtime.config import EcsConfig, load_config  # noqa: E402
+from ecs_runtime.model.metadata import read_metadata  # noqa: E402
+from ecs_runtime.model.onnx_model import OnnxContactModel  # noqa: E402
+from ecs_runtime.model.rigid import RigidContactModel  # noqa: E402
+from ecs_runtime.spatula import load_spatula  # noqa: E402
+from ecs_train.data import load_split  # noqa: E402
+from ecs_train.evaluate import METRICS, evaluate  # noqa: E402
+
+VARIANTS = {"full": "Full", "no_offset": "No Offset", "vision_only": "Vision-Only", "full_aug": "Full + Aug"}
+LABELS = {"binary_accuracy": "binary accuracy (%)", "line_error_mm": "contact line error (mm)",
+          "force_error_n": "force error (N)", "torque_error_nm": "torque error (N m)"}
+
+
+def model_dirs(training_dir: Path) -> dict[str, Path]:
+    found = {}
+    for variant in VARIANTS:
+        shipped = ROOT / "models" / variant
+        trained = training_dir / variant / "model"
+        for d in (shipped, trained):
+            if (d / "metadata.json").exists():
+                found[variant] = d
+                break
+    return found
+
+
+def run(dataset_dir: Path, training_dir: Path, horizon: int, max_trajectories: int = 0) -> dict:
+    cfg = load_config(EcsConfig)
+    splits = {s: load_split(dataset_dir, s, horizon, max_trajectories) for s in ("test", "unseen")}
+    results = {}
+    for variant, d in model_dirs(training_dir).items():
+        model = OnnxContactModel(d, horizon, splits["test"].cloud.shape[1])
+        results[VARIANTS[variant]] = {s: evaluate(lambda _name: model, split, horizon) for s, split in splits.items()}
+    rigid = {}
+
+    def rigid_for(name):
+        if name not in rigid:
+            rigid[name] = RigidContactModel(load_spatula(name), cfg.sim.ft.flange_to_tool_m)
+        return rigid[name]
+    results["Rigid"] = {s: evaluate(rigid_for, split, horizon) for s, split in splits.items()}
+    return {"horizon": horizon, "splits": {s: {"trajectories": len(v.trajectories), "examples": v.num_examples}
+                                           for s, v in splits.items()}, "results": results}
+
+
+def fmt(v: float) -> str:
+    return "—" if not np.isfinite(v) else f"{v:.2f}"
+
+
+def markdown(report: dict) -> str:
+    T = report["horizon"]
+    lines = ["# Contact-feature model: offline evaluation", "",
+             "Made by `tools/evaluate_models.py` (ONNX graphs through onnxruntime, labels of the data set).",
+             "Line error: mean endpoint distance in the world frame on in-contact labels; force / torque error: norm",
+             "of the error vector. The rigid baseline predicts no wrench (—).", ""]
+    for split in ("test", "unseen"):
+        info = report["splits"][split]
+        lines += [f"## {split} split ({info['trajectories']} trajectories, {info['examples']} examples)", ""]
+        for m in METRICS:
+            lines += [f"{LABELS[m]}:", "", "| model | " + " | ".join(f"t={t}" for t in range(T + 1)) + " |",
+                      "|---|" + "---:|" * (T + 1)]
+            for name, res in report["results"].items():
+                lines.append(f"| {name} | " + " | ".join(fmt(v) for v in res[split][m]) + " |")
+            lines.append("")
+    return "\n".join(lines)
+
+
+def figure(report: dict, path: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    T = report["horizon"]
+    fig, axes = plt.subplots(2, len(METRICS), figsize=(16, 7), constrained_layout=True)
+    for row, split in enumerate(("test", "unseen")):
+        for col, m in enumerate(METRICS):
+            ax = axes[row, col]
+            for name, res in report["results"].items():
+                v = np.asarray(res[split][m], float)
+                if np.all(np.isfinite(v)):
+                    ax.plot(range(T + 1), v, marker="o", label=name)
+            ax.set_xticks(range(T + 1))
+            ax.set_xlabel("horizon step t")
+            ax.set_title(f"{LABELS[m]} ({split})")
+            ax.grid(alpha=0.3)
+    axes[0, 0].legend()
+    fig.savefig(path, dpi=110)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--dataset", type=Path, default=ROOT / "data/dataset")
+    parser.add_argument("--training", type=Path, default=ROOT / "data/training")
+    parser.add_argument("--out", type=Path, default=ROOT / "docs/model_evaluation")
+    args = parser.parse_args(argv)
+    report = run(args.dataset, args.training, horizon=3)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.with_suffix(".json").write_text(json.dumps(report, indent=1) + "\n")
+    args.out.with_suffix(".md").write_text(markdown(report))
+    figure(report, args.out.with_suffix(".png"))
+    shipped = ROOT / "models/full/metadata.json"
+    if shipped.exists() and "Full" in report["results"]:
+        data = json.loads(shipped.read_text())
+        data["evaluation"] = {"source": "tools/evaluate_models.py", **{s: report["results"]["Full"][s]
+                                                                      for s in ("test", "unseen")}}
+        shipped.write_text(json.dumps(data, indent=1) + "\n")
+        read_metadata(shipped)
+    print(markdown(report))
+    print(f"wrote {args.out.with_suffix('.md')}, .png, .json")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,70 @@
+#!/usr/bin/env python3
+"""Trains one model variant from scratch (or resumes it) and exports it for the runtime.
+
+  .venv/bin/python tools/train.py --variant full            # -> data/training/full/{checkpoint.pt,model/}
+  .venv/bin/python tools/train.py --variant full --ship     # and copy the exported model to models/full/
+Variants: full, no_offset, vision_only, full_aug (ecs_train/configs). Needs the `[train]` extra (torch).
+"""
+from __future__ import annotations
+
+import argparse
+import hashlib
+import shutil
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from ecs_runtime.config import ConfigError, load_config  # noqa: E402
+from ecs_train.config import TrainConfig, variant_path  # noqa: E402
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--variant", default="full")
+    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    parser.add_argument("--ship", action="store_true", help="copy the exported model to models/<variant>/")
+    args = parser.parse_args(argv)
+    try:
+        cfg = load_config(TrainConfig, variant_path(args.variant), args.overrides)
+    except ConfigError as exc:
+        print(f"train: config error: {exc}", file=sys.stderr)
+        return 2
+
+    from ecs_train.augment import OcclusionAugment
+    from ecs_train.data import DatasetError, fit_normalization, load_split, read_manifest
+    from ecs_train.export import export_model
+    from ecs_train.train import Trainer
+
+    dataset_dir = ROOT / cfg.dataset_dir
+    try:
+        manifest = read_manifest(dataset_dir)
+        t0 = time.monotonic()
+        train = load_split(dataset_dir, "train", cfg.loss.horizon)
+        val = load_split(dataset_dir, "val", cfg.loss.horizon)
+    except DatasetError as exc:
+        print(f"train: {exc}", file=sys.stderr)
+        return 1
+    print(f"loaded {train.num_examples} training / {val.num_examples} validation examples "
+          f"({train.cloud.nbytes / 1e6:.0f} MB of clouds) in {time.monotonic() - t0:.0f} s", flush=True)
+    norm = fit_normalization(train)
+    augment = OcclusionAugment.from_config(cfg, ROOT) if cfg.augment.occlusion_probability > 0 else None
+    out = ROOT / cfg.out_dir / cfg.name
+    net = Trainer(cfg, train, val, norm, out, augment=augment, log=lambda s: print(s, flush=True)).run()
+    sha = hashlib.sha256((dataset_dir / "manifest.json").read_bytes()).hexdigest()
+    export_model(net, out / "model", variant=cfg.name, num_points=train.cloud.shape[1],
+                 trained_horizon=cfg.loss.horizon, horizons=cfg.export_horizons, normalization=norm,
+                 cloud=manifest["cloud"], manifest_sha256=sha)
+    print(f"exported {out / 'model'}")
+    if args.ship:
+        dest = ROOT / "models" / cfg.name
+        shutil.rmtree(dest, ignore_errors=True)
+        shutil.copytree(out / "model", dest)
+        print(f"shipped {dest}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
