@@ -38,7 +38,7 @@ lcmtypes: $(VENV)/.installed
 
 demo: setup
 	$(VENV)/bin/ecs-doctor
-	$(VENV)/bin/ecs-sim --duration-s 5
+	$(VENV)/bin/ecs-runtime --goal goals/straight.json
 
 test: setup
 	$(MAKE) --no-print-directory pytest ctest

@@ -24,6 +24,7 @@ class ArmClient:
         self.session_id = random.randint(1, 2**62)
         self.seq = 0
         self.state: ecs_lcm.robot_state_t | None = None
+        self.state_time: float | None = None  # monotonic s when the latest state arrived
         self.faults: list[ecs_lcm.fault_t] = []
         self.wrenches: collections.deque = collections.deque(maxlen=5000)
         self.clouds: collections.deque = collections.deque(maxlen=4)
@@ -33,6 +34,7 @@ class ArmClient:
 
     def _on_state(self, _c, data):
         self.state = ecs_lcm.robot_state_t.decode(data)
+        self.state_time = time.monotonic()
 
     def _on_fault(self, _c, data):
         self.faults.append(ecs_lcm.fault_t.decode(data))

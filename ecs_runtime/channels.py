@@ -27,6 +27,7 @@ SCANNER_REQUEST = "ECS_SCANNER_REQUEST"  # one scan per request
 TWIN_ARM_SETPOINT = "ECS_TWIN_ARM_SETPOINT"
 TWIN_ARM_STATE = "ECS_TWIN_ARM_STATE"
 TWIN_CONTACT_TRUTH = "ECS_TWIN_CONTACT_TRUTH"  # physics ground truth, for evaluation only
+TWIN_SCENE = "ECS_TWIN_SCENE"  # scrape scores and obstacle contact, for evaluation only
 
 # Contact features.
 CONTACT_PREDICTED = "ECS_CONTACT_PREDICTED"  # ecs-runtime's model rollout
@@ -49,6 +50,7 @@ MESSAGE_TYPES = MappingProxyType({
     TWIN_ARM_SETPOINT: ecs_lcm.arm_setpoint_t,
     TWIN_ARM_STATE: ecs_lcm.arm_state_t,
     TWIN_CONTACT_TRUTH: ecs_lcm.contact_state_t,
+    TWIN_SCENE: ecs_lcm.twin_scene_t,
     CONTACT_PREDICTED: ecs_lcm.contact_state_t,
     CONTACT_MEASURED: ecs_lcm.contact_state_t,
     PLANNER_STATUS: ecs_lcm.planner_status_t,

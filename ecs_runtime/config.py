@@ -26,6 +26,11 @@ T = TypeVar("T")
 DEFAULT_CONFIG_NAME = "twin.toml"
 
 
+# The twin's scenes (ecs_runtime/sim/model.py builds them; goal files name them).
+SceneName = Literal["empty", "target", "target_obstacles"]
+SCENES = typing.get_args(SceneName)
+
+
 class ConfigError(ValueError):
     """A config file or override is wrong; the message names the key."""
 
@@ -55,6 +60,7 @@ class HeartbeatConfig:
 
 
 Vec3 = tuple[float, float, float]
+Vec6 = tuple[float, float, float, float, float, float]
 
 
 def _positive(section: str, obj, *names: str) -> None:
@@ -162,7 +168,7 @@ class SimConfig:
     contact_tolerance_m: float  # a blade point within this of the table counts as touching
     spatula: str  # shipped name or path to a spatula JSON file
     tool: Literal["spatula", "sphere"]  # "sphere": the camera calibration target instead of the spatula
-    scene: Literal["empty", "target", "target_obstacles"]
+    scene: SceneName
     seed: int
     realtime_factor: float  # ecs-sim paces physics at this multiple of wall time
     arm: ArmSimConfig
@@ -365,6 +371,71 @@ class DatasetConfig:
 
 
 @dataclasses.dataclass(frozen=True)
+class MppiConfig:
+    """MPPI over EE pose deltas (paper Sec. 3.3; pytorch_mppi's update)."""
+    num_samples: int  # K
+    horizon: int  # T: must have a rollout graph in the model
+    iterations: int  # MPPI updates per executed action
+    temperature: float  # lambda of the exponential weights, in cost units
+    noise_sigma: Vec6  # sampling std per component: m, m, m, rad, rad, rad
+    action_max: Vec6  # |a_i| bound per component, applied to every sample
+    seed: int
+
+    def __post_init__(self):
+        _positive("runtime.mppi", self, "num_samples", "horizon", "iterations", "temperature")
+        if min(self.noise_sigma) <= 0 or min(self.action_max) <= 0:
+            raise ConfigError("runtime.mppi: noise_sigma and action_max must be > 0")
+
+
+@dataclasses.dataclass(frozen=True)
+class CostConfig:
+    """Eq. 3: sum over the horizon of d(predicted line, goal) + phi * (psi - p) where p < psi."""
+    psi: float  # paper: 0.45
+    phi: float  # paper: 0.05
+
+
+@dataclasses.dataclass(frozen=True)
+class ModelConfig:
+    kind: Literal["onnx", "rigid"]
+    onnx_dir: str  # exported model (metadata.json + graphs), relative to this config file
+    threads: int  # onnxruntime intra-op threads; 0 = its default
+    rigid_point_spacing_m: float  # the rigid baseline's sampling of the blade
+    table_height_m: float  # the rigid baseline's known table plane, base frame
+
+
+@dataclasses.dataclass(frozen=True)
+class RuntimeConfig:
+    out_dir: str  # each run writes runs/<stamp>-<goal>/ here (relative to the working directory)
+    max_steps: int  # actions before giving up on a goal
+    max_steps_without_contact: int  # N: stop when the measured contact is lost this many actions in a row
+    max_cloud_age_s: float  # inputs older than this at planning time stop the run
+    max_wrench_age_s: float
+    max_state_age_s: float
+    step_timeout_s: float  # target sent -> reached and settled
+    settle_speed_m_per_s: float  # settled = EE speed below this ...
+    settle_s: float  # ... then wait this long
+    contact_force_n: float  # measured contact by F/T when the scanner is not used
+    approach_height_m: float  # start above the first goal line by this much ...
+    approach_depth_m: float  # ... then press the blade edge this far below the table plane (commanded)
+    approach_pitch_deg: float  # blade pitch to the table while approaching
+    wrench_compensation: bool  # compose the predicted wrench change / stiffness with the action (paper Sec. 4)
+    compensation_stiffness: Vec6  # N/m x3, N*m/rad x3: the impedance the compensation divides by
+    measure_with_scanner: bool  # realized contact lines from the scanner + labeler (twin and lab); else none
+    scanner_timeout_s: float
+    goal_workspace_min_m: Vec3  # where goal lines may lie, base frame
+    goal_workspace_max_m: Vec3
+    goal_table_tolerance_m: float
+    goal_min_line_length_m: float
+    mppi: MppiConfig
+    cost: CostConfig
+    model: ModelConfig
+
+    def __post_init__(self):
+        _positive("runtime", self, "max_steps", "max_steps_without_contact", "max_cloud_age_s", "max_wrench_age_s",
+                  "max_state_age_s", "step_timeout_s", "settle_speed_m_per_s", "scanner_timeout_s")
+
+
+@dataclasses.dataclass(frozen=True)
 class EcsConfig:
     # "twin": the MuJoCo cell stands in for the hardware; "hardware": a real Panda, NetFT and camera.
     target: Literal["twin", "hardware"]
@@ -378,6 +449,7 @@ class EcsConfig:
     camera_node: CameraNodeConfig
     collect: CollectConfig
     dataset: DatasetConfig
+    runtime: RuntimeConfig
 
 
 # --------------------------------------------------------------------------------------------------------------------

@@ -161,3 +161,19 @@ def blade_points_in_tool(spatula: Spatula, spacing_m: float) -> np.ndarray:
     zs = np.array([-spatula.thickness_m / 2, spatula.thickness_m / 2])
     grid = np.stack(np.meshgrid(xs, ys, zs, indexing="ij"), axis=-1).reshape(-1, 3)
     return se3.transform_points(blade_frame_in_tool(spatula), grid)
+
+
+def ee_pose_for_tip(spatula: Spatula, flange_to_tool_m: float, tip_world: np.ndarray, forward_world: np.ndarray,
+                    pitch_deg: float) -> np.ndarray:
+    """EE pose that puts the unbent blade's tip-edge centre at tip_world, the blade pointing along forward_world
+    (projected on the table) and pitched down by pitch_deg, its width level."""
+    T_ee_root = se3.make_pose(np.eye(3), [0.0, 0.0, flange_to_tool_m]) @ blade_frame_in_tool(spatula)
+    tip_in_ee = se3.transform_points(T_ee_root, [[spatula.length_m, 0.0, 0.0]])[0]
+    forward = np.array([forward_world[0], forward_world[1], 0.0], float)
+    forward /= np.linalg.norm(forward)
+    pitch = math.radians(pitch_deg)
+    x_w = math.cos(pitch) * forward + np.array([0.0, 0.0, -math.sin(pitch)])
+    y_w = np.cross([0.0, 0.0, 1.0], forward)
+    R_world_root = np.stack([x_w, y_w, np.cross(x_w, y_w)], axis=1)
+    R_world_ee = R_world_root @ T_ee_root[:3, :3].T
+    return se3.make_pose(R_world_ee, np.asarray(tip_world, float) - R_world_ee @ tip_in_ee)

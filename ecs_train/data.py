@@ -67,10 +67,18 @@ def load_split(dataset_dir: Path, split: str, horizon: int, max_trajectories: in
         names.append(path.stem)
         spatulas.append(path.stem.split("_traj_")[0])
     arrays = {k: np.concatenate(v) for k, v in parts.items()}
+    arrays["line"] = canonical_order(arrays["line"])
     for key in ("cloud", "wrench"):
         arrays[key] = arrays[key].astype(np.float32)
     return Split(split, **arrays, starts=np.asarray(starts, np.int64),
                  example_trajectory=np.asarray(example_trajectory, np.int64), trajectories=names, spatulas=spatulas)
+
+
+def canonical_order(lines: np.ndarray) -> np.ndarray:
+    """(..., 2, 3) EE-frame lines with the endpoint of lower y (across the blade) first. The labeler's endpoints
+    come in no particular order; regressing them as they come would average the two orders into the middle."""
+    swap = lines[..., 0, 1] > lines[..., 1, 1]
+    return np.where(swap[..., None, None], lines[..., ::-1, :], lines)
 
 
 def fit_normalization(train: Split) -> Normalization:

@@ -10,11 +10,11 @@ import struct
 class scan_request_t(object):
     """ Ask the high-fidelity scanner for one scan; it answers on ECS_SCANNER_CLOUD with seq = request_id. """
 
-    __slots__ = ["utime", "request_id"]
+    __slots__ = ["utime", "request_id", "use_roi", "roi_min_m", "roi_max_m"]
 
-    __typenames__ = ["int64_t", "int64_t"]
+    __typenames__ = ["int64_t", "int64_t", "boolean", "double", "double"]
 
-    __dimensions__ = [None, None]
+    __dimensions__ = [None, None, None, [3], [3]]
 
     def __init__(self):
         self.utime = 0
@@ -29,6 +29,24 @@ class scan_request_t(object):
         LCM Type: int64_t
         """
 
+        self.use_roi = False
+        """
+        true: return only the points inside the box below (cheaper; the twin casts only those rays)
+        LCM Type: boolean
+        """
+
+        self.roi_min_m = [ 0.0 for dim0 in range(3) ]
+        """
+        m, base frame, lowest corner of the region of interest
+        LCM Type: double[3]
+        """
+
+        self.roi_max_m = [ 0.0 for dim0 in range(3) ]
+        """
+        m, base frame, highest corner of the region of interest
+        LCM Type: double[3]
+        """
+
 
     def encode(self):
         buf = BytesIO()
@@ -37,7 +55,9 @@ class scan_request_t(object):
         return buf.getvalue()
 
     def _encode_one(self, buf):
-        buf.write(struct.pack(">qq", self.utime, self.request_id))
+        buf.write(struct.pack(">qqb", self.utime, self.request_id, self.use_roi))
+        buf.write(struct.pack('>3d', *self.roi_min_m[:3]))
+        buf.write(struct.pack('>3d', *self.roi_max_m[:3]))
 
     @staticmethod
     def decode(data: bytes):
@@ -53,12 +73,15 @@ class scan_request_t(object):
     def _decode_one(buf):
         self = scan_request_t()
         self.utime, self.request_id = struct.unpack(">qq", buf.read(16))
+        self.use_roi = bool(struct.unpack('b', buf.read(1))[0])
+        self.roi_min_m = struct.unpack('>3d', buf.read(24))
+        self.roi_max_m = struct.unpack('>3d', buf.read(24))
         return self
 
     @staticmethod
     def _get_hash_recursive(parents):
         if scan_request_t in parents: return 0
-        tmphash = (0x6051f854ab39cbce) & 0xffffffffffffffff
+        tmphash = (0x4bef315e7daff667) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None

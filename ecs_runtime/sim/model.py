@@ -9,10 +9,10 @@ import math
 import numpy as np
 
 from ecs_runtime import se3
+from ecs_runtime.config import SCENES
 from ecs_runtime.spatula import Spatula, blade_frame_in_tool
 
 TABLE_TOP_Z_M = 0.0  # the table surface, world frame
-SCENES = ("empty", "target", "target_obstacles")
 # MuJoCo takes the larger friction of a geom pair, so the table's is low and the spatula file's value governs.
 TABLE_FRICTION = 0.1
 

@@ -2,7 +2,9 @@
 
   - F/T: an emulated ATI NetFT box (RDT over UDP on 127.0.0.1, sim.ft.rdt_port), one record per sensor sample.
   - Camera: point_cloud_t on ECS_CAMERA_CLOUD at sim.camera.rate_hz, optical frame, capture time in utime.
-  - Scanner: one world-frame cloud on ECS_SCANNER_CLOUD per scan_request_t on ECS_SCANNER_REQUEST.
+  - Scanner: one world-frame cloud on ECS_SCANNER_CLOUD per scan_request_t on ECS_SCANNER_REQUEST (its ROI only,
+    when it names one).
+  - Scene: twin_scene_t on ECS_TWIN_SCENE with each camera frame (scrape scores, obstacle contact; evaluation only).
   - Arm: the bridge sends arm_setpoint_t on ECS_TWIN_ARM_SETPOINT; ecs-sim answers arm_state_t on
     ECS_TWIN_ARM_STATE every control tick. Without setpoints the arm holds its last one.
   - Ground truth (evaluation only): contact_state_t on ECS_TWIN_CONTACT_TRUTH with each camera cloud.
@@ -46,7 +48,8 @@ class SimProcess:
         self.setpoint_seq = -1
         self.setpoint_gaps = 0
         self.last_setpoint_wall = None
-        self.scan_requests: list[int] = []
+        self.scan_requests: list[ecs_lcm.scan_request_t] = []
+        self.obstacle_touched = False
         self.camera_seq = 0
         self.heartbeat_seq = 0
         self.bus.subscribe(channels.TWIN_ARM_SETPOINT, self._on_setpoint)
@@ -81,7 +84,7 @@ class SimProcess:
 
     def _on_scan_request(self, channel: str, data: bytes) -> None:
         try:
-            self.scan_requests.append(ecs_lcm.scan_request_t.decode(data).request_id)
+            self.scan_requests.append(ecs_lcm.scan_request_t.decode(data))
         except ValueError as exc:
             self._reject(channel, str(exc))
 
@@ -111,6 +114,19 @@ class SimProcess:
         msg.line_world_m = [list(np.asarray(line).ravel())]
         msg.wrench = [list(np.concatenate([truth.contact_force_world_n, np.zeros(3)]))]
         self.bus.publish(channels.TWIN_CONTACT_TRUTH, msg.encode())
+        self.obstacle_touched |= truth.obstacle_contacts > 0
+        self._publish_scene(truth.obstacle_contacts)
+
+    def _publish_scene(self, obstacle_contacts: int) -> None:
+        tw = self.twin
+        msg = ecs_lcm.twin_scene_t()
+        msg.utime, msg.scene, msg.spatula = now_utime(), tw.scene, tw.spatula.name
+        msg.has_target = tw.scene != "empty"
+        if msg.has_target:
+            removed = tw.material_removed()
+            msg.mass_removed_pct, msg.footprint_removed_pct = removed["mass_removed_pct"], removed["footprint_removed_pct"]
+        msg.obstacle_contacts, msg.obstacle_touched = obstacle_contacts, self.obstacle_touched
+        self.bus.publish(channels.TWIN_SCENE, msg.encode())
 
     def _publish_heartbeat(self) -> None:
         self.heartbeat_seq += 1
@@ -156,9 +172,11 @@ class SimProcess:
             if tick % cam_every == 0:
                 self._publish_camera()
             while self.scan_requests:
-                request_id = self.scan_requests.pop(0)
+                request = self.scan_requests.pop(0)
+                box = (np.array(request.roi_min_m), np.array(request.roi_max_m)) if request.use_roi else None
                 self.bus.publish(channels.SCANNER_CLOUD, cloud_message(
-                    tw.scan(), request_id, ecs_lcm.point_cloud_t.SOURCE_SCANNER, "base", now_utime()).encode())
+                    tw.scan(box), request.request_id, ecs_lcm.point_cloud_t.SOURCE_SCANNER, "base",
+                    now_utime()).encode())
             if tick % hb_every == 1:
                 self._publish_heartbeat()
         wall = clock() - start_wall

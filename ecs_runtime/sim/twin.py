@@ -23,7 +23,7 @@ from ecs_runtime.config import SimConfig
 from ecs_runtime.geometry import furthest_pair
 from ecs_runtime.sim import model as cell
 from ecs_runtime.sim.camera import RayCastSensor
-from ecs_runtime.spatula import Spatula, blade_frame_in_tool, load_spatula
+from ecs_runtime.spatula import Spatula, blade_frame_in_tool, ee_pose_for_tip, load_spatula
 
 GRAVITY = np.array([0.0, 0.0, -9.81])
 CONTROL_PERIOD_S = 0.001  # the Panda's torque loop
@@ -173,19 +173,9 @@ class Twin:
         With the calibration sphere: flange pointing down above the work area, the sphere hanging below it."""
         if self.cfg.tool == "sphere":
             return se3.make_pose(se3.rotvec_to_matrix([math.pi, 0.0, 0.0]), self.cfg.calibration_sphere.start_ee_position_m)
-        T_tool_root = blade_frame_in_tool(self.spatula)
-        T_ee_tool = se3.make_pose(np.eye(3), [0, 0, self.cfg.ft.flange_to_tool_m])
-        T_ee_root = T_ee_tool @ T_tool_root
-        tip_in_ee = se3.transform_points(T_ee_root, [[self.spatula.length_m, 0, 0]])[0]
-        pitch = math.radians(self.cfg.arm.start_blade_pitch_deg)
-        # Blade x axis pointing forward (+x) and down by `pitch`, blade width along world y.
-        x_w = np.array([math.cos(pitch), 0.0, -math.sin(pitch)])
-        y_w = np.array([0.0, 1.0, 0.0])
-        R_world_root = np.stack([x_w, y_w, np.cross(x_w, y_w)], axis=1)
-        R_world_ee = R_world_root @ T_ee_root[:3, :3].T
         tip = self.cfg.arm.start_tip_position_m if self.scene == "empty" else self.cfg.layout.start_tip_position_m
-        p = np.asarray(tip) - R_world_ee @ tip_in_ee
-        return se3.make_pose(R_world_ee, p)
+        return ee_pose_for_tip(self.spatula, self.cfg.ft.flange_to_tool_m, tip, [1.0, 0.0, 0.0],
+                               self.cfg.arm.start_blade_pitch_deg)
 
     def _set_ee_pose(self, T: np.ndarray):
         p, q = se3.pose_to_pq(T)

@@ -1,0 +1,45 @@
+"""Paper Eq. 3: track the next T goal lines with the predicted world-frame contact line, and keep contact."""
+from __future__ import annotations
+
+import numpy as np
+
+from ecs_runtime import se3
+from ecs_runtime.config import CostConfig
+from ecs_runtime.geometry import line_distance
+
+
+def goal_window(goals: np.ndarray, index: int, horizon: int) -> np.ndarray:
+    """(T, 2, 3): goals index .. index + T - 1, the last goal repeated past the end."""
+    idx = np.minimum(np.arange(index, index + horizon), len(goals) - 1)
+    return goals[idx]
+
+
+def lines_to_world(frames: np.ndarray, line_ee: np.ndarray) -> np.ndarray:
+    """frames (..., 4, 4), lines (..., 2, 3) in those frames -> world."""
+    return np.einsum("...ij,...kj->...ki", frames[..., :3, :3], line_ee) + frames[..., None, :3, 3]
+
+
+def tracking_cost(line_world: np.ndarray, probability: np.ndarray, goals: np.ndarray, cfg: CostConfig) -> np.ndarray:
+    """line_world (K, T, 2, 3), probability (K, T), goals (T, 2, 3) -> (K,)."""
+    distance = line_distance(line_world, goals[None])
+    penalty = cfg.phi * np.clip(cfg.psi - probability, 0.0, None)
+    return (distance + penalty).sum(axis=1)
+
+
+def rollout_cost(model, state, T_world_ee: np.ndarray, actions: np.ndarray, goals: np.ndarray,
+                 cfg: CostConfig, compensation=None):
+    """Scores sampled sequences with a ContactModel: frames T_t = T_{t-1} exp(a_t) exp(delta a_t).
+    Returns (costs (K,), rollout, world lines (K, T, 2, 3)). Non-finite predictions give infinite cost."""
+    roll = model.rollout(state, actions)
+    frames = se3.propagate_frames(T_world_ee, actions, roll.offset)
+    world = lines_to_world(frames, roll.line_ee)
+    costs = tracking_cost(world, roll.probability, goals, cfg)
+    bad = ~(np.isfinite(world).all(axis=(1, 2, 3)) & np.isfinite(roll.probability).all(axis=1))
+    return np.where(bad, np.inf, costs), roll, world
+
+
+def wrench_compensation(wrench_now: np.ndarray, wrench_next: np.ndarray, stiffness: np.ndarray) -> np.ndarray:
+    """EE-frame pose correction (6,) for the impedance controller's steady-state error: it settles where
+    stiffness * (target - pose) balances the contact wrench, so a predicted wrench change dw needs the target moved
+    by -dw / stiffness (the wrench is what the environment exerts on the tool) to realize the planned pose."""
+    return -(np.asarray(wrench_next, float) - np.asarray(wrench_now, float)) / np.asarray(stiffness, float)

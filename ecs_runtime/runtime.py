@@ -1,0 +1,459 @@
+"""ecs-runtime: extrinsic contact servoing on LCM, one quasi-static action at a time (paper Sec. 3.3).
+
+  ecs-runtime --goal goals/straight.json [--config FILE] [--set key=value ...]
+
+Per action: wait until the last target is reached and settled; take a fresh cloud and the last 4 filtered wrenches;
+encode; MPPI over K x T pose deltas with the Eq. 3 cost; send the first action as an EE target through the bridge;
+publish predictions and planner status. The realized contact line is measured after every action (scanner +
+labeler), never taken from the model. Every run writes runs/<stamp>-<goal>/{run.lcmlog,summary.json,swept.png}.
+
+Exit status: 0 goals done; 1 stopped (fault, stale input, contact lost, max steps; one line says why);
+2 bad input (goal file, config, model, calibration), before anything moves.
+"""
+from __future__ import annotations
+
+import argparse
+import collections
+import dataclasses
+import json
+import logging
+import os
+import select
+import signal
+import sys
+import time
+from pathlib import Path
+
+import lcm
+import numpy as np
+
+from ecs_runtime import channels, ecs_lcm, se3
+from ecs_runtime.arm_client import ArmClient, ArmClientError
+from ecs_runtime.bus import BusError, now_utime, open_bus
+from ecs_runtime.calibration.files import CalibrationFileError, load_camera, resolve
+from ecs_runtime.config import EcsConfig, add_config_args, config_from_args, default_config_path
+from ecs_runtime.dataset.cloud import EmptyCloudError, prepare_cloud
+from ecs_runtime.dataset.labeler import label_scan
+from ecs_runtime.ft_filter import MODEL_WRENCH_HISTORY, WrenchHistory
+from ecs_runtime.geometry import line_distance
+from ecs_runtime.launcher import Cell, CellError
+from ecs_runtime.model.base import ModelInput
+from ecs_runtime.model.metadata import ModelMetadataError
+from ecs_runtime.model.onnx_model import OnnxContactModel
+from ecs_runtime.model.rigid import RigidContactModel
+from ecs_runtime.planning import cost as eq3
+from ecs_runtime.planning.goals import Goal, GoalError, GoalLimits, load_goal
+from ecs_runtime.planning.mppi import CostNotFinite, Mppi
+from ecs_runtime.planning.report import RunRecord, write_report
+from ecs_runtime.spatula import SpatulaError, ee_pose_for_tip, load_spatula
+
+log = logging.getLogger("ecs-runtime")
+PROCESS = "ecs-runtime"
+FAULT = ecs_lcm.fault_t
+
+
+class Stop(Exception):
+    """Ends the run: code is a fault_t code (or FAULT_CLEARED for a normal end), message the one-line reason."""
+
+    def __init__(self, code: int, message: str, reason: str):
+        super().__init__(message)
+        self.code, self.message, self.reason = code, message, reason
+
+
+def build_model(config: EcsConfig, config_path: Path, spatula_name: str):
+    mc, rc = config.runtime.model, config.runtime
+    if mc.kind == "rigid":
+        return RigidContactModel(load_spatula(spatula_name), config.sim.ft.flange_to_tool_m, mc.table_height_m,
+                                 mc.rigid_point_spacing_m)
+    cloud = dataclasses.asdict(config.dataset.cloud)
+    return OnnxContactModel(resolve(config_path, mc.onnx_dir), rc.mppi.horizon, config.dataset.cloud.num_points,
+                            cloud_settings=cloud, threads=mc.threads)
+
+
+class Inputs:
+    """The latest of every stream the loop reads, stamped with when it arrived (monotonic s)."""
+
+    def __init__(self, bus, recorder):
+        self.bus, self.recorder = bus, recorder
+        self.wrenches = WrenchHistory(512)
+        self.wrench_time: float | None = None
+        self.cloud: tuple[float, ecs_lcm.point_cloud_t] | None = None
+        self.scans: dict[int, ecs_lcm.point_cloud_t] = {}
+        self.scene: ecs_lcm.twin_scene_t | None = None
+        self.faults: list[ecs_lcm.fault_t] = []
+        bus.subscribe(".*", self._on_any).set_queue_capacity(20000)
+
+    def _on_any(self, channel, data):
+        self.recorder.write(channel, data)
+        try:
+            if channel == channels.WRENCH_FILTERED:
+                m = ecs_lcm.wrench_t.decode(data)
+                self.wrenches.append(m.utime, np.concatenate([m.force_n, m.torque_nm]))
+                self.wrench_time = time.monotonic()
+            elif channel == channels.CAMERA_CLOUD:
+                self.cloud = (time.monotonic(), ecs_lcm.point_cloud_t.decode(data))
+            elif channel == channels.SCANNER_CLOUD:
+                m = ecs_lcm.point_cloud_t.decode(data)
+                self.scans[m.seq] = m
+            elif channel == channels.TWIN_SCENE:
+                self.scene = ecs_lcm.twin_scene_t.decode(data)
+            elif channel == channels.FAULT:
+                m = ecs_lcm.fault_t.decode(data)
+                if m.source != PROCESS:
+                    self.faults.append(m)
+        except ValueError as exc:
+            log.warning("dropped a malformed message on %s: %s", channel, exc)
+
+
+class Recorder:
+    """Every message on the bus, in arrival order, into one LCM log (lcm-logplayer replays it)."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        self.log = lcm.EventLog(str(path), "w", overwrite=True)
+        self.count = 0
+
+    def write(self, channel: str, data: bytes) -> None:
+        self.log.write_event(now_utime(), channel, data)
+        self.count += 1
+
+    def close(self) -> None:
+        self.log.close()
+
+
+class Runtime:
+    def __init__(self, config: EcsConfig, goal: Goal, model, bus, camera_T: np.ndarray, spatula_name: str,
+                 record: RunRecord, recorder: Recorder):
+        self.cfg, self.rc, self.goal, self.model, self.bus = config, config.runtime, goal, model, bus
+        self.T_base_camera = camera_T
+        self.record = record
+        self.inputs = Inputs(bus, recorder)
+        g = config.bridge.guard
+        self.arm = ArmClient(bus, g.max_step_translation_m, g.max_step_rotation_rad)
+        self.rigid = RigidContactModel(load_spatula(spatula_name), config.sim.ft.flange_to_tool_m,
+                                       self.rc.model.table_height_m, 0.01)
+        self.spatula = load_spatula(spatula_name)
+        self.mppi = Mppi(self.rc.mppi)
+        self.goal_index = 1  # g_0 is where the approach puts the blade; the planner tracks g_1 first
+        self.without_contact = 0
+        self.scan_id = 0
+        self._stop_requested = False
+
+    # ---------------------------------------------------------------------------------------------------------
+    # I/O helpers
+
+    def spin_until(self, predicate, timeout_s: float):
+        deadline = time.monotonic() + timeout_s
+        while True:
+            value = predicate()
+            if value:
+                return value
+            self.check_faults()
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return None
+            if select.select([self.bus.fileno()], [], [], min(left, 0.01))[0]:
+                self.bus.handle_timeout(0)
+
+    def check_faults(self) -> None:
+        if self._stop_requested:
+            raise Stop(FAULT.FAULT_CLEARED, "interrupted", "interrupted")
+        errors = [f for f in self.inputs.faults if f.severity == FAULT.SEVERITY_ERROR and f.code != FAULT.FAULT_CLEARED]
+        if errors:
+            f = errors[0]
+            raise Stop(f.code, f"{f.source} fault: {f.message}", "bridge fault" if f.source == "firmware_bridge"
+                       else f"{f.source} fault")
+        s = self.arm.state
+        if s is not None and s.guard_state == ecs_lcm.robot_state_t.GUARD_FAULT:
+            raise Stop(FAULT.FAULT_ARM_REFLEX, "the bridge's guard is in FAULT", "bridge fault")
+
+    def publish_fault(self, code: int, message: str) -> None:
+        msg = ecs_lcm.fault_t()
+        msg.utime, msg.source, msg.code = now_utime(), PROCESS, code
+        msg.severity, msg.latched, msg.message = FAULT.SEVERITY_ERROR, False, message
+        self.bus.publish(channels.FAULT, msg.encode())
+
+    def execute(self, T_target: np.ndarray, what: str) -> float:
+        """Sends one target, waits until it is reached and the arm has settled; returns the move-end utime."""
+        rejected_before = self.arm.state.num_rejected
+        seq = self.arm.send(T_target)
+        answered = self.spin_until(lambda: self.arm.state.last_accepted_seq >= seq or
+                                   self.arm.state.num_rejected > rejected_before, 2.0)
+        if not answered:
+            raise Stop(FAULT.FAULT_COMMAND_REJECTED, f"{what}: the bridge did not answer target {seq}", "bridge fault")
+        if self.arm.state.last_accepted_seq < seq:
+            raise Stop(FAULT.FAULT_COMMAND_REJECTED, f"{what}: the bridge rejected target {seq} (reject code "
+                       f"{self.arm.state.last_rejection})", "bridge fault")
+        if not self.spin_until(lambda: self.arm.state.setpoint_at_target, self.rc.step_timeout_s):
+            raise Stop(FAULT.FAULT_COMMAND_EXPIRED, f"{what}: target not reached in {self.rc.step_timeout_s} s",
+                       "bridge fault")
+        move_end = now_utime()
+        if not self.spin_until(lambda: np.linalg.norm(self.arm.state.ee_twist[:3]) < self.rc.settle_speed_m_per_s,
+                               self.rc.step_timeout_s):
+            raise Stop(FAULT.FAULT_COMMAND_EXPIRED, f"{what}: the arm did not settle in {self.rc.step_timeout_s} s",
+                       "bridge fault")
+        self.spin_until(lambda: False, self.rc.settle_s)
+        return move_end
+
+    def stale_check(self, settled_at: float) -> None:
+        now = time.monotonic()
+        rc = self.rc
+        state_age = now - self.arm.state_time if self.arm.state_time else float("inf")
+        if state_age > rc.max_state_age_s:
+            raise Stop(FAULT.FAULT_STALE_INPUT, f"robot state is {state_age:.2f} s old (max_state_age_s = "
+                       f"{rc.max_state_age_s})", "stale input")
+        wrench_age = now - self.inputs.wrench_time if self.inputs.wrench_time else float("inf")
+        if wrench_age > rc.max_wrench_age_s:
+            raise Stop(FAULT.FAULT_STALE_INPUT, f"filtered wrench is {wrench_age:.2f} s old (max_wrench_age_s = "
+                       f"{rc.max_wrench_age_s})", "stale input")
+
+    def wrench_history(self, move_end_utime: int) -> np.ndarray:
+        """The model's wrench input: the last 4 filtered wrenches, all stamped after the move ended."""
+        def ready():
+            try:
+                return self.inputs.wrenches.after(move_end_utime, MODEL_WRENCH_HISTORY)
+            except LookupError:
+                return None
+        history = self.spin_until(lambda: ready() is not None, self.rc.max_wrench_age_s * MODEL_WRENCH_HISTORY)
+        if history is None:
+            raise Stop(FAULT.FAULT_STALE_INPUT, f"fewer than {MODEL_WRENCH_HISTORY} filtered wrenches within "
+                       f"{self.rc.max_wrench_age_s * MODEL_WRENCH_HISTORY:.2f} s of the move's end", "stale input")
+        return ready()
+
+    def fresh_cloud(self, settled_at: float) -> np.ndarray:
+        got = self.spin_until(lambda: self.inputs.cloud is not None and self.inputs.cloud[0] > settled_at,
+                              self.rc.max_cloud_age_s)
+        if not got:
+            age = time.monotonic() - self.inputs.cloud[0] if self.inputs.cloud else float("inf")
+            raise Stop(FAULT.FAULT_STALE_INPUT, f"no camera cloud since the arm settled; the latest is {age:.2f} s "
+                       f"old (max_cloud_age_s = {self.rc.max_cloud_age_s})", "stale input")
+        msg = self.inputs.cloud[1]
+        return np.frombuffer(msg.data, "<f4").reshape(-1, 3).astype(float)
+
+    def measure(self, T_world_ee: np.ndarray, force_n: float) -> tuple[bool, np.ndarray | None]:
+        """The realized contact: scanner + labeler (as when labelling the data set), else the F/T threshold."""
+        if not self.rc.measure_with_scanner:
+            return force_n > self.rc.contact_force_n, None
+        # Scan only around the blade's low edge, where contact can be: scanner time grows with the rays cast, and
+        # the twin's scanner shares a loop with its arm link.
+        blade = se3.transform_points(T_world_ee, self.rigid.points_ee)
+        blade = blade[blade[:, 2] < blade[:, 2].min() + 0.015]
+        margin = 0.015
+        self.scan_id += 1
+        req = ecs_lcm.scan_request_t()
+        req.utime, req.request_id, req.use_roi = now_utime(), self.scan_id, True
+        req.roi_min_m = [blade[:, 0].min() - margin, blade[:, 1].min() - margin, self.rc.model.table_height_m + 1e-4]
+        req.roi_max_m = [blade[:, 0].max() + margin, blade[:, 1].max() + margin, self.rc.model.table_height_m + 0.02]
+        self.bus.publish(channels.SCANNER_REQUEST, req.encode())
+        sid = self.scan_id
+        if not self.spin_until(lambda: sid in self.inputs.scans, self.rc.scanner_timeout_s):
+            raise Stop(FAULT.FAULT_STALE_INPUT, f"no scan within {self.rc.scanner_timeout_s} s", "stale input")
+        scan = self.inputs.scans.pop(sid)
+        points = np.frombuffer(scan.data, "<f4").reshape(-1, 3).astype(float)
+        label = label_scan(points, T_world_ee[:3, 3], force_n)
+        return label.in_contact, label.line_world_m
+
+    def publish_contact(self, channel, source, producer, index, prob, lines_world, wrenches) -> None:
+        msg = ecs_lcm.contact_state_t()
+        msg.utime, msg.source, msg.producer, msg.action_index = now_utime(), source, producer, index
+        msg.num_steps = len(prob)
+        msg.contact_probability = [float(p) for p in prob]
+        msg.line_world_m = [list(np.asarray(line, float).ravel()) for line in lines_world]
+        msg.wrench = [list(np.nan_to_num(np.asarray(w, float))) for w in wrenches]
+        self.bus.publish(channel, msg.encode())
+
+    def publish_status(self, index, plan_cost, planning_ms, action, safety, message) -> None:
+        msg = ecs_lcm.planner_status_t()
+        msg.utime, msg.action_index, msg.goal_index = now_utime(), index, min(self.goal_index, len(self.goal.lines))
+        msg.num_goals, msg.cost, msg.planning_time_ms = len(self.goal.lines), plan_cost, planning_ms
+        msg.num_samples, msg.horizon = self.rc.mppi.num_samples, self.rc.mppi.horizon
+        msg.action = [float(a) for a in action]
+        msg.safety_state, msg.model, msg.message = safety, self.model.name, message
+        self.bus.publish(channels.PLANNER_STATUS, msg.encode())
+
+    # ---------------------------------------------------------------------------------------------------------
+    # The job
+
+    def approach(self) -> float:
+        """Blade edge above the first goal line, then pressed onto it; returns the move-end utime."""
+        first, second = self.goal.lines[0], self.goal.lines[min(1, len(self.goal.lines) - 1)]
+        center = first.mean(axis=0)
+        forward = second.mean(axis=0) - center
+        if np.linalg.norm(forward[:2]) < 1e-6:
+            forward = np.array([1.0, 0.0, 0.0])
+        # The blade's width lies along the line: its forward direction is the line's normal towards the next goal.
+        along = first[1] - first[0]
+        normal = np.array([along[1], -along[0], 0.0])
+        forward = normal if normal @ forward >= 0 else -normal
+        table = self.rc.model.table_height_m
+        pose = lambda z: ee_pose_for_tip(self.spatula, self.cfg.sim.ft.flange_to_tool_m,
+                                         [center[0], center[1], table + z], forward, self.rc.approach_pitch_deg)
+        try:
+            self.arm.move_to(pose(self.rc.approach_height_m), settle_s=self.rc.settle_s)
+            self.arm.move_to(pose(-self.rc.approach_depth_m), settle_s=self.rc.settle_s)
+        except ArmClientError as exc:
+            raise Stop(FAULT.FAULT_COMMAND_REJECTED, f"approach: {exc}", "bridge fault") from None
+        self.check_faults()
+        return now_utime()
+
+    def run(self) -> Stop:
+        rc, record = self.rc, self.record
+        try:
+            self.arm.wait_for(lambda: self.arm.state is not None, 10.0, "robot state from firmware_bridge")
+            self.arm.arm()
+        except ArmClientError as exc:
+            return Stop(FAULT.FAULT_DEVICE_MISSING, str(exc), "bridge fault")
+        try:
+            move_end = self.approach()
+            for index in range(rc.max_steps + 1):
+                settled_at = time.monotonic()
+                cloud_camera = self.fresh_cloud(settled_at)
+                self.stale_check(settled_at)
+                T_world_ee = self.arm.pose()
+                history = self.wrench_history(move_end)
+                force = float(np.linalg.norm(history[-1, :3]))
+                in_contact, line = self.measure(T_world_ee, force)
+                record.add_measurement(index, T_world_ee, in_contact, line, force, self.inputs.scene)
+                self.publish_contact(channels.CONTACT_MEASURED, ecs_lcm.contact_state_t.SOURCE_MEASURED, "labeler",
+                                     index, [1.0 if in_contact else 0.0],
+                                     [line if line is not None else np.zeros((2, 3))], [history[-1]])
+                self.without_contact = 0 if in_contact else self.without_contact + 1
+                if self.without_contact >= rc.max_steps_without_contact:
+                    raise Stop(FAULT.FAULT_CONTACT_LOST, f"no measured contact for {self.without_contact} actions "
+                               f"(max_steps_without_contact = {rc.max_steps_without_contact})", "contact lost")
+                if self.goal_index >= len(self.goal.lines):
+                    return Stop(FAULT.FAULT_CLEARED, f"all {len(self.goal.lines)} goal lines reached", "goal reached")
+                if index == rc.max_steps:
+                    raise Stop(FAULT.FAULT_CLEARED, f"max_steps = {rc.max_steps} actions without reaching the last "
+                               f"goal line (at {self.goal_index}/{len(self.goal.lines)})", "max steps")
+                action, planning_ms, plan_cost = self.plan_step(index, cloud_camera, history, T_world_ee)
+                T_target = T_world_ee @ se3.exp6(action)
+                move_end = self.execute(T_target, f"action {index}")
+                self.publish_status(index, plan_cost, planning_ms, action, ecs_lcm.planner_status_t.SAFETY_OK, "")
+                self.mppi.shift()
+        except Stop as stop:
+            return stop
+
+    def plan_step(self, index: int, cloud_camera: np.ndarray, history: np.ndarray, T_world_ee: np.ndarray):
+        rc = self.rc
+        t0 = time.perf_counter()
+        try:
+            cloud_ee = prepare_cloud(cloud_camera, self.T_base_camera, T_world_ee, self.cfg.dataset.cloud)
+        except EmptyCloudError as exc:
+            raise Stop(FAULT.FAULT_STALE_INPUT, f"camera cloud: {exc}", "stale input") from None
+        state = self.model.encode(ModelInput(cloud_ee, history, T_world_ee))
+        now = self.model.current(state)
+        if not (np.all(np.isfinite(now.line_ee)) and np.isfinite(now.probability)):
+            raise Stop(FAULT.FAULT_MODEL_NOT_FINITE, f"{self.model.name} encoded a non-finite contact state",
+                       "model not finite")
+        goals = eq3.goal_window(self.goal.lines, self.goal_index, rc.mppi.horizon)
+        try:
+            plan = self.mppi.plan(lambda A: eq3.rollout_cost(self.model, state, T_world_ee, A, goals, rc.cost)[0])
+        except CostNotFinite as exc:
+            raise Stop(FAULT.FAULT_MODEL_NOT_FINITE, f"{self.model.name}: {exc}", "model not finite") from None
+        costs, roll, world = eq3.rollout_cost(self.model, state, T_world_ee, plan.sequence[None], goals, rc.cost)
+        if not np.isfinite(costs[0]):
+            raise Stop(FAULT.FAULT_MODEL_NOT_FINITE, f"{self.model.name} predicted non-finite features for the "
+                       "chosen actions", "model not finite")
+        action = plan.action.copy()
+        if rc.wrench_compensation and np.all(np.isfinite(roll.wrench[0, 0])):
+            action = action + eq3.wrench_compensation(history[-1], roll.wrench[0, 0], rc.compensation_stiffness)
+            action = np.clip(action, -np.asarray(rc.mppi.action_max), np.asarray(rc.mppi.action_max))
+        planning_ms = 1000.0 * (time.perf_counter() - t0)
+        now_world = eq3.lines_to_world(T_world_ee, now.line_ee)
+        self.publish_contact(channels.CONTACT_PREDICTED, ecs_lcm.contact_state_t.SOURCE_PREDICTED, self.model.name,
+                             index, [float(now.probability)] + list(roll.probability[0]),
+                             [now_world] + list(world[0]), [now.wrench] + list(roll.wrench[0]))
+        tracked = self.goal_index
+        if line_distance(world[0, 0], self.goal.lines[self.goal_index]) < self.goal.epsilon_m:
+            self.goal_index += 1
+        self.record.add_plan(index, action, plan.cost, planning_ms, tracked, world[0, 0], float(roll.probability[0, 0]))
+        log.info("action %d: goal %d/%d, cost %.4f, p(contact) %.2f, planned in %.0f ms", index, tracked,
+                 len(self.goal.lines) - 1, plan.cost, roll.probability[0, 0], planning_ms)
+        return action, planning_ms, plan.cost
+
+    def request_stop(self, *_):
+        self._stop_requested = True
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog=PROCESS, description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--goal", type=Path, required=True, help="goal file (goals/*.json)")
+    add_config_args(parser)
+    args = parser.parse_args(argv)
+    config = config_from_args(args, EcsConfig, PROCESS)
+    config_path = args.config or default_config_path()
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
+    rc, guard = config.runtime, config.bridge.guard
+
+    def refuse(message: str) -> int:
+        print(f"{PROCESS}: {message}", file=sys.stderr)
+        return 2
+
+    # Everything that can be checked without moving is checked before anything starts.
+    limits = GoalLimits(rc.goal_workspace_min_m, rc.goal_workspace_max_m, rc.model.table_height_m,
+                        rc.goal_table_tolerance_m, rc.goal_min_line_length_m)
+    try:
+        goal = load_goal(args.goal, limits)
+        spatula_name = config.sim.spatula
+        model = build_model(config, config_path, spatula_name)
+        camera_T = load_camera(resolve(config_path, config.calibration.camera_file))
+        resolve_ft = resolve(config_path, config.calibration.ft_file)
+        from ecs_runtime.calibration.files import load_ft
+        load_ft(resolve_ft)
+    except (GoalError, ModelMetadataError, CalibrationFileError, SpatulaError) as exc:
+        return refuse(str(exc))
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    run_dir = Path(rc.out_dir) / f"{stamp}-{goal.name}-{model.name.replace(':', '-')}"
+    run_dir.mkdir(parents=True, exist_ok=True)
+    record = RunRecord(goal=goal, model=model.name, config_path=str(config_path), overrides=list(args.overrides))
+    try:
+        bus = open_bus(config.lcm.url)
+    except BusError as exc:
+        return refuse(str(exc))
+    if config.target == "twin":
+        # The twin is the hardware here: on a small host the simulated arm and F/T must not starve behind planning.
+        os.nice(5)
+    recorder = Recorder(run_dir / "run.lcmlog")
+    stop: Stop
+    t0 = time.monotonic()
+    try:
+        with Cell(config, config_path, args.overrides, bus, need=("sim", "bridge", "ft"),
+                  extra_overrides=[f"sim.scene={goal.scene}"]):
+            runtime = Runtime(config, goal, model, bus, camera_T, spatula_name, record, recorder)
+            signal.signal(signal.SIGINT, runtime.request_stop)
+            signal.signal(signal.SIGTERM, runtime.request_stop)
+            stop = runtime.run()
+            if stop.code != FAULT.FAULT_CLEARED:
+                runtime.publish_fault(stop.code, stop.message)
+            runtime.publish_status(len(record.plans), float("nan"), 0.0, np.zeros(6),
+                                   ecs_lcm.planner_status_t.SAFETY_OK if stop.code == FAULT.FAULT_CLEARED
+                                   else ecs_lcm.planner_status_t.SAFETY_FAULT, f"{stop.reason}: {stop.message}")
+            try:
+                runtime.arm.disarm()
+            except Exception:  # the bridge may be gone; the hold at the last target is the bridge's job
+                pass
+            # A moment for our own last messages (and what is queued) to reach the log; the streams never pause.
+            deadline = time.monotonic() + 0.3
+            while time.monotonic() < deadline:
+                if select.select([bus.fileno()], [], [], 0.02)[0]:
+                    bus.handle_timeout(0)
+    except CellError as exc:
+        stop = Stop(FAULT.FAULT_PROCESS_DIED, str(exc), "cell")
+    finally:
+        recorder.close()
+    summary_path, picture_path = write_report(record, run_dir, stop.reason, stop.message,
+                                              time.monotonic() - t0, recorder.count)
+    summary = json.loads(summary_path.read_text())
+    iou = summary.get("iou")
+    iou_text = f"IoU {iou:.3f}" if iou is not None else "IoU n/a"
+    ok = stop.reason == "goal reached"
+    line = (f"{PROCESS}: {goal.name}: {'done' if ok else 'stopped: ' + stop.message}; {len(record.plans)} actions, "
+            f"{iou_text}; summary {summary_path}; picture {picture_path}")
+    print(line, file=sys.stdout if ok else sys.stderr)
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,161 @@
+"""Pure planning math: MPPI on a toy system, SE(3) propagation vs scipy, the Eq. 3 cost, goal files, IoU."""
+import json
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+from shapely.geometry import box
+
+from ecs_runtime import se3
+from ecs_runtime.config import CostConfig, MppiConfig
+from ecs_runtime.planning import cost as eq3
+from ecs_runtime.planning.goals import GoalError, GoalLimits, load_goal
+from ecs_runtime.planning.iou import iou, swept_area
+from ecs_runtime.planning.mppi import CostNotFinite, Mppi
+
+TOY = MppiConfig(num_samples=512, horizon=5, iterations=3, temperature=0.01, noise_sigma=(0.02,) * 6,
+                 action_max=(0.1,) * 6, seed=3)
+
+
+def toy_cost(x0, goal):
+    """x_{t+1} = x_t + a_t in R^6; cost = sum over the horizon of |x_t - goal|."""
+    def f(actions):
+        x = x0 + np.cumsum(actions, axis=1)
+        return np.linalg.norm(x - goal, axis=-1).sum(axis=1)
+    return f
+
+
+def test_mppi_drives_a_linear_system_to_its_goal():
+    mppi, x, goal = Mppi(TOY), np.zeros(6), np.array([0.3, -0.2, 0.1, 0.0, 0.25, -0.15])
+    errors = []
+    for _ in range(25):
+        plan = mppi.plan(toy_cost(x, goal))
+        x = x + plan.action
+        mppi.shift()
+        errors.append(np.linalg.norm(x - goal))
+    # From 0.37 away to within the sampling noise (sigma 0.02 per component).
+    assert errors[-1] < 0.03 and errors[-1] < 0.1 * np.linalg.norm(goal)
+
+
+def test_mppi_iterations_lower_the_cost():
+    mppi = Mppi(MppiConfig(**{**TOY.__dict__, "iterations": 6}))
+    plan = mppi.plan(toy_cost(np.zeros(6), np.full(6, 0.2)))
+    assert plan.costs_per_iteration[-1] < plan.costs_per_iteration[0]
+
+
+def test_mppi_with_a_seed_repeats_exactly():
+    a = Mppi(TOY).plan(toy_cost(np.zeros(6), np.full(6, 0.2)))
+    b = Mppi(TOY).plan(toy_cost(np.zeros(6), np.full(6, 0.2)))
+    assert np.array_equal(a.sequence, b.sequence)
+    c = Mppi(MppiConfig(**{**TOY.__dict__, "seed": 4})).plan(toy_cost(np.zeros(6), np.full(6, 0.2)))
+    assert not np.array_equal(a.sequence, c.sequence)
+
+
+def test_mppi_samples_and_plans_stay_in_bounds():
+    seen = []
+
+    def far(actions):
+        seen.append(actions.copy())
+        return toy_cost(np.zeros(6), np.full(6, 10.0))(actions)  # pulls every action to its bound
+    plan = Mppi(TOY).plan(far)
+    assert max(np.abs(s).max() for s in seen) <= 0.1 + 1e-12
+    assert np.abs(plan.sequence).max() <= 0.1 + 1e-12
+
+
+def test_mppi_refuses_when_every_cost_is_nan():
+    with pytest.raises(CostNotFinite):
+        Mppi(TOY).plan(lambda a: np.full(len(a), np.nan))
+
+
+def test_se3_propagation_matches_scipy():
+    rng = np.random.default_rng(0)
+    K, T = 16, 5
+    T0 = se3.make_pose(Rotation.random(random_state=1).as_matrix(), rng.normal(size=3))
+    actions = np.concatenate([rng.normal(0, 0.02, (K, T, 3)), rng.normal(0, 0.3, (K, T, 3))], axis=-1)
+    offsets = np.concatenate([rng.normal(0, 0.005, (K, T, 3)), rng.normal(0, 0.1, (K, T, 3))], axis=-1)
+    frames = se3.propagate_frames(T0, actions, offsets)
+    for k in range(K):
+        R, p = Rotation.from_matrix(T0[:3, :3]), T0[:3, 3].copy()
+        for t in range(T):
+            for step in (actions[k, t], offsets[k, t]):
+                p = p + R.apply(step[:3])
+                R = R * Rotation.from_rotvec(step[3:])
+            np.testing.assert_allclose(frames[k, t, :3, :3], R.as_matrix(), atol=1e-12)
+            np.testing.assert_allclose(frames[k, t, :3, 3], p, atol=1e-12)
+
+
+def test_tracking_cost_known_numbers():
+    goals = np.array([[[0.0, -0.04, 0], [0.0, 0.04, 0]], [[0.01, -0.04, 0], [0.01, 0.04, 0]]])
+    lines = goals[None] + np.array([0.0, 0.0, 0.003])  # 3 mm above both goals
+    cfg = CostConfig(psi=0.45, phi=0.05)
+    prob = np.array([[0.9, 0.35]])
+    # 3 mm + 3 mm of distance, and 0.05 * (0.45 - 0.35) for the second step's low contact probability.
+    assert eq3.tracking_cost(lines, prob, goals, cfg)[0] == pytest.approx(0.006 + 0.005)
+    flipped = lines[:, :, ::-1]  # endpoint order does not matter
+    assert eq3.tracking_cost(flipped, prob, goals, cfg)[0] == pytest.approx(0.011)
+
+
+def test_goal_window_repeats_the_last_goal():
+    goals = np.arange(3)[:, None, None] * np.ones((3, 2, 3))
+    assert eq3.goal_window(goals, 1, 4)[:, 0, 0].tolist() == [1, 2, 2, 2]
+
+
+def test_wrench_compensation_divides_the_change_by_the_stiffness():
+    corr = eq3.wrench_compensation(np.zeros(6), [0, 0, 6.0, 0, 0.3, 0], [600, 600, 600, 30, 30, 30])
+    np.testing.assert_allclose(corr, [0, 0, -0.01, 0, -0.01, 0])
+
+
+def test_iou_of_known_areas():
+    # Lines sweeping a 10 cm x 8 cm rectangle; the realized one is shifted 2 cm along x.
+    goal = np.array([[[x, -0.04, 0], [x, 0.04, 0]] for x in (0.5, 0.55, 0.6)])
+    area = swept_area(goal)
+    assert area.area == pytest.approx(0.1 * 0.08)
+    assert iou(area, swept_area(goal + [0.02, 0, 0])) == pytest.approx(0.08 / 0.12)
+    # A pair counts only when both of its lines are in contact.
+    assert swept_area(goal, np.array([True, True, False])).area == pytest.approx(0.05 * 0.08)
+    assert iou(area, box(0, 0, 0.01, 0.01)) == 0.0
+
+
+LIMITS = GoalLimits((0.35, -0.3, -0.01), (0.8, 0.3, 0.01), 0.0, 0.005, 0.005)
+
+
+def write_goal(tmp_path, **changes):
+    data = {"name": "g", "frame": "world", "epsilon_m": 0.01,
+            "lines": [[[0.55, -0.04, 0.0], [0.55, 0.04, 0.0]], [[0.56, -0.04, 0.0], [0.56, 0.04, 0.0]]]}
+    data.update(changes)
+    path = tmp_path / "goal.json"
+    path.write_text(json.dumps(data))
+    return path
+
+
+@pytest.mark.parametrize("changes, message", [
+    ({"lines": []}, "lines must be a non-empty list"),
+    ({"lines": [[[0.55, -0.04, 0.0], [0.55, float("nan"), 0.0]]]}, "line 0: not finite"),
+    ({"lines": [[[0.55, 0.0, 0.0], [0.55, 0.0, 0.0]]]}, "line 0: length 0.0 mm"),
+    ({"lines": [[[1.5, 0.0, 0.0], [1.5, 0.08, 0.0]]]}, "outside the workspace"),
+    ({"lines": [[[0.55, 0.0, 0.05], [0.55, 0.08, 0.05]]]}, "off the table plane"),
+    ({"lines": [[0.55, 0.0, 0.0]]}, "two 3-D endpoints"),
+    ({"lines": [[["a", 0.0, 0.0], [0.55, 0.08, 0.0]]]}, "must be numbers"),
+    ({"frame": "camera"}, "frame must be"),
+    ({"epsilon_m": -1}, "epsilon_m must be a number > 0"),
+    ({"scene": "kitchen"}, "scene 'kitchen'"),
+    ({"speed": 3}, "unknown key 'speed'"),
+])
+def test_malformed_goals_are_named(tmp_path, changes, message):
+    with pytest.raises(GoalError, match=message):
+        load_goal(write_goal(tmp_path, **changes), LIMITS)
+
+
+def test_goal_file_that_is_not_json(tmp_path):
+    (tmp_path / "g.json").write_text("{lines: oops")
+    with pytest.raises(GoalError, match="not valid JSON"):
+        load_goal(tmp_path / "g.json", LIMITS)
+
+
+def test_every_shipped_goal_is_valid(repo):
+    from ecs_runtime.config import EcsConfig, load_config
+    rc = load_config(EcsConfig).runtime
+    limits = GoalLimits(rc.goal_workspace_min_m, rc.goal_workspace_max_m, rc.model.table_height_m,
+                        rc.goal_table_tolerance_m, rc.goal_min_line_length_m)
+    names = {load_goal(p, limits).name for p in (repo / "goals").glob("*.json")}
+    assert names == {"straight", "v_shape", "tilt", "tilt_back", "scrape_target", "scrape_obstacles"}
