@@ -30,7 +30,7 @@ import numpy as np
 from ecs_runtime import channels, ecs_lcm, se3
 from ecs_runtime.arm_client import ArmClient, ArmClientError
 from ecs_runtime.bus import BusError, now_utime, open_bus
-from ecs_runtime.calibration.files import CalibrationFileError, load_camera, resolve
+from ecs_runtime.calibration.files import CalibrationFileError, load_camera, load_ft, resolve
 from ecs_runtime.config import EcsConfig, add_config_args, config_from_args, default_config_path
 from ecs_runtime.dataset.cloud import EmptyCloudError, prepare_cloud
 from ecs_runtime.dataset.labeler import label_scan
@@ -399,9 +399,7 @@ def main(argv: list[str] | None = None) -> int:
         spatula_name = config.sim.spatula
         model = build_model(config, config_path, spatula_name)
         camera_T = load_camera(resolve(config_path, config.calibration.camera_file))
-        resolve_ft = resolve(config_path, config.calibration.ft_file)
-        from ecs_runtime.calibration.files import load_ft
-        load_ft(resolve_ft)
+        load_ft(resolve(config_path, config.calibration.ft_file))  # ecs-ft uses it; a missing one is caught here
     except (GoalError, ModelMetadataError, CalibrationFileError, SpatulaError) as exc:
         return refuse(str(exc))
     stamp = time.strftime("%Y%m%d-%H%M%S")

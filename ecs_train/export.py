@@ -30,7 +30,7 @@ def _export(module: torch.nn.Module, args: tuple, path: Path, inputs, outputs, d
 
 def export_model(net: ContactDynamics, out_dir: Path, *, variant: str, num_points: int, trained_horizon: int,
                  horizons: tuple[int, ...], normalization: md.Normalization, cloud: dict, manifest_sha256: str,
-                 evaluation: dict | None = None) -> md.ModelMetadata:
+                 evaluation: dict | None = None, training: dict | None = None) -> md.ModelMetadata:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     net = net.eval()
@@ -50,6 +50,6 @@ def export_model(net: ContactDynamics, out_dir: Path, *, variant: str, num_point
     meta = md.ModelMetadata(variant=variant, latent_size=z, num_points=num_points, trained_horizon=trained_horizon,
                             predicts_offset=net.offset_head is not None, encoder=encoder, rollouts=rollouts,
                             normalization=normalization, cloud=cloud, dataset_manifest_sha256=manifest_sha256,
-                            git_commit=git_commit(), evaluation=evaluation or {})
+                            git_commit=git_commit(), evaluation=evaluation or {}, training=training or {})
     meta.write(out_dir / "metadata.json")
     return meta

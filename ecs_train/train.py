@@ -99,7 +99,7 @@ class Trainer:
         self.opt = torch.optim.Adam(self.net.parameters(), lr=cfg.optim.learning_rate)
         self.sched = torch.optim.lr_scheduler.ExponentialLR(self.opt, cfg.optim.lr_decay_per_epoch)
         self.state = {"epoch": 0, "batch": 0, "best_val": float("inf"), "best_epoch": -1, "history": [],
-                      "train_time_s": 0.0, "done": False}
+                      "train_time_s": 0.0, "wall_time_s": 0.0, "done": False}
         self.best_weights = None
         if self.checkpoint_path.exists():
             ck = torch.load(self.checkpoint_path, weights_only=False)
@@ -157,6 +157,7 @@ class Trainer:
                     self.save()
                     last_save = time.monotonic()
             val = validation_loss(self.net, self.val, self.cfg, self.norm)
+            self.state["wall_time_s"] = self.state.get("wall_time_s", 0.0) + time.monotonic() - t_epoch
             self.sched.step()
             improved = val < self.state["best_val"]
             if improved:

@@ -140,3 +140,12 @@ def test_nan_from_the_model_stops_the_run(tmp_path):
                  horizons=(3,), normalization=shipped.normalization, cloud=shipped.cloud, manifest_sha256="0")
     proc, run = run_runtime(tmp_path, short_goal(tmp_path), f'runtime.model.onnx_dir="{tmp_path / "nan_model"}"')
     assert_stopped(proc, run, "model not finite", FAULT.FAULT_MODEL_NOT_FINITE, "non-finite")
+
+
+def test_hardware_config_refuses_to_start_without_calibration(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "ecs_runtime.runtime", "--goal", str(REPO / "goals/straight.json"),
+                           "--config", str(REPO / "ecs_runtime/configs/hardware.toml"),
+                           "--set", f'runtime.out_dir="{tmp_path / "runs"}"'],
+                          capture_output=True, text=True, timeout=60, cwd=tmp_path)
+    assert proc.returncode == 2 and "run `ecs-calibrate" in proc.stderr and proc.stderr.count("\n") == 1
+    assert not (tmp_path / "runs").exists()

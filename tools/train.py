@@ -52,11 +52,17 @@ def main(argv=None) -> int:
     norm = fit_normalization(train)
     augment = OcclusionAugment.from_config(cfg, ROOT) if cfg.augment.occlusion_probability > 0 else None
     out = ROOT / cfg.out_dir / cfg.name
-    net = Trainer(cfg, train, val, norm, out, augment=augment, log=lambda s: print(s, flush=True)).run()
+    trainer = Trainer(cfg, train, val, norm, out, augment=augment, log=lambda s: print(s, flush=True))
+    net = trainer.run()
+    st = trainer.state
+    training = {"wall_time_s": round(st.get("wall_time_s", st["train_time_s"]), 1),
+                "batch_time_s": round(st["train_time_s"], 1), "epochs": st["epoch"], "best_epoch": st["best_epoch"],
+                "best_val_loss": st["best_val"], "train_examples": train.num_examples,
+                "val_examples": val.num_examples, "threads": cfg.optim.threads, "config": cfg.name}
     sha = hashlib.sha256((dataset_dir / "manifest.json").read_bytes()).hexdigest()
     export_model(net, out / "model", variant=cfg.name, num_points=train.cloud.shape[1],
                  trained_horizon=cfg.loss.horizon, horizons=cfg.export_horizons, normalization=norm,
-                 cloud=manifest["cloud"], manifest_sha256=sha)
+                 cloud=manifest["cloud"], manifest_sha256=sha, training=training)
     print(f"exported {out / 'model'}")
     if args.ship:
         dest = ROOT / "models" / cfg.name

@@ -123,6 +123,7 @@ class ModelMetadata:
     dataset_manifest_sha256: str
     git_commit: str
     evaluation: dict
+    training: dict = dataclasses.field(default_factory=dict)  # how it was trained: time, epochs, data size
 
     def to_dict(self) -> dict:
         return {
@@ -132,7 +133,7 @@ class ModelMetadata:
             "rollouts": {str(t): dataclasses.asdict(g) for t, g in sorted(self.rollouts.items())},
             "normalization": self.normalization.to_dict(), "cloud": self.cloud,
             "dataset_manifest_sha256": self.dataset_manifest_sha256, "git_commit": self.git_commit,
-            "evaluation": self.evaluation,
+            "evaluation": self.evaluation, "training": self.training,
         }
 
     def write(self, path: Path) -> None:
@@ -183,4 +184,5 @@ def read_metadata(path: Path) -> ModelMetadata:
         rollouts={t: _graph(g, f"{path}: rollouts.{t}", ROLLOUT_INPUTS, ROLLOUT_OUTPUTS) for t, g in horizons.items()},
         normalization=Normalization.from_dict(data.get("normalization"), f"{path}: normalization"),
         cloud=data.get("cloud") or {}, dataset_manifest_sha256=str(data.get("dataset_manifest_sha256")),
-        git_commit=str(data.get("git_commit")), evaluation=data.get("evaluation") or {})
+        git_commit=str(data.get("git_commit")), evaluation=data.get("evaluation") or {},
+        training=data.get("training") or {})
