@@ -379,6 +379,7 @@ class MppiConfig:
     temperature: float  # lambda of the exponential weights, in cost units
     noise_sigma: Vec6  # sampling std per component: m, m, m, rad, rad, rad
     action_max: Vec6  # |a_i| bound per component, applied to every sample
+    control_cost_weight: float  # cost units per (a / noise_sigma)^2, summed over the sequence; 0 = none
     seed: int
 
     def __post_init__(self):

@@ -134,6 +134,8 @@ class Runtime:
                                        self.rc.model.table_height_m, 0.01)
         self.spatula = load_spatula(spatula_name)
         self.mppi = Mppi(self.rc.mppi)
+        # A margin inside the bridge's box, so the arm's compliance cannot carry a target over its edge.
+        self.workspace = (np.asarray(g.workspace_min_m) + 0.005, np.asarray(g.workspace_max_m) - 0.005)
         self.goal_index = 1  # g_0 is where the approach puts the blade; the planner tracks g_1 first
         self.without_contact = 0
         self.scan_id = 0
@@ -348,9 +350,11 @@ class Runtime:
                        "model not finite")
         goals = eq3.goal_window(self.goal.lines, self.goal_index, rc.mppi.horizon)
         try:
-            plan = self.mppi.plan(lambda A: eq3.rollout_cost(self.model, state, T_world_ee, A, goals, rc.cost)[0])
-        except CostNotFinite as exc:
-            raise Stop(FAULT.FAULT_MODEL_NOT_FINITE, f"{self.model.name}: {exc}", "model not finite") from None
+            plan = self.mppi.plan(lambda A: eq3.rollout_cost(self.model, state, T_world_ee, A, goals, rc.cost,
+                                                             self.workspace)[0])
+        except CostNotFinite:
+            raise Stop(FAULT.FAULT_MODEL_NOT_FINITE, f"{self.model.name}: no usable action sequence (every sample's "
+                       "predictions are non-finite or its targets leave the workspace)", "model not finite") from None
         costs, roll, world = eq3.rollout_cost(self.model, state, T_world_ee, plan.sequence[None], goals, rc.cost)
         if not np.isfinite(costs[0]):
             raise Stop(FAULT.FAULT_MODEL_NOT_FINITE, f"{self.model.name} predicted non-finite features for the "

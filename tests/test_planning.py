@@ -14,7 +14,7 @@ from ecs_runtime.planning.iou import iou, swept_area
 from ecs_runtime.planning.mppi import CostNotFinite, Mppi
 
 TOY = MppiConfig(num_samples=512, horizon=5, iterations=3, temperature=0.01, noise_sigma=(0.02,) * 6,
-                 action_max=(0.1,) * 6, seed=3)
+                 action_max=(0.1,) * 6, control_cost_weight=0.0, seed=3)
 
 
 def toy_cost(x0, goal):
@@ -60,6 +60,27 @@ def test_mppi_samples_and_plans_stay_in_bounds():
     plan = Mppi(TOY).plan(far)
     assert max(np.abs(s).max() for s in seen) <= 0.1 + 1e-12
     assert np.abs(plan.sequence).max() <= 0.1 + 1e-12
+
+
+def test_control_cost_keeps_components_the_task_ignores_near_zero():
+    def only_x(actions):  # the task sees component 0 only
+        return np.abs(0.05 - actions[:, :, 0].sum(axis=1))
+    free = Mppi(MppiConfig(**{**TOY.__dict__, "iterations": 8})).plan(only_x)
+    held = Mppi(MppiConfig(**{**TOY.__dict__, "iterations": 8, "control_cost_weight": 0.01})).plan(only_x)
+    assert np.abs(held.sequence[:, 1:]).mean() < 0.5 * np.abs(free.sequence[:, 1:]).mean()
+
+
+def test_sequences_leaving_the_workspace_cost_infinity():
+    from ecs_runtime.model.rigid import RigidContactModel
+    from ecs_runtime.spatula import load_spatula
+    model = RigidContactModel(load_spatula("train_a"), 0.035)
+    T0 = se3.make_pose(np.eye(3), [0.5, 0.0, 0.3])
+    actions = np.zeros((2, 3, 6))
+    actions[1, :, 0] = 0.02  # 6 cm along x: past the box's edge at 0.55
+    goals = np.zeros((3, 2, 3))
+    costs, _, _ = eq3.rollout_cost(model, T0, T0, actions, goals, CostConfig(0.45, 0.05),
+                                   (np.array([0.2, -0.4, 0.03]), np.array([0.55, 0.4, 0.6])))
+    assert np.isfinite(costs[0]) and costs[1] == np.inf
 
 
 def test_mppi_refuses_when_every_cost_is_nan():

@@ -27,14 +27,18 @@ def tracking_cost(line_world: np.ndarray, probability: np.ndarray, goals: np.nda
 
 
 def rollout_cost(model, state, T_world_ee: np.ndarray, actions: np.ndarray, goals: np.ndarray,
-                 cfg: CostConfig, compensation=None):
+                 cfg: CostConfig, workspace: tuple[np.ndarray, np.ndarray] | None = None):
     """Scores sampled sequences with a ContactModel: frames T_t = T_{t-1} exp(a_t) exp(delta a_t).
-    Returns (costs (K,), rollout, world lines (K, T, 2, 3)). Non-finite predictions give infinite cost."""
+    Returns (costs (K,), rollout, world lines (K, T, 2, 3)). Non-finite predictions, and sequences whose commanded
+    EE positions leave the bridge's workspace box (it would reject them), cost infinity."""
     roll = model.rollout(state, actions)
     frames = se3.propagate_frames(T_world_ee, actions, roll.offset)
     world = lines_to_world(frames, roll.line_ee)
     costs = tracking_cost(world, roll.probability, goals, cfg)
     bad = ~(np.isfinite(world).all(axis=(1, 2, 3)) & np.isfinite(roll.probability).all(axis=1))
+    if workspace is not None:
+        commanded = se3.propagate_frames(T_world_ee, actions)[..., :3, 3]
+        bad |= np.any((commanded < workspace[0]) | (commanded > workspace[1]), axis=(1, 2))
     return np.where(bad, np.inf, costs), roll, world
 
 

@@ -42,7 +42,7 @@ class Mppi:
             noise = self.rng.normal(size=(K,) + self.mean.shape) * self.sigma
             noise[0] = 0.0  # sample 0 is the current mean itself
             samples = np.clip(self.mean + noise, -self.bound, self.bound)
-            costs = np.asarray(cost_fn(samples), float)
+            costs = np.asarray(cost_fn(samples), float) + self.control_cost(samples)
             finite = np.isfinite(costs)
             if not finite.any():
                 raise CostNotFinite("every MPPI sample's cost is NaN or infinite")
@@ -53,6 +53,11 @@ class Mppi:
             history.append(float(weights @ costs))
             self.mean = np.einsum("k,ktd->td", weights, samples)
         return Plan(self.mean.copy(), cost, min_cost, tuple(history))
+
+    def control_cost(self, samples: np.ndarray) -> np.ndarray:
+        """w * sum over the sequence of (a / sigma)^2: without it, components the task cost is blind to (pressing
+        along the tool axis, spinning the wrist) random-walk to their bounds."""
+        return self.cfg.control_cost_weight * np.square(samples / self.sigma).sum(axis=(1, 2))
 
     def shift(self) -> None:
         """After executing mean[0]: warm start the next plan with the rest of the sequence."""
