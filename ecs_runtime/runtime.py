@@ -13,7 +13,6 @@ Exit status: 0 goals done; 1 stopped (fault, stale input, contact lost, max step
 from __future__ import annotations
 
 import argparse
-import collections
 import dataclasses
 import json
 import logging
@@ -197,7 +196,7 @@ class Runtime:
         self.spin_until(lambda: False, self.rc.settle_s)
         return move_end
 
-    def stale_check(self, settled_at: float) -> None:
+    def stale_check(self) -> None:
         now = time.monotonic()
         rc = self.rc
         state_age = now - self.arm.state_time if self.arm.state_time else float("inf")
@@ -310,7 +309,7 @@ class Runtime:
             for index in range(rc.max_steps + 1):
                 settled_at = time.monotonic()
                 cloud_camera = self.fresh_cloud(settled_at)
-                self.stale_check(settled_at)
+                self.stale_check()
                 T_world_ee = self.arm.pose()
                 history = self.wrench_history(move_end)
                 force = float(np.linalg.norm(history[-1, :3]))
@@ -389,7 +388,7 @@ def main(argv: list[str] | None = None) -> int:
     config = config_from_args(args, EcsConfig, PROCESS)
     config_path = args.config or default_config_path()
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
-    rc, guard = config.runtime, config.bridge.guard
+    rc = config.runtime
 
     def refuse(message: str) -> int:
         print(f"{PROCESS}: {message}", file=sys.stderr)

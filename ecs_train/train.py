@@ -124,6 +124,13 @@ class Trainer:
         limit = self.cfg.optim.max_examples_per_epoch
         return order[:limit] if limit else order
 
+    def best(self) -> ContactDynamics:
+        """The best weights so far (a stopped or unfinished run), without training."""
+        if self.best_weights is None:
+            raise SystemExit(f"{self.checkpoint_path}: no finished epoch yet, nothing to export")
+        self.net.load_state_dict(self.best_weights)
+        return self.net.eval()
+
     def run(self) -> ContactDynamics:
         o = self.cfg.optim
         if o.threads:

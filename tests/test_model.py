@@ -82,6 +82,14 @@ def test_training_resumes_from_its_checkpoint(trained, tmp_path):
     assert [h["epoch"] for h in json.loads((tmp_path / "out/full/history.json").read_text())] == [0, 1, 2]
 
 
+def test_export_only_takes_the_best_weights_of_the_checkpoint(trained):
+    again = Trainer(trained["cfg"], trained["train"], trained["val"], trained["norm"], trained["tmp"] / "out/full",
+                    log=lambda s: None).best()
+    x = torch.zeros(1, 128)
+    with torch.no_grad():
+        assert torch.equal(again.decode(x).line, trained["net"].decode(x).line)
+
+
 def test_a_checkpoint_from_another_config_is_refused(trained, tmp_path):
     shutil.copytree(trained["tmp"] / "out", tmp_path / "out")
     cfg = load_config(TrainConfig, variant_path("full"), [f'out_dir="{tmp_path / "out"}"', "optim.batch_size=8"])

@@ -6,7 +6,6 @@ import subprocess
 import sys
 
 import lcm
-import numpy as np
 import pytest
 
 pytest.importorskip("mujoco")

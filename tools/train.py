@@ -26,6 +26,8 @@ def main(argv=None) -> int:
     parser.add_argument("--variant", default="full")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     parser.add_argument("--ship", action="store_true", help="copy the exported model to models/<variant>/")
+    parser.add_argument("--export-only", action="store_true",
+                        help="export the best weights of the checkpoint so far without training further")
     args = parser.parse_args(argv)
     try:
         cfg = load_config(TrainConfig, variant_path(args.variant), args.overrides)
@@ -53,7 +55,7 @@ def main(argv=None) -> int:
     augment = OcclusionAugment.from_config(cfg, ROOT) if cfg.augment.occlusion_probability > 0 else None
     out = ROOT / cfg.out_dir / cfg.name
     trainer = Trainer(cfg, train, val, norm, out, augment=augment, log=lambda s: print(s, flush=True))
-    net = trainer.run()
+    net = trainer.best() if args.export_only else trainer.run()
     st = trainer.state
     training = {"wall_time_s": round(st.get("wall_time_s", st["train_time_s"]), 1),
                 "batch_time_s": round(st["train_time_s"], 1), "epochs": st["epoch"], "best_epoch": st["best_epoch"],

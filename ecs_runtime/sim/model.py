@@ -4,7 +4,6 @@ site between flange and tool, a hinge-grid compliant spatula, and the scene's ta
 from __future__ import annotations
 
 import dataclasses
-import math
 
 import numpy as np
 
