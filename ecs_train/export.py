@@ -36,9 +36,13 @@ def export_model(net: ContactDynamics, out_dir: Path, *, variant: str, num_point
     net = net.eval()
     z = net.cfg.latent_size
     batch = {0: "batch"}
-    _export(EncoderGraph(net), (torch.zeros(2, num_points, 3), torch.zeros(2, 24)), out_dir / "encoder.onnx",
-            md.ENCODER_INPUTS, md.ENCODER_OUTPUTS, {name: batch for name in md.ENCODER_INPUTS + md.ENCODER_OUTPUTS})
-    encoder = md.GraphSpec("encoder.onnx", {"cloud": [-1, num_points, 3], "wrench_history": [-1, 24]},
+    uses_wrench = net.wrench_mlp is not None
+    inputs = md.ENCODER_INPUTS if uses_wrench else md.VISION_ONLY_ENCODER_INPUTS
+    args = (torch.zeros(2, num_points, 3), torch.zeros(2, 24)) if uses_wrench else (torch.zeros(2, num_points, 3),)
+    _export(EncoderGraph(net), args, out_dir / "encoder.onnx", inputs, md.ENCODER_OUTPUTS,
+            {name: batch for name in inputs + md.ENCODER_OUTPUTS})
+    shapes = {"cloud": [-1, num_points, 3], "wrench_history": [-1, 24]}
+    encoder = md.GraphSpec("encoder.onnx", {name: shapes[name] for name in inputs},
                            dict(zip(md.ENCODER_OUTPUTS, ([-1, z], [-1], [-1, 6], [-1, 6]))))
     rollouts = {}
     for T in horizons:

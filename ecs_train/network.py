@@ -100,7 +100,7 @@ class EncoderGraph(nn.Module):
         super().__init__()
         self.net = net
 
-    def forward(self, cloud, wrench):
+    def forward(self, cloud, wrench=None):
         z = self.net.encode(cloud, wrench)
         f = self.net.decode(z)
         return z, torch.sigmoid(f.logit), f.line, f.wrench

@@ -130,6 +130,22 @@ def test_the_no_offset_variant_has_no_offset_head(tmp_path):
     assert np.all(roll.offset == 0)
 
 
+def test_the_vision_only_encoder_takes_no_wrench(tmp_path):
+    write_dataset(tmp_path / "data")
+    cfg = tiny_config(tmp_path, "vision_only", epochs=1)
+    train = load_split(tmp_path / "data", "train", 3)
+    norm = fit_normalization(train)
+    net = Trainer(cfg, train, load_split(tmp_path / "data", "val", 3), norm, tmp_path / "out/vision_only",
+                  log=lambda s: None).run()
+    export_model(net, tmp_path / "m", variant="vision_only", num_points=P, trained_horizon=3, horizons=(3,),
+                 normalization=norm, cloud=CLOUD, manifest_sha256="0")
+    model = OnnxContactModel(tmp_path / "m", 3, P)
+    cloud = np.random.default_rng(0).normal(0, 0.1, (2, P, 3))
+    z1, _ = model.encode_batch(cloud, np.zeros((2, 4, 6)))
+    z2, _ = model.encode_batch(cloud, np.ones((2, 4, 6)))
+    assert list(model.meta.encoder.inputs) == ["cloud"] and np.array_equal(z1, z2)
+
+
 def _broken_copy(trained, tmp_path, edit):
     d = tmp_path / "model"
     shutil.copytree(trained["tmp"] / "model", d)
@@ -219,3 +235,18 @@ def test_scores_of_a_perfect_and_a_wrong_predictor(trained):
     s = score(shifted, split, ids, 3)
     assert s["binary_accuracy"] == [0.0] * 4
     assert s["line_error_mm"] == pytest.approx([5.0] * 4) and s["force_error_n"] == pytest.approx([0.5] * 4)
+
+
+def test_occlusion_augmentation_keeps_shapes_and_hides_points():
+    from ecs_train.augment import OcclusionAugment
+    rng = np.random.default_rng(0)
+    # A flat patch seen from 0.5 m above (camera at +z in the EE frame = identity EE pose here).
+    xy = rng.uniform(-0.1, 0.1, (2, 2, 256, 2))
+    cloud = np.concatenate([xy, np.zeros((2, 2, 256, 1))], axis=-1).astype(np.float32)
+    T_base_camera = se3.make_pose(np.eye(3), [0.0, 0.0, 0.5])
+    augment = OcclusionAugment(T_base_camera, probability=1.0, num_ellipsoids=2, radius_range_m=(0.02, 0.04))
+    out = augment(cloud, np.tile(np.eye(4), (2, 2, 1, 1)), rng)
+    assert out.shape == cloud.shape
+    assert not np.array_equal(out, cloud)
+    untouched = OcclusionAugment(T_base_camera, 0.0, 2, (0.02, 0.04))(cloud, np.tile(np.eye(4), (2, 2, 1, 1)), rng)
+    assert np.array_equal(untouched, cloud)

@@ -44,10 +44,11 @@ def model_dirs(training_dir: Path) -> dict[str, Path]:
 def run(dataset_dir: Path, training_dir: Path, horizon: int, max_trajectories: int = 0) -> dict:
     cfg = load_config(EcsConfig)
     splits = {s: load_split(dataset_dir, s, horizon, max_trajectories) for s in ("test", "unseen")}
-    results = {}
+    results, training = {}, {}
     for variant, d in model_dirs(training_dir).items():
         model = OnnxContactModel(d, horizon, splits["test"].cloud.shape[1])
         results[VARIANTS[variant]] = {s: evaluate(lambda _name: model, split, horizon) for s, split in splits.items()}
+        training[VARIANTS[variant]] = model.meta.training.get("epochs")
     rigid = {}
 
     def rigid_for(name):
@@ -56,7 +57,7 @@ def run(dataset_dir: Path, training_dir: Path, horizon: int, max_trajectories: i
         return rigid[name]
     results["Rigid"] = {s: evaluate(rigid_for, split, horizon) for s, split in splits.items()}
     return {"horizon": horizon, "splits": {s: {"trajectories": len(v.trajectories), "examples": v.num_examples}
-                                           for s, v in splits.items()}, "results": results}
+                                           for s, v in splits.items()}, "results": results, "epochs": training}
 
 
 def fmt(v: float) -> str:
@@ -68,7 +69,8 @@ def markdown(report: dict) -> str:
     lines = ["# Contact-feature model: offline evaluation", "",
              "Made by `tools/evaluate_models.py` (ONNX graphs through onnxruntime, labels of the data set).",
              "Line error: mean endpoint distance in the world frame on in-contact labels; force / torque error: norm",
-             "of the error vector. The rigid baseline predicts no wrench (—).", ""]
+             "of the error vector. The rigid baseline predicts no wrench (—).",
+             "Epochs trained: " + ", ".join(f"{k} {v}" for k, v in report.get("epochs", {}).items()) + ".", ""]
     for split in ("test", "unseen"):
         info = report["splits"][split]
         lines += [f"## {split} split ({info['trajectories']} trajectories, {info['examples']} examples)", ""]

@@ -16,6 +16,7 @@ FORMAT = "ecs-contact-model/1"
 WRENCH_HISTORY = 4  # the encoder's wrench input is the 4 most recent filtered wrenches (paper appendix A)
 
 ENCODER_INPUTS = ("cloud", "wrench_history")
+VISION_ONLY_ENCODER_INPUTS = ("cloud",)  # the Vision-Only variant's encoder takes no wrench
 ENCODER_OUTPUTS = ("z", "contact_probability", "contact_line", "ee_wrench")
 ROLLOUT_INPUTS = ("z0", "actions")
 ROLLOUT_OUTPUTS = ("contact_probability", "contact_line", "ee_wrench", "action_offset")
@@ -140,9 +141,12 @@ class ModelMetadata:
         Path(path).write_text(json.dumps(self.to_dict(), indent=1) + "\n")
 
 
-def _graph(data, where: str, inputs: tuple[str, ...], outputs: tuple[str, ...]) -> GraphSpec:
+def _graph(data, where: str, inputs: tuple[str, ...], outputs: tuple[str, ...],
+           other_inputs: tuple[str, ...] | None = None) -> GraphSpec:
     if not isinstance(data, dict) or not isinstance(data.get("file"), str):
         raise ModelMetadataError(f"{where}: expected a table with a 'file'")
+    if other_inputs is not None and isinstance(data.get("inputs"), dict) and tuple(data["inputs"]) == other_inputs:
+        inputs = other_inputs
     for kind, names in (("inputs", inputs), ("outputs", outputs)):
         got = data.get(kind)
         if not isinstance(got, dict) or tuple(got) != names:
@@ -180,7 +184,8 @@ def read_metadata(path: Path) -> ModelMetadata:
     return ModelMetadata(
         variant=str(data.get("variant")), latent_size=data["latent_size"], num_points=data["num_points"],
         trained_horizon=data["trained_horizon"], predicts_offset=bool(data.get("predicts_offset")),
-        encoder=_graph(data.get("encoder"), f"{path}: encoder", ENCODER_INPUTS, ENCODER_OUTPUTS),
+        encoder=_graph(data.get("encoder"), f"{path}: encoder", ENCODER_INPUTS, ENCODER_OUTPUTS,
+                       VISION_ONLY_ENCODER_INPUTS),
         rollouts={t: _graph(g, f"{path}: rollouts.{t}", ROLLOUT_INPUTS, ROLLOUT_OUTPUTS) for t, g in horizons.items()},
         normalization=Normalization.from_dict(data.get("normalization"), f"{path}: normalization"),
         cloud=data.get("cloud") or {}, dataset_manifest_sha256=str(data.get("dataset_manifest_sha256")),

@@ -80,8 +80,10 @@ class OnnxContactModel:
 
     def encode_batch(self, cloud_ee: np.ndarray, wrench_history: np.ndarray) -> tuple[np.ndarray, Features]:
         """(B, P, 3), (B, 4, 6) -> z (B, latent) and the features at t = 0."""
-        z, prob, line, wrench = self.encoder.run(None, {
-            "cloud": self.norm.cloud(cloud_ee), "wrench_history": self.norm.wrench_history(wrench_history)})
+        feed = {"cloud": self.norm.cloud(cloud_ee)}
+        if "wrench_history" in self.meta.encoder.inputs:
+            feed["wrench_history"] = self.norm.wrench_history(wrench_history)
+        z, prob, line, wrench = self.encoder.run(None, feed)
         line = self.norm.line_out(line.astype(float)).reshape(-1, 2, 3)
         return z, Features(prob.astype(float), line, self.norm.wrench_out(wrench.astype(float)))
 

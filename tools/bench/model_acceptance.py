@@ -80,7 +80,7 @@ def main() -> int:
         rep.row("Full: epochs (best)", f"{training['epochs']} ({training['best_epoch']})", "(figure)", None)
     manifest = json.loads((ROOT / "data/dataset/manifest.json").read_text())
     size = sum(p.stat().st_size for p in (ROOT / "data/dataset/train").glob("*.npz")) / 1e6
-    rep.row("training split", f"{report['splits']['test'] and manifest['counts']['train']['examples']} examples",
+    rep.row("training split", f"{manifest['counts']['train']['examples']} examples",
             "(figure)", None)
     rep.row("training split on disk", f"{size:.0f} MB", "(figure)", None)
     shipped = sum(p.stat().st_size for p in (ROOT / "models/full").iterdir()) / 1e6
