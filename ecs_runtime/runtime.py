@@ -34,7 +34,6 @@ from ecs_runtime.config import EcsConfig, add_config_args, config_from_args, def
 from ecs_runtime.dataset.cloud import EmptyCloudError, prepare_cloud
 from ecs_runtime.dataset.labeler import label_scan
 from ecs_runtime.ft_filter import MODEL_WRENCH_HISTORY, WrenchHistory
-from ecs_runtime.geometry import line_distance
 from ecs_runtime.launcher import Cell, CellError
 from ecs_runtime.model.base import ModelInput
 from ecs_runtime.model.metadata import ModelMetadataError
@@ -368,8 +367,7 @@ class Runtime:
                              index, [float(now.probability)] + list(roll.probability[0]),
                              [now_world] + list(world[0]), [now.wrench] + list(roll.wrench[0]))
         tracked = self.goal_index
-        if line_distance(world[0, 0], self.goal.lines[self.goal_index]) < self.goal.epsilon_m:
-            self.goal_index += 1
+        self.goal_index = eq3.advance_goal(world[0, 0], self.goal.lines, self.goal_index, self.goal.epsilon_m)
         self.record.add_plan(index, action, plan.cost, planning_ms, tracked, world[0, 0], float(roll.probability[0, 0]))
         log.info("action %d: goal %d/%d, cost %.4f, p(contact) %.2f, planned in %.0f ms", index, tracked,
                  len(self.goal.lines) - 1, plan.cost, roll.probability[0, 0], planning_ms)

@@ -121,6 +121,15 @@ def test_goal_window_repeats_the_last_goal():
     assert eq3.goal_window(goals, 1, 4)[:, 0, 0].tolist() == [1, 2, 2, 2]
 
 
+def test_goal_advance():
+    goals = np.array([[[x, -0.04, 0], [x, 0.04, 0]] for x in (0.50, 0.51, 0.52, 0.53)])
+    at = lambda x: np.array([[x, -0.04, 0], [x, 0.04, 0]])
+    assert eq3.advance_goal(at(0.500), goals, 1, 0.005) == 1  # 1 cm short of g_1: keep tracking it
+    assert eq3.advance_goal(at(0.507), goals, 1, 0.005) == 2  # within epsilon
+    assert eq3.advance_goal(at(0.523), goals, 1, 0.005) == 3  # carried past g_1 and g_2: on to g_3
+    assert eq3.advance_goal(at(0.531), goals, 3, 0.005) == 4  # the last one reached: done
+
+
 def test_wrench_compensation_divides_the_change_by_the_stiffness():
     corr = eq3.wrench_compensation(np.zeros(6), [0, 0, 6.0, 0, 0.3, 0], [600, 600, 600, 30, 30, 30])
     np.testing.assert_allclose(corr, [0, 0, -0.01, 0, -0.01, 0])

@@ -14,6 +14,19 @@ def goal_window(goals: np.ndarray, index: int, horizon: int) -> np.ndarray:
     return goals[idx]
 
 
+def advance_goal(predicted_line: np.ndarray, goals: np.ndarray, index: int, epsilon_m: float) -> int:
+    """The goal index after this action: past g_i when the predicted next line is within epsilon of it (the paper's
+    rule), or when it is already nearer the goal after it (a tool carried past a goal would otherwise chase it
+    backwards for ever)."""
+    while index < len(goals):
+        here = line_distance(predicted_line, goals[index])
+        if here < epsilon_m or (index + 1 < len(goals) and line_distance(predicted_line, goals[index + 1]) < here):
+            index += 1
+        else:
+            break
+    return index
+
+
 def lines_to_world(frames: np.ndarray, line_ee: np.ndarray) -> np.ndarray:
     """frames (..., 4, 4), lines (..., 2, 3) in those frames -> world."""
     return np.einsum("...ij,...kj->...ki", frames[..., :3, :3], line_ee) + frames[..., None, :3, 3]
