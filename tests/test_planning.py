@@ -83,6 +83,19 @@ def test_sequences_leaving_the_workspace_cost_infinity():
     assert np.isfinite(costs[0]) and costs[1] == np.inf
 
 
+def test_mppi_ignores_infinite_samples_without_warnings():
+    import warnings
+
+    def half_infinite(actions):
+        c = toy_cost(np.zeros(6), np.full(6, 0.2))(actions)
+        c[1::2] = np.inf
+        return c
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        plan = Mppi(TOY).plan(half_infinite)
+    assert all(np.isfinite(plan.costs_per_iteration))
+
+
 def test_mppi_refuses_when_every_cost_is_nan():
     with pytest.raises(CostNotFinite):
         Mppi(TOY).plan(lambda a: np.full(len(a), np.nan))

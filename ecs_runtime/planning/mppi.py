@@ -50,7 +50,7 @@ class Mppi:
             cost, min_cost = float(costs[0]), float(costs.min())
             weights = np.exp(-(costs - min_cost) / lam)
             weights /= weights.sum()
-            history.append(float(weights @ costs))
+            history.append(float(weights[finite] @ costs[finite]))  # 0 * inf would be NaN
             self.mean = np.einsum("k,ktd->td", weights, samples)
         return Plan(self.mean.copy(), cost, min_cost, tuple(history))
 
