@@ -333,6 +333,8 @@ class Runtime:
                 self.mppi.shift()
         except Stop as stop:
             return stop
+        except ArmClientError as exc:  # the bridge stopped answering (no state, no arm): it holds the arm
+            return Stop(FAULT.FAULT_COMMAND_REJECTED, str(exc), "bridge fault")
 
     def plan_step(self, index: int, cloud_camera: np.ndarray, history: np.ndarray, T_world_ee: np.ndarray):
         rc = self.rc
