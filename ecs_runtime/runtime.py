@@ -69,16 +69,15 @@ def build_model(config: EcsConfig, config_path: Path, spatula_name: str):
 
 
 class Inputs:
-    """The latest of every stream the loop reads, stamped with when it arrived (monotonic s)."""
+    """What the loop reads beyond what ArmClient keeps (robot state, faults, camera clouds): filtered wrenches,
+    scans and the twin's scene; every message on the bus goes to the log on the way."""
 
     def __init__(self, bus, recorder):
         self.bus, self.recorder = bus, recorder
         self.wrenches = WrenchHistory(512)
         self.wrench_time: float | None = None
-        self.cloud: tuple[float, ecs_lcm.point_cloud_t] | None = None
         self.scans: dict[int, ecs_lcm.point_cloud_t] = {}
         self.scene: ecs_lcm.twin_scene_t | None = None
-        self.faults: list[ecs_lcm.fault_t] = []
         bus.subscribe(".*", self._on_any).set_queue_capacity(20000)
 
     def _on_any(self, channel, data):
@@ -88,17 +87,11 @@ class Inputs:
                 m = ecs_lcm.wrench_t.decode(data)
                 self.wrenches.append(m.utime, np.concatenate([m.force_n, m.torque_nm]))
                 self.wrench_time = time.monotonic()
-            elif channel == channels.CAMERA_CLOUD:
-                self.cloud = (time.monotonic(), ecs_lcm.point_cloud_t.decode(data))
             elif channel == channels.SCANNER_CLOUD:
                 m = ecs_lcm.point_cloud_t.decode(data)
                 self.scans[m.seq] = m
             elif channel == channels.TWIN_SCENE:
                 self.scene = ecs_lcm.twin_scene_t.decode(data)
-            elif channel == channels.FAULT:
-                m = ecs_lcm.fault_t.decode(data)
-                if m.source != PROCESS:
-                    self.faults.append(m)
         except ValueError as exc:
             log.warning("dropped a malformed message on %s: %s", channel, exc)
 
@@ -128,9 +121,8 @@ class Runtime:
         self.inputs = Inputs(bus, recorder)
         g = config.bridge.guard
         self.arm = ArmClient(bus, g.max_step_translation_m, g.max_step_rotation_rad)
-        self.rigid = RigidContactModel(load_spatula(spatula_name), config.sim.ft.flange_to_tool_m,
-                                       self.rc.model.table_height_m, 0.01)
         self.spatula = load_spatula(spatula_name)
+        self.rigid = RigidContactModel(self.spatula, config.sim.ft.flange_to_tool_m, self.rc.model.table_height_m, 0.01)
         self.mppi = Mppi(self.rc.mppi)
         # A margin inside the bridge's box, so the arm's compliance cannot carry a target over its edge.
         self.workspace = (np.asarray(g.workspace_min_m) + 0.005, np.asarray(g.workspace_max_m) - 0.005)
@@ -158,7 +150,8 @@ class Runtime:
     def check_faults(self) -> None:
         if self._stop_requested:
             raise Stop(FAULT.FAULT_CLEARED, "interrupted", "interrupted")
-        errors = [f for f in self.inputs.faults if f.severity == FAULT.SEVERITY_ERROR and f.code != FAULT.FAULT_CLEARED]
+        errors = [f for f in self.arm.faults if f.source != PROCESS and f.severity == FAULT.SEVERITY_ERROR
+                  and f.code != FAULT.FAULT_CLEARED]
         if errors:
             f = errors[0]
             raise Stop(f.code, f"{f.source} fault: {f.message}", "bridge fault" if f.source == "firmware_bridge"
@@ -221,14 +214,12 @@ class Runtime:
         return ready()
 
     def fresh_cloud(self, settled_at: float) -> np.ndarray:
-        got = self.spin_until(lambda: self.inputs.cloud is not None and self.inputs.cloud[0] > settled_at,
-                              self.rc.max_cloud_age_s)
-        if not got:
-            age = time.monotonic() - self.inputs.cloud[0] if self.inputs.cloud else float("inf")
+        clouds = self.arm.clouds  # (arrival monotonic s, point_cloud_t), newest last
+        if not self.spin_until(lambda: clouds and clouds[-1][0] > settled_at, self.rc.max_cloud_age_s):
+            age = time.monotonic() - clouds[-1][0] if clouds else float("inf")
             raise Stop(FAULT.FAULT_STALE_INPUT, f"no camera cloud since the arm settled; the latest is {age:.2f} s "
                        f"old (max_cloud_age_s = {self.rc.max_cloud_age_s})", "stale input")
-        msg = self.inputs.cloud[1]
-        return np.frombuffer(msg.data, "<f4").reshape(-1, 3).astype(float)
+        return np.frombuffer(clouds[-1][1].data, "<f4").reshape(-1, 3).astype(float)
 
     def measure(self, T_world_ee: np.ndarray, force_n: float) -> tuple[bool, np.ndarray | None]:
         """The realized contact: scanner + labeler (as when labelling the data set), else the F/T threshold."""

@@ -13,6 +13,7 @@ from ecs_runtime import se3
 from ecs_runtime.geometry import line_distance
 from ecs_runtime.model.onnx_model import OnnxContactModel
 from ecs_runtime.model.rigid import RigidContactModel
+from ecs_runtime.planning.cost import lines_to_world
 from ecs_train.data import Split, windows
 
 METRICS = ("binary_accuracy", "line_error_mm", "force_error_n", "torque_error_nm")
@@ -25,19 +26,14 @@ def predict(model, split: Split, ids: np.ndarray, horizon: int) -> dict[str, np.
     if isinstance(model, OnnxContactModel):
         z, f0 = model.encode_batch(w["cloud"][:, 0], w["wrench"][:, 0])
         roll = model.rollout_batch(z, w["action"])
-        T0_batch = T0
     elif isinstance(model, RigidContactModel):
-        f0 = model.features_at(T0)
-        steps = [model.rollout(T, a[None]) for T, a in zip(T0, w["action"])]
-        roll = type(steps[0])(*(np.concatenate([getattr(s, k) for s in steps]) for k in
-                                ("probability", "line_ee", "wrench", "offset")))
-        T0_batch = T0
+        f0, roll = model.features_at(T0), model.rollout(T0, w["action"])
     else:
         raise TypeError(f"no batched evaluation for {type(model).__name__}")
-    frames = se3.propagate_frames(T0_batch, w["action"], roll.offset)  # (E, T, 4, 4)
+    frames = se3.propagate_frames(T0, w["action"], roll.offset)  # (E, T, 4, 4)
     all_frames = np.concatenate([T0[:, None], frames], axis=1)
     line_ee = np.concatenate([f0.line_ee[:, None], roll.line_ee], axis=1)
-    line_world = np.einsum("etij,etkj->etki", all_frames[..., :3, :3], line_ee) + all_frames[:, :, None, :3, 3]
+    line_world = lines_to_world(all_frames, line_ee)
     return {"probability": np.concatenate([np.reshape(f0.probability, (-1, 1)), roll.probability], axis=1),
             "line_world": line_world,
             "wrench": np.concatenate([f0.wrench[:, None], roll.wrench], axis=1)}
@@ -47,8 +43,7 @@ def score(pred: dict, split: Split, ids: np.ndarray, horizon: int) -> dict[str, 
     """Per t: binary accuracy (%), mean endpoint distance on in-contact labels (mm), |force error| (N),
     |torque error| (N m) against the labels."""
     w = windows(split, ids, horizon)
-    label_world = np.einsum("etij,etkj->etki", w["T_world_ee"][..., :3, :3], w["line"]) \
-        + w["T_world_ee"][:, :, None, :3, 3]
+    label_world = lines_to_world(w["T_world_ee"], w["line"])
     contact = w["contact"]
     out = {m: [] for m in METRICS}
     for t in range(horizon + 1):

@@ -42,16 +42,7 @@ class RigidContactModel:
     def current(self, state: np.ndarray) -> Features:
         return self.features_at(state)
 
-    def poses(self, state: np.ndarray, actions: np.ndarray) -> np.ndarray:
-        """T_t = T_0 exp(a_1) ... exp(a_t): (K, T, 4, 4)."""
-        steps = se3.exp6(actions)
-        out = np.empty(actions.shape[:2] + (4, 4))
-        T = np.broadcast_to(state, (actions.shape[0], 4, 4))
-        for t in range(actions.shape[1]):
-            T = T @ steps[:, t]
-            out[:, t] = T
-        return out
-
     def rollout(self, state: np.ndarray, actions: np.ndarray) -> Rollout:
-        f = self.features_at(self.poses(state, np.asarray(actions, float)))
+        """state: one pose (4, 4) for every sample, or one per sample (K, 4, 4); actions (K, T, 6)."""
+        f = self.features_at(se3.propagate_frames(state, actions))
         return Rollout(f.probability, f.line_ee, f.wrench, np.zeros(np.shape(actions)))

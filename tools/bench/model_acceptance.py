@@ -12,7 +12,6 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -21,21 +20,11 @@ sys.path.insert(0, str(ROOT / "tools"))
 
 import numpy as np  # noqa: E402
 
-from bench.report import Report  # noqa: E402
+from bench.report import Report, median_ms  # noqa: E402
 from ecs_runtime.config import EcsConfig, load_config  # noqa: E402
 from ecs_runtime.model.base import ModelInput  # noqa: E402
 from ecs_runtime.model.metadata import ModelMetadataError  # noqa: E402
 from ecs_runtime.model.onnx_model import OnnxContactModel  # noqa: E402
-
-
-def median_ms(fn, repeats=21):
-    fn()
-    t = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        t.append(time.perf_counter() - t0)
-    return 1000 * float(np.median(t))
 
 
 def main() -> int:
@@ -91,10 +80,10 @@ def main() -> int:
     for T_plan in (3, 5):
         model = OnnxContactModel(ROOT / "models/full", T_plan, P, threads=1)
         if T_plan == 3:
-            rep.row("encoder, one cloud", f"{median_ms(lambda: model.encode(obs)):.2f} ms", "(figure)", None)
+            rep.row("encoder, one cloud", f"{median_ms(lambda: model.encode(obs), 21):.2f} ms", "(figure)", None)
         state = model.encode(obs)
         actions = np.random.default_rng(1).normal(0, 0.003, (1024, T_plan, 6))
-        rep.row(f"rollout K=1024, T={T_plan}", f"{median_ms(lambda: model.rollout(state, actions)):.2f} ms",
+        rep.row(f"rollout K=1024, T={T_plan}", f"{median_ms(lambda: model.rollout(state, actions), 21):.2f} ms",
                 "(figure)", None)
 
     print("runtime package:")

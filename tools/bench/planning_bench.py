@@ -9,29 +9,21 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tools"))
 
 import numpy as np  # noqa: E402
 
+from bench.report import median_ms  # noqa: E402
 from ecs_runtime import se3  # noqa: E402
 from ecs_runtime.config import EcsConfig, MppiConfig, load_config  # noqa: E402
 from ecs_runtime.model.base import ModelInput  # noqa: E402
 from ecs_runtime.model.onnx_model import OnnxContactModel  # noqa: E402
 from ecs_runtime.planning import cost as eq3  # noqa: E402
-
-
-def median_ms(fn, repeats):
-    fn()
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return 1000.0 * float(np.median(times))
+from ecs_runtime.planning.mppi import Mppi  # noqa: E402
 
 
 def sample_input(cfg: EcsConfig) -> ModelInput:
@@ -79,12 +71,10 @@ def main(argv=None) -> int:
             costs = se3_cost()
             se3_ms = median_ms(se3_cost, args.repeats)
 
-            def update():
-                samples = np.clip(mean + rng.normal(size=(K, T, 6)) * sigma, -bound, bound)
-                w = np.exp(-(costs - costs.min()) / mcfg.temperature)
-                w /= w.sum()
-                return np.einsum("k,ktd->td", w, samples)
-            update_ms = median_ms(update, args.repeats)
+            # The update is Mppi.plan itself (sampling, bounds, control cost, weights, mean) for one iteration,
+            # with the cost function replaced by the costs already computed.
+            one_iteration = Mppi(MppiConfig(**{**mcfg.__dict__, "iterations": 1}))
+            update_ms = median_ms(lambda: one_iteration.plan(lambda _samples: costs), args.repeats)
             per_iter = rollout + se3_ms + update_ms
             per_action = encode + rc.mppi.iterations * per_iter
             rows.append((K, T, per_iter))

@@ -1,4 +1,19 @@
-"""One row format for every acceptance command: figure, value, target, PASS/FAIL (or nothing for a plain figure)."""
+"""One row format for every acceptance command: figure, value, target, PASS/FAIL (or nothing for a plain figure);
+and the one timing rule of the benchmarks."""
+import time
+
+import numpy as np
+
+
+def median_ms(fn, repeats: int) -> float:
+    """Median wall time of fn in ms over `repeats` calls, after one warm-up call."""
+    fn()
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return 1000.0 * float(np.median(times))
 
 
 class Report:
