@@ -61,6 +61,7 @@ class HeartbeatConfig:
 
 Vec3 = tuple[float, float, float]
 Vec6 = tuple[float, float, float, float, float, float]
+Range = tuple[float, float]  # [low, high]
 
 
 def _positive(section: str, obj, *names: str) -> None:
@@ -319,11 +320,41 @@ class CameraNodeConfig:
 
 
 @dataclasses.dataclass(frozen=True)
+class ToolFamilyConfig:
+    """Generated training tools (tools/make_tool_family.py -> ecs_runtime/spatulas/family/): uniform draws in these
+    ranges, so the model has to read the tool's shape from the cloud instead of memorising three tools. A draw too
+    near the held-out spatula is redrawn, so that tool stays unseen."""
+    count: int
+    seed: int
+    width_m: Range
+    length_m: Range
+    bend_deg: Range
+    handle_length_m: Range
+    thickness_m: Range
+    bend_rigidity_n_m: Range  # E * t^3: the thickness and this give the Young's modulus
+    density_kg_m3: Range
+    handle_mass_kg: Range
+    friction: Range
+    rows_from_length_m: float  # blades at least this long get 5 cells along the length, shorter ones 4
+    exclude_scale: tuple[float, float, float, float]  # width m, length m, bend deg, handle m: one unit of distance
+    exclude_min_distance: float  # in those units, from the held-out spatula
+
+    def __post_init__(self):
+        _positive("collect.family", self, "exclude_min_distance", "rows_from_length_m")
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if f.type == "Range" and not (0.0 <= value[0] <= value[1]):
+                raise ConfigError(f"collect.family.{f.name}: expected 0 <= low <= high, got {list(value)}")
+
+
+@dataclasses.dataclass(frozen=True)
 class CollectConfig:
     """Self-supervised data collection on the twin (tools/collect.py)."""
     out_dir: str  # relative to the repository root (or absolute)
     spatulas: tuple[str, ...]
     trajectories_per_spatula: int
+    family_trajectories_per_spatula: int  # on each generated tool of spatulas/family/ (0: none)
+    family: ToolFamilyConfig
     heldout_spatula: str
     heldout_trajectories: int
     actions_per_trajectory: int
@@ -349,7 +380,7 @@ class CollectConfig:
 @dataclasses.dataclass(frozen=True)
 class CloudConfig:
     """Camera cloud -> model input, shared by the data set and the runtime (ecs_runtime/dataset/cloud.py)."""
-    box_min_m: Vec3  # crop box in the EE frame (paper: ~0.5 m^3 around the EE)
+    box_min_m: Vec3  # crop box in the EE frame (the paper: ~0.5 m^3 around the EE; ours is tighter, see twin.toml)
     box_max_m: Vec3
     voxel_m: float  # voxel downsampling first ...
     num_points: int  # ... then farthest-point sampling to exactly this many (P)

@@ -57,11 +57,16 @@ def score(pred: dict, split: Split, ids: np.ndarray, horizon: int) -> dict[str, 
     return out
 
 
-def evaluate(model_for_spatula, split: Split, horizon: int, batch: int = 512) -> dict[str, list[float]]:
-    """model_for_spatula(name) -> ContactModel (the rigid baseline needs each trajectory's tool)."""
+def evaluate(model_for_spatula, split: Split, horizon: int, batch: int = 512,
+             spatulas=None) -> dict[str, list[float]]:
+    """model_for_spatula(name) -> ContactModel (the rigid baseline needs each trajectory's tool); `spatulas`, if
+    given, keeps only the examples of those tools."""
     preds, id_sets = [], []
     example_spatula = np.asarray(split.spatulas)[split.example_trajectory]
-    for name in sorted(set(split.spatulas)):
+    names = sorted(set(split.spatulas) if spatulas is None else set(split.spatulas) & set(spatulas))
+    if not names:
+        raise ValueError(f"split {split.name}: none of the tools {sorted(spatulas)}")
+    for name in names:
         model = model_for_spatula(name)
         ids = np.nonzero(example_spatula == name)[0]
         for start in range(0, len(ids), batch):

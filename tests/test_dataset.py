@@ -95,7 +95,8 @@ def collected(tmp_path_factory):
     out = tmp_path_factory.mktemp("raw")
     args = [sys.executable, str(REPO / "tools" / "collect.py"), "--set", f"collect.out_dir={out}",
             "--set", "collect.spatulas=[\"train_a\"]", "--set", "collect.trajectories_per_spatula=2",
-            "--set", "collect.heldout_trajectories=0", "--set", "collect.actions_per_trajectory=8",
+            "--set", "collect.heldout_trajectories=0", "--set", "collect.family_trajectories_per_spatula=0",
+            "--set", "collect.actions_per_trajectory=8",
             "--set", "collect.workers=1"]
     first = subprocess.run(args, capture_output=True, text=True, timeout=300)
     assert first.returncode == 0, first.stdout + first.stderr

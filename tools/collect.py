@@ -3,7 +3,8 @@
 
     .venv/bin/python tools/collect.py [--config FILE] [--set collect.workers=2 ...] [--heldout-only]
 
-Writes data/raw/<spatula>/traj_<seed>.lcmlog (+ .json sidecar). Re-running skips finished trajectories; a killed
+Collects collect.spatulas, then every generated tool of ecs_runtime/spatulas/family/ (collect.family_trajectories_
+per_spatula each), then the held-out spatula. Writes data/raw/<spatula>/traj_<seed>.lcmlog (+ .json sidecar). Re-running skips finished trajectories; a killed
 run loses at most the trajectories in flight. Prints progress, transitions per second and wall time.
 """
 from __future__ import annotations
@@ -20,6 +21,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from ecs_runtime.config import EcsConfig, add_config_args, config_from_args  # noqa: E402
+from ecs_runtime.spatula import family_spatulas  # noqa: E402
 
 _worker = {}
 
@@ -49,6 +51,8 @@ def _run(task):
 def tasks(config: EcsConfig, out_dir: Path, heldout_only: bool):
     c = config.collect
     plan = [] if heldout_only else [(s, c.trajectories_per_spatula, 0) for s in c.spatulas]
+    if not heldout_only and c.family_trajectories_per_spatula:
+        plan += [(s, c.family_trajectories_per_spatula, 0) for s in family_spatulas()]
     plan.append((c.heldout_spatula, c.heldout_trajectories, 100_000))
     for spatula, count, seed0 in plan:
         folder = out_dir / spatula

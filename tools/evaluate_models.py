@@ -7,6 +7,7 @@ Writes the Full model's figures into models/full/metadata.json ("evaluation"). T
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -41,13 +42,30 @@ def model_dirs(training_dir: Path) -> dict[str, Path]:
     return found
 
 
+# What the table reports: the whole test split, its three paper tools and its generated tools apart, the unseen tool.
+GROUPS = {"test": ("test", None), "test_paper_tools": ("test", "paper"), "test_family": ("test", "family"),
+          "unseen": ("unseen", None)}
+
+
+def group_tools(split, kind: str | None, paper_tools: tuple[str, ...]) -> list[str] | None:
+    if kind is None:
+        return None
+    names = set(split.spatulas)
+    return sorted(n for n in names if (n in paper_tools) == (kind == "paper"))
+
+
 def run(dataset_dir: Path, training_dir: Path, horizon: int, max_trajectories: int = 0) -> dict:
     cfg = load_config(EcsConfig)
     splits = {s: load_split(dataset_dir, s, horizon, max_trajectories) for s in ("test", "unseen")}
+    tools = {g: group_tools(splits[s], kind, cfg.collect.spatulas) for g, (s, kind) in GROUPS.items()}
+    groups = {g: s for g, (s, _) in GROUPS.items() if tools[g] is None or tools[g]}
+
+    def evaluate_all(model_for_spatula):
+        return {g: evaluate(model_for_spatula, splits[s], horizon, spatulas=tools[g]) for g, s in groups.items()}
     results, training = {}, {}
     for variant, d in model_dirs(training_dir).items():
-        model = OnnxContactModel(d, horizon, splits["test"].cloud.shape[1])
-        results[VARIANTS[variant]] = {s: evaluate(lambda _name: model, split, horizon) for s, split in splits.items()}
+        model = OnnxContactModel(d, horizon, splits["test"].cloud.shape[1], dataclasses.asdict(cfg.dataset.cloud))
+        results[VARIANTS[variant]] = evaluate_all(lambda _name: model)
         training[VARIANTS[variant]] = model.meta.training.get("epochs")
     rigid = {}
 
@@ -55,9 +73,14 @@ def run(dataset_dir: Path, training_dir: Path, horizon: int, max_trajectories: i
         if name not in rigid:
             rigid[name] = RigidContactModel(load_spatula(name), cfg.sim.ft.flange_to_tool_m)
         return rigid[name]
-    results["Rigid"] = {s: evaluate(rigid_for, split, horizon) for s, split in splits.items()}
-    return {"horizon": horizon, "splits": {s: {"trajectories": len(v.trajectories), "examples": v.num_examples}
-                                           for s, v in splits.items()}, "results": results, "epochs": training}
+    results["Rigid"] = evaluate_all(rigid_for)
+    info = {}
+    for g, s in groups.items():
+        split = splits[s]
+        keep = np.ones(len(split.trajectories), bool) if tools[g] is None else np.isin(split.spatulas, tools[g])
+        info[g] = {"trajectories": int(keep.sum()), "examples": int(keep[split.example_trajectory].sum()),
+                   "tools": len(set(np.asarray(split.spatulas)[keep]))}
+    return {"horizon": horizon, "splits": info, "results": results, "epochs": training}
 
 
 def fmt(v: float) -> str:
@@ -71,9 +94,9 @@ def markdown(report: dict) -> str:
              "Line error: mean endpoint distance in the world frame on in-contact labels; force / torque error: norm",
              "of the error vector. The rigid baseline predicts no wrench (—).",
              "Epochs trained: " + ", ".join(f"{k} {v}" for k, v in report.get("epochs", {}).items()) + ".", ""]
-    for split in ("test", "unseen"):
-        info = report["splits"][split]
-        lines += [f"## {split} split ({info['trajectories']} trajectories, {info['examples']} examples)", ""]
+    for split, info in report["splits"].items():
+        lines += [f"## {split} ({info['tools']} tools, {info['trajectories']} trajectories, "
+                  f"{info['examples']} examples)", ""]
         for m in METRICS:
             lines += [f"{LABELS[m]}:", "", "| model | " + " | ".join(f"t={t}" for t in range(T + 1)) + " |",
                       "|---|" + "---:|" * (T + 1)]
@@ -88,8 +111,9 @@ def figure(report: dict, path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     T = report["horizon"]
-    fig, axes = plt.subplots(2, len(METRICS), figsize=(16, 7), constrained_layout=True)
-    for row, split in enumerate(("test", "unseen")):
+    shown = ("test", "unseen")
+    fig, axes = plt.subplots(len(shown), len(METRICS), figsize=(16, 7), constrained_layout=True)
+    for row, split in enumerate(shown):
         for col, m in enumerate(METRICS):
             ax = axes[row, col]
             for name, res in report["results"].items():
@@ -119,7 +143,7 @@ def main(argv=None) -> int:
     if shipped.exists() and "Full" in report["results"]:
         data = json.loads(shipped.read_text())
         data["evaluation"] = {"source": "tools/evaluate_models.py", **{s: report["results"]["Full"][s]
-                                                                      for s in ("test", "unseen")}}
+                                                                      for s in report["splits"]}}
         shipped.write_text(json.dumps(data, indent=1) + "\n")
         read_metadata(shipped)
     print(markdown(report))

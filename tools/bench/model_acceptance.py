@@ -57,6 +57,11 @@ def main() -> int:
     for name in ("Vision-Only", "Full + Aug"):
         if name in res:
             rep.row(f"{name} line error t={T}", f"{res[name]['test']['line_error_mm'][T]:.2f} mm", "(figure)", None)
+    for group, label in (("test_paper_tools", "the three paper tools"), ("test_family", "the generated tools")):
+        if group in full:
+            rep.row(f"Full line error t=0/{T}, test split, {label}",
+                    f"{full[group]['line_error_mm'][0]:.2f} / {full[group]['line_error_mm'][T]:.2f} mm", "(figure)",
+                    None)
     for t in range(T + 1):
         rep.row(f"unseen spatula, Full line error t={t}", f"{full['unseen']['line_error_mm'][t]:.2f} mm", "<= 10 mm",
                 full["unseen"]["line_error_mm"][t] <= 10.0)

@@ -1,0 +1,65 @@
+"""Generated training tools: ranges, the held-out tool kept out, the committed files match the config."""
+import dataclasses
+import json
+
+import pytest
+
+from ecs_runtime.config import ConfigError, EcsConfig, load_config
+from ecs_runtime.dataset.tool_family import ToolFamilyError, draw_family, shape_distance
+from ecs_runtime.spatula import FAMILY_DIR, family_spatulas, load_spatula
+
+
+@pytest.fixture(scope="module")
+def family_cfg():
+    return load_config(EcsConfig).collect.family
+
+
+def test_draws_stay_in_range_and_load(family_cfg, tmp_path):
+    tools = draw_family(family_cfg, load_spatula("unseen"))
+    assert len(tools) == family_cfg.count
+    for tool in tools:
+        for key in ("width_m", "length_m", "bend_deg", "handle_length_m", "thickness_m"):
+            low, high = getattr(family_cfg, key)
+            assert low - 1e-4 <= tool[key] <= high + 1e-4, (tool["name"], key)
+        rigidity = tool["youngs_modulus_pa"] * tool["thickness_m"] ** 3
+        assert family_cfg.bend_rigidity_n_m[0] * 0.99 <= rigidity <= family_cfg.bend_rigidity_n_m[1] * 1.01
+        path = tmp_path / f"{tool['name']}.json"
+        path.write_text(json.dumps(tool))
+        assert load_spatula(path).handle_mass_kg >= family_cfg.handle_mass_kg[0] - 1e-3
+
+
+def test_no_draw_is_near_the_heldout_tool(family_cfg):
+    unseen = load_spatula("unseen")
+    tools = draw_family(family_cfg, unseen)
+    assert min(shape_distance(t, unseen, family_cfg.exclude_scale) for t in tools) >= family_cfg.exclude_min_distance
+    # The ranges do cover the held-out tool's shape: it is excluded by distance, not by the ranges.
+    assert family_cfg.width_m[0] <= unseen.width_m <= family_cfg.width_m[1]
+    assert family_cfg.length_m[0] <= unseen.length_m <= family_cfg.length_m[1]
+
+
+def test_same_config_same_family_and_seed_changes_it(family_cfg):
+    unseen = load_spatula("unseen")
+    assert draw_family(family_cfg, unseen) == draw_family(family_cfg, unseen)
+    assert draw_family(dataclasses.replace(family_cfg, seed=family_cfg.seed + 1), unseen) != \
+        draw_family(family_cfg, unseen)
+
+
+def test_an_impossible_exclusion_is_named(family_cfg):
+    cfg = dataclasses.replace(family_cfg, exclude_min_distance=1e6)
+    with pytest.raises(ToolFamilyError, match="no draw"):
+        draw_family(cfg, load_spatula("unseen"))
+
+
+def test_committed_family_matches_the_config(family_cfg):
+    """tools/make_tool_family.py wrote ecs_runtime/spatulas/family/ from this config; a changed range must be
+    regenerated (and recollected), not silently disagree with the data."""
+    expected = draw_family(family_cfg, load_spatula("unseen"))
+    assert family_spatulas() == [t["name"] for t in expected]
+    for tool in expected:
+        assert json.loads((FAMILY_DIR / f"{tool['name']}.json").read_text()) == tool
+        assert load_spatula(tool["name"]).name == tool["name"]
+
+
+def test_a_reversed_range_is_a_config_error():
+    with pytest.raises(ConfigError, match="collect.family.width_m"):
+        load_config(EcsConfig, overrides=["collect.family.width_m=[0.1, 0.05]"])
