@@ -23,6 +23,9 @@ class NetworkConfig:
     wrench_head_hidden_sizes: tuple[int, ...]  # paper: 128 -> 128 -> 64 -> 6
     use_wrench: bool  # false: Vision-Only
     predict_offset: bool  # false: No Offset
+    # z_{t+1} = z_t + f(z_t, a_t) instead of f(z_t, a_t): the tool's shape, constant over a rollout, then stays in
+    # the latent unless the dynamics change it (a plain f lost it on an unseen tool: 8 mm at t=0, 15 mm at t=1).
+    residual_dynamics: bool = False
 
     def __post_init__(self):
         _positive("train.network", self, "latent_size", "action_embedding_size")

@@ -77,7 +77,8 @@ class ContactDynamics(nn.Module):
         """z_t, a_t -> z_{t+1}, delta a_{t+1} (zeros for the No Offset variant)."""
         q = torch.cat([z, self.action_mlp(action)], dim=-1)
         offset = self.offset_head(q) if self.offset_head is not None else torch.zeros_like(action)
-        return self.next_latent(q), offset
+        step = self.next_latent(q)
+        return (z + step if self.cfg.residual_dynamics else step), offset
 
     def decode(self, z: torch.Tensor) -> Features:
         return Features(self.binary_head(z)[..., 0], self.line_head(z), self.wrench_head(z))

@@ -67,8 +67,9 @@ def test_prepare_cloud_gives_p_points_in_the_ee_frame():
     out = prepare_cloud(cam, T_bc, T_be, cfg)
     assert out.shape == (cfg.num_points, 3) and out.dtype == np.float32
     assert np.all(out >= np.array(cfg.box_min_m) - 1e-6) and np.all(out <= np.array(cfg.box_max_m) + 1e-6)
-    few = prepare_cloud(cam[:10], T_bc, T_be, cfg)
-    assert few.shape == (cfg.num_points, 3)
+    in_box = np.all((world - T_be[:3, 3] >= cfg.box_min_m) & (world - T_be[:3, 3] <= cfg.box_max_m), axis=1)
+    few = prepare_cloud(cam[in_box][:10], T_bc, T_be, cfg)
+    assert few.shape == (cfg.num_points, 3) and len(np.unique(few, axis=0)) == 10
     with pytest.raises(EmptyCloudError):
         prepare_cloud(cam + 100.0, T_bc, T_be, cfg)
 

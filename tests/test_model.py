@@ -19,6 +19,7 @@ from ecs_train.config import TrainConfig, variant_path
 from ecs_train.data import fit_normalization, load_split
 from ecs_train.evaluate import score
 from ecs_train.export import export_model
+from ecs_train.network import ContactDynamics
 from ecs_train.train import Trainer
 
 P = 64
@@ -128,6 +129,16 @@ def test_the_no_offset_variant_has_no_offset_head(tmp_path):
                  normalization=fit_normalization(train), cloud=CLOUD, manifest_sha256="0")
     roll = OnnxContactModel(tmp_path / "m", 3, P).rollout_batch(np.zeros(128), np.zeros((2, 3, 6)))
     assert np.all(roll.offset == 0)
+
+
+@pytest.mark.parametrize("residual", [True, False])
+def test_residual_dynamics_adds_the_step_to_the_latent(residual):
+    cfg = load_config(TrainConfig, variant_path("full"), [f"network.residual_dynamics={str(residual).lower()}"])
+    net = ContactDynamics(cfg.network)
+    z, action = torch.randn(5, cfg.network.latent_size), torch.randn(5, 6)
+    q = torch.cat([z, net.action_mlp(action)], dim=-1)
+    z_next, _ = net.step(z, action)
+    torch.testing.assert_close(z_next, net.next_latent(q) + (z if residual else 0))
 
 
 def test_the_vision_only_encoder_takes_no_wrench(tmp_path):
