@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
-"""Offline evaluation of every trained variant and the rigid baseline on the test split and the unseen spatula.
+"""Offline evaluation of every trained variant and the rigid baseline on the test split (all of it, its three paper
+tools, its generated tools) and the unseen spatula.
 
   .venv/bin/python tools/evaluate_models.py          # -> docs/model_evaluation.{md,png,json}
 Writes the Full model's figures into models/full/metadata.json ("evaluation"). Torch-free: it runs the ONNX graphs.
@@ -93,6 +94,8 @@ def markdown(report: dict) -> str:
              "Made by `tools/evaluate_models.py` (ONNX graphs through onnxruntime, labels of the data set).",
              "Line error: mean endpoint distance in the world frame on in-contact labels; force / torque error: norm",
              "of the error vector. The rigid baseline predicts no wrench (—).",
+             "`test`: every tool's test trajectories; `test_paper_tools`: those of the paper's three training tools",
+             "(the acceptance targets); `test_family`: those of the generated tools; `unseen`: the held-out tool.",
              "Epochs trained: " + ", ".join(f"{k} {v}" for k, v in report.get("epochs", {}).items()) + ".", ""]
     for split, info in report["splits"].items():
         lines += [f"## {split} ({info['tools']} tools, {info['trajectories']} trajectories, "
@@ -111,8 +114,9 @@ def figure(report: dict, path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     T = report["horizon"]
-    shown = ("test", "unseen")
-    fig, axes = plt.subplots(len(shown), len(METRICS), figsize=(16, 7), constrained_layout=True)
+    shown = [g for g in ("test_paper_tools", "test_family", "unseen") if g in report["splits"]]
+    fig, axes = plt.subplots(len(shown), len(METRICS), figsize=(16, 3.5 * len(shown)), constrained_layout=True,
+                             squeeze=False)
     for row, split in enumerate(shown):
         for col, m in enumerate(METRICS):
             ax = axes[row, col]
