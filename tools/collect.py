@@ -3,8 +3,9 @@
 
     .venv/bin/python tools/collect.py [--config FILE] [--set collect.workers=2 ...] [--heldout-only]
 
-Collects collect.spatulas, then every generated tool of ecs_runtime/spatulas/family/ (collect.family_trajectories_
-per_spatula each), then the held-out spatula. Writes data/raw/<spatula>/traj_<seed>.lcmlog (+ .json sidecar). Re-running skips finished trajectories; a killed
+Collects collect.spatulas, then every generated tool of ecs_runtime/spatulas/family/
+(collect.family_trajectories_per_spatula each), then the held-out spatula. Writes
+data/raw/<spatula>/traj_<seed>.lcmlog (+ .json sidecar). Re-running skips finished trajectories; a killed
 run loses at most the trajectories in flight. Prints progress, transitions per second and wall time.
 """
 from __future__ import annotations
