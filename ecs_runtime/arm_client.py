@@ -96,8 +96,14 @@ class ArmClient:
     def _check(self):
         s = self.state
         if s.guard_state == ecs_lcm.robot_state_t.GUARD_FAULT:
-            reason = self.faults[-1].message if self.faults else "fault"
-            raise ArmClientError(f"bridge fault: {reason}")
+            raise ArmClientError(f"bridge fault: {self.latched_fault_reason()}")
+
+    def latched_fault_reason(self) -> str:
+        """What latched the guard: the newest latched fault, not what came after it (e.g. "arm link back")."""
+        latched = [f for f in self.faults if f.latched and f.code != ecs_lcm.fault_t.FAULT_CLEARED]
+        if latched:
+            return latched[-1].message
+        return self.faults[-1].message if self.faults else "no fault message received"
 
     def move_to(self, T_goal: np.ndarray, settle_s: float, timeout_s: float = 30.0,
                 tolerance_m: float = 0.003, tolerance_rad: float = 0.02) -> None:

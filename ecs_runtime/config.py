@@ -71,6 +71,12 @@ def _positive(section: str, obj, *names: str) -> None:
             raise ConfigError(f"{section}.{name}: must be > 0, got {value}")
 
 
+def _priority(section: str, value: int) -> None:
+    if not 0 <= value <= 99:
+        raise ConfigError(f"{section}.realtime_priority: must be 0 (default scheduler) or a SCHED_FIFO priority "
+                          f"1-99, got {value}")
+
+
 @dataclasses.dataclass(frozen=True)
 class ArmSimConfig:
     """The twin's arm: a free-floating EE under Cartesian impedance control, like a Panda's."""
@@ -172,6 +178,7 @@ class SimConfig:
     scene: SceneName
     seed: int
     realtime_factor: float  # ecs-sim paces physics at this multiple of wall time
+    realtime_priority: int  # ecs-sim's SCHED_FIFO priority, 1-99; 0 keeps the default scheduler
     arm: ArmSimConfig
     ft: FtSimConfig
     camera: DepthCameraConfig
@@ -181,6 +188,7 @@ class SimConfig:
 
     def __post_init__(self):
         _positive("sim", self, "timestep_s", "contact_timeconst_s", "contact_tolerance_m", "realtime_factor")
+        _priority("sim", self.realtime_priority)
         if self.contact_timeconst_s < 2 * self.timestep_s:
             raise ConfigError("sim.contact_timeconst_s: must be >= 2 * sim.timestep_s")
 
@@ -246,6 +254,7 @@ class BridgeConfig:
     arm_link_timeout_s: float
     wrench_decimation: int
     tare_samples: int
+    realtime_priority: int  # SCHED_FIFO priority of the control loop, 1-99; 0 keeps the default scheduler
     netft: NetFtConfig
     guard: GuardConfig
     motion: MotionConfig
@@ -256,6 +265,7 @@ class BridgeConfig:
                   "wrench_decimation", "tare_samples")
         if self.state_rate_hz < 100:
             raise ConfigError(f"bridge.state_rate_hz: must be >= 100, got {self.state_rate_hz}")
+        _priority("bridge", self.realtime_priority)
 
 
 @dataclasses.dataclass(frozen=True)

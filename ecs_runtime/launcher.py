@@ -41,15 +41,6 @@ def live_processes(bus, window_s: float = 1.5) -> set[str]:
     return seen
 
 
-def _raise_priority() -> None:
-    """The twin's arm and the bridge stand in for real-time hardware: on a small host they must not wait behind
-    planning or logging (the bridge faults after arm_link_timeout_s without arm state). Needs root; else as is."""
-    try:
-        os.nice(-5)
-    except PermissionError:
-        pass
-
-
 class Cell:
     """Context manager: the processes in `need` are live inside the block."""
 
@@ -81,8 +72,8 @@ class Cell:
                             " (on hardware, start them first; only the twin is brought up automatically)")
         for key in missing:
             log = tempfile.NamedTemporaryFile("w", prefix=f"ecs-{key}-", suffix=".log", delete=False)
-            proc = subprocess.Popen(self._command(key), stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
-                                    preexec_fn=_raise_priority if key in ("sim", "bridge") else None)
+            # ecs-sim and the bridge raise their own scheduling priority (sim/bridge.realtime_priority).
+            proc = subprocess.Popen(self._command(key), stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
             proc.ecs_name, proc.log_path = PROCESS_NAMES[key], log.name
             self.children.append(proc)
         try:

@@ -16,7 +16,6 @@ import argparse
 import dataclasses
 import json
 import logging
-import os
 import select
 import signal
 import sys
@@ -404,9 +403,6 @@ def main(argv: list[str] | None = None) -> int:
         bus = open_bus(config.lcm.url)
     except BusError as exc:
         return refuse(str(exc))
-    if config.target == "twin":
-        # The twin is the hardware here: on a small host the simulated arm and F/T must not starve behind planning.
-        os.nice(5)
     recorder = Recorder(run_dir / "run.lcmlog")
     stop: Stop
     t0 = time.monotonic()

@@ -1,5 +1,6 @@
 """firmware_bridge + the twin as real processes, LCM on loopback (a private port), NetFT on 127.0.0.1."""
 import math
+import os
 import signal
 import subprocess
 import threading
@@ -16,6 +17,7 @@ from bridge_harness import (REPO, Processes, Recorder, arm, free_udp_port, outpu
                             start_bridge, start_sim, target)
 from ecs_runtime import channels, ecs_lcm  # noqa: E402
 from ecs_runtime.bus import now_utime  # noqa: E402
+from ecs_runtime.config import EcsConfig, load_config  # noqa: E402
 
 SESSION = 7001
 
@@ -62,6 +64,16 @@ def test_a_target_moves_the_twin_ee_there(cell):
     rec.wait_for(lambda: np.linalg.norm(ee_position(rec) - goal) < 2e-3, 5.0, "the EE to reach the target")
     state = rec.latest(channels.ROBOT_STATE)
     assert state.last_accepted_seq == 1 and state.num_rejected == 0
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason="SCHED_FIFO needs root here")
+def test_the_bridge_and_the_twin_run_under_their_realtime_priority(cell):
+    cfg = load_config(EcsConfig)
+    for proc, priority in ((cell["sim"], cfg.sim.realtime_priority), (cell["bridge"], cfg.bridge.realtime_priority)):
+        assert priority > 0
+        assert os.sched_getscheduler(proc.pid) == os.SCHED_FIFO, output(proc)
+        assert os.sched_getparam(proc.pid).sched_priority == priority
+    assert f"control loop under SCHED_FIFO {cfg.bridge.realtime_priority}" in output(cell["bridge"])
 
 
 def test_netft_stream_has_no_gaps_for_10_s(cell):

@@ -1,7 +1,10 @@
 """ecs-sim speaks what the hardware speaks: NetFT RDT on 127.0.0.1, LCM clouds, the arm link (memq:// bus)."""
+import os
 import socket
 import struct
-import time
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,7 +15,10 @@ from ecs_runtime import channels, ecs_lcm  # noqa: E402
 from ecs_runtime.bus import now_utime, open_bus  # noqa: E402
 from ecs_runtime.config import EcsConfig, load_config  # noqa: E402
 from ecs_runtime.sim import netft  # noqa: E402
+from ecs_runtime.sim import process as sim_process  # noqa: E402
 from ecs_runtime.sim.process import SimProcess  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture()
@@ -170,3 +176,41 @@ def test_malformed_messages_are_counted_and_the_twin_keeps_running(sim, channel,
     assert stats["rejected"] == {channel: 1}
     assert stats["sim_s"] > 0.09
     np.testing.assert_allclose(process.twin.ee_pose()[:3, 3], before[:3, 3], atol=1e-3)
+
+
+def test_the_longest_wait_between_arm_states_is_reported(sim):
+    process, _ = sim
+    now = [0.0]
+    physics_step = process.twin.physics_step
+
+    def step(n):  # each control tick takes 1 ms of "wall time", the 30th one 60 ms
+        physics_step(n)
+        now[0] += 0.060 if round(process.twin.data.time * 1e3) == 30 else 0.001
+    process.twin.physics_step = step
+    stats = process.run(sim_duration_s=0.1, paced=False, clock=lambda: now[0])
+    assert stats["longest_arm_state_gap_ms"] == pytest.approx(60.0, abs=0.2)
+    assert stats["arm_state_gaps_over_20ms"] == 1
+
+
+def scheduling_in_a_child(priority: int) -> str:
+    code = ("import os; from ecs_runtime.sim.process import use_realtime_priority; "
+            f"print(use_realtime_priority({priority})); print(os.sched_getscheduler(0) == os.SCHED_FIFO)")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=REPO, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    return proc.stdout
+
+
+def test_realtime_priority_zero_keeps_the_default_scheduler():
+    assert scheduling_in_a_child(0).splitlines() == ["default scheduler (sim.realtime_priority = 0)", "False"]
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason="SCHED_FIFO needs root here")
+def test_realtime_priority_is_taken_with_the_privilege():
+    assert scheduling_in_a_child(10).splitlines() == ["SCHED_FIFO 10", "True"]
+
+
+def test_a_refused_realtime_priority_is_reported(monkeypatch):
+    def refuse(*_):
+        raise PermissionError(1, "Operation not permitted")
+    monkeypatch.setattr(sim_process.os, "sched_setscheduler", refuse)
+    assert "needs root or CAP_SYS_NICE" in sim_process.use_realtime_priority(10)

@@ -148,6 +148,8 @@ class SimProcess:
         cam_every = max(1, int(round(1.0 / (cfg.camera.rate_hz * CONTROL_PERIOD_S))))
         hb_every = int(round(1.0 / CONTROL_PERIOD_S))
         start_wall, start_sim, tick = clock(), tw.data.time, 0
+        # The bridge faults when arm state stops for bridge.arm_link_timeout_s: the longest wait is the margin.
+        last_arm_state, longest_gap, gaps_over_20ms = None, 0.0, 0
         self._stop = False
         while not self._stop:
             wall = clock() - start_wall
@@ -169,6 +171,11 @@ class SimProcess:
             if tick % ft_every == 0:
                 self.netft.publish(tw.ft_reading())
             self.bus.publish(channels.TWIN_ARM_STATE, self._arm_state().encode())
+            now = clock()
+            if last_arm_state is not None:
+                longest_gap = max(longest_gap, now - last_arm_state)
+                gaps_over_20ms += now - last_arm_state > 0.02
+            last_arm_state = now
             if tick % cam_every == 0:
                 self._publish_camera()
             while self.scan_requests:
@@ -183,13 +190,29 @@ class SimProcess:
         return {"wall_s": wall, "sim_s": tw.data.time - start_sim,
                 "realtime_factor": (tw.data.time - start_sim) / wall if wall > 0 else 0.0,
                 "rdt_records": self.netft.rdt_sequence, "camera_clouds": self.camera_seq,
-                "rejected": dict(self.rejected), "setpoint_gaps": self.setpoint_gaps}
+                "rejected": dict(self.rejected), "setpoint_gaps": self.setpoint_gaps,
+                "longest_arm_state_gap_ms": round(longest_gap * 1e3, 1), "arm_state_gaps_over_20ms": gaps_over_20ms}
 
     def stop(self, *_):
         self._stop = True
 
     def close(self):
         self.netft.close()
+
+
+def use_realtime_priority(priority: int) -> str:
+    """Puts this process under SCHED_FIFO at `priority` (0: leaves it as is); says what it got.
+
+    ecs-sim stands in for the arm's controller and the F/T box: under the default scheduler a loaded host holds
+    its loop back long enough to trip the bridge's link and F/T-silence limits."""
+    if priority <= 0:
+        return "default scheduler (sim.realtime_priority = 0)"
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except PermissionError:
+        return (f"default scheduler: SCHED_FIFO {priority} needs root or CAP_SYS_NICE; the bridge may fault on a "
+                "loaded host")
+    return f"SCHED_FIFO {priority}"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -208,8 +231,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     signal.signal(signal.SIGINT, sim.stop)
     signal.signal(signal.SIGTERM, sim.stop)
-    log.info("running: spatula %s, scene %s, NetFT on 127.0.0.1:%d", sim.twin.spatula.name, sim.twin.scene,
-             sim.netft.port)
+    scheduling = use_realtime_priority(config.sim.realtime_priority)
+    log.info("running: spatula %s, scene %s, NetFT on 127.0.0.1:%d, %s", sim.twin.spatula.name, sim.twin.scene,
+             sim.netft.port, scheduling)
     stats = sim.run(args.duration_s)
     sim.close()
     log.info("stopped: %s", stats)

@@ -214,8 +214,14 @@ void Bridge::Tick(double now_steady_s, int64_t now_wall_utime) {
     if (guard_.state() == GuardState::kFault && before != GuardState::kFault) {
       HoldAtMeasured();
       std::ostringstream why;
-      why << "force " << ForceAboveTare() << " N above tare >= max_force_n " << config_.guard.max_force_n
-          << " N; holding at the measured pose until re-armed";
+      const double force = ForceAboveTare();
+      if (std::isfinite(force)) {
+        why << "force " << force << " N above tare >= max_force_n " << config_.guard.max_force_n << " N";
+      } else {
+        why << "no F/T reading (sensor " << (netft_.status() == netft::SensorStatus::kError ? "in error" : "silent")
+            << "): an unknown force counts as over max_force_n";
+      }
+      why << "; holding at the measured pose until re-armed";
       PublishFault(fault_t::FAULT_FORCE_LIMIT, fault_t::SEVERITY_ERROR, true, why.str(), now_wall_utime);
     } else if (guard_.state() == GuardState::kHolding) {
       interpolator_.SetTarget(interpolator_.setpoint());

@@ -43,6 +43,14 @@ class Section {
     if (!v || *v <= 0) throw ConfigError("bad value for '" + Key(key) + "': expected an integer > 0");
     return static_cast<int>(*v);
   }
+  int IntegerIn(const std::string& key, int low, int high) {
+    auto v = Node(key).value_exact<int64_t>();
+    if (!v || *v < low || *v > high) {
+      throw ConfigError("bad value for '" + Key(key) + "': expected an integer from " + std::to_string(low) + " to " +
+                        std::to_string(high));
+    }
+    return static_cast<int>(*v);
+  }
   std::string String(const std::string& key) {
     auto v = Node(key).value_exact<std::string>();
     if (!v) throw ConfigError("bad value for '" + Key(key) + "': expected a string");
@@ -129,6 +137,7 @@ BridgeConfig LoadBridgeConfig(const std::string& path, const std::vector<std::st
   c.arm_link_timeout_s = b.Number("arm_link_timeout_s");
   c.wrench_decimation = b.Integer("wrench_decimation");
   c.tare_samples = b.Integer("tare_samples");
+  c.realtime_priority = b.IntegerIn("realtime_priority", 0, 99);
   {
     Section n(b.Table("netft"), "bridge.netft");
     c.netft.host = n.String("host");

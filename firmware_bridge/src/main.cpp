@@ -5,7 +5,10 @@
 // Reads the [lcm] and [bridge] sections of the config, checks all of it before touching any hardware, then runs
 // one loop at bridge.control_rate_hz until SIGINT or SIGTERM, when it sends the NetFT stop command and exits 0.
 #include <poll.h>
+#include <sched.h>
 #include <time.h>
+
+#include <cerrno>
 
 #include <atomic>
 #include <chrono>
@@ -37,6 +40,20 @@ double SteadyNowS() {
 int64_t WallNowUtime() {
   return std::chrono::duration_cast<std::chrono::microseconds>(std::chrono::system_clock::now().time_since_epoch())
       .count();
+}
+
+// The loop stands in for real-time hardware: under the default scheduler a loaded host can hold it back for tens
+// of milliseconds, long enough to trip the arm-link and F/T-silence limits.
+void UseRealtimePriority(int priority) {
+  if (priority <= 0) return;
+  sched_param param{};
+  param.sched_priority = priority;
+  if (sched_setscheduler(0, SCHED_FIFO, &param) != 0) {
+    std::fprintf(stderr, "firmware_bridge: cannot run under SCHED_FIFO %d (%s; needs root or CAP_SYS_NICE), "
+                         "running under the default scheduler\n", priority, std::strerror(errno));
+  } else {
+    std::fprintf(stderr, "firmware_bridge: control loop under SCHED_FIFO %d\n", priority);
+  }
 }
 
 constexpr const char* kUsage = R"(usage: firmware_bridge --config FILE [--set section.key=value ...]
@@ -137,6 +154,7 @@ int DoMain(int argc, char** argv) {
   }
   std::signal(SIGINT, OnSignal);
   std::signal(SIGTERM, OnSignal);
+  UseRealtimePriority(config.realtime_priority);
 #ifdef ECS_WITH_LIBFRANKA
   if (config.backend == "franka") return RunFranka(config, bus, *netft);
 #endif

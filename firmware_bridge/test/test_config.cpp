@@ -17,12 +17,15 @@ TEST(Config, LoadsTheTwinConfig) {
   EXPECT_GT(c.guard.max_force_n, 0);
   EXPECT_GE(c.state_rate_hz, 100);
   EXPECT_NE(c.netft.counts_per_force, c.netft.counts_per_torque);
+  EXPECT_GT(c.realtime_priority, 0);
 }
 
 TEST(Config, OverridesApply) {
-  const BridgeConfig c = LoadBridgeConfig(kTwinConfig, {"bridge.guard.max_force_n=12.5", "bridge.netft.port=5000"});
+  const BridgeConfig c = LoadBridgeConfig(kTwinConfig, {"bridge.guard.max_force_n=12.5", "bridge.netft.port=5000",
+                                                        "bridge.realtime_priority=0"});
   EXPECT_DOUBLE_EQ(c.guard.max_force_n, 12.5);
   EXPECT_EQ(c.netft.port, 5000);
+  EXPECT_EQ(c.realtime_priority, 0);
 }
 
 void ExpectError(const std::vector<std::string>& overrides, const std::string& fragment) {
@@ -40,6 +43,9 @@ TEST(Config, ErrorsNameTheKey) {
   ExpectError({"bridge.guard.max_force_n=abc"}, "bridge.guard.max_force_n");
   ExpectError({"bridge.backend=robot"}, "bridge.backend");
   ExpectError({"bridge.state_rate_hz=50"}, "bridge.state_rate_hz");
+  ExpectError({"bridge.realtime_priority=100"}, "bridge.realtime_priority");
+  ExpectError({"bridge.realtime_priority=-1"}, "bridge.realtime_priority");
+  ExpectError({"bridge.realtime_priority=1.5"}, "bridge.realtime_priority");
   ExpectError({"bridge.guard.workspace_min_m=[1, 1]"}, "bridge.guard.workspace_min_m");
   ExpectError({"nonsense"}, "expected key=value");
 }

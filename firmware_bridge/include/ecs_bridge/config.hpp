@@ -35,6 +35,7 @@ struct BridgeConfig {
   double arm_link_timeout_s = 0.05; // no arm state for this long -> latched fault
   int wrench_decimation = 1;        // publish every Nth F/T record
   int tare_samples = 50;            // F/T records averaged into the force tare at arming
+  int realtime_priority = 0;        // SCHED_FIFO priority of the control loop, 1-99; 0 keeps the default scheduler
   netft::ClientOptions netft;
   GuardLimits guard;
   MotionLimits motion;
