@@ -9,6 +9,11 @@ void TargetInterpolator::Reset(const Pose& pose) {
   target_ = pose;
 }
 
+void TargetInterpolator::SetTarget(const Pose& target) {
+  target_ = target;
+  target_.orientation.normalize();
+}
+
 bool TargetInterpolator::AtTarget() const {
   return (setpoint_.position_m - target_.position_m).norm() < 1e-9 &&
          RotationAngle(setpoint_.orientation, target_.orientation) < 1e-9;
@@ -23,7 +28,7 @@ const Pose& TargetInterpolator::Step(double dt_s) {
   const double angle = RotationAngle(setpoint_.orientation, target_.orientation);
   const double max_turn = limits_.max_angular_speed_rad_per_s * dt_s;
   if (angle <= max_turn) {
-    setpoint_.orientation = target_.orientation.normalized();
+    setpoint_.orientation = target_.orientation;  // exactly: AtTarget compares against it
   } else {
     setpoint_.orientation = setpoint_.orientation.slerp(max_turn / angle, target_.orientation).normalized();
   }

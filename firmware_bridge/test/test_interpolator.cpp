@@ -1,5 +1,7 @@
 #include <gtest/gtest.h>
 
+#include <cstdlib>
+
 #include "ecs_bridge/interpolator.hpp"
 
 namespace ecs_bridge {
@@ -26,6 +28,29 @@ TEST(Interpolator, RateLimitsTranslationAndRotation) {
   }
   EXPECT_TRUE(interp.AtTarget());
   EXPECT_EQ(ticks, 100);  // 1 cm at 0.1 m/s is the slower axis: 0.05 rad at 0.5 rad/s is also 100 ms
+}
+
+// A target whose orientation is a hair's breadth from the setpoint's must still count as reached: a stop that
+// waits for setpoint_at_target would otherwise wait forever (seen on the twin: "target not reached in 10 s").
+TEST(Interpolator, EveryTargetIsReached) {
+  std::srand(7);
+  auto uniform = [] { return 2.0 * std::rand() / RAND_MAX - 1.0; };
+  int unreached = 0;
+  for (int trial = 0; trial < 2000; ++trial) {
+    TargetInterpolator interp(MotionLimits{0.1, 0.5});
+    Pose start;
+    start.position_m = {0.5, 0.0, 0.2};
+    start.orientation = Eigen::Quaterniond(uniform(), uniform(), uniform(), uniform()).normalized();
+    interp.Reset(start);
+    Pose target = start;
+    target.position_m += 0.005 * Eigen::Vector3d(uniform(), uniform(), uniform());
+    target.orientation = start.orientation * Eigen::Quaterniond(Eigen::AngleAxisd(
+                                                 0.02 * uniform(), Eigen::Vector3d(uniform(), uniform(), uniform()).normalized()));
+    interp.SetTarget(target);
+    for (int tick = 0; tick < 200 && !interp.AtTarget(); ++tick) interp.Step(0.001);
+    unreached += !interp.AtTarget();
+  }
+  EXPECT_EQ(unreached, 0);
 }
 
 TEST(Interpolator, ResetJumps) {

@@ -17,7 +17,7 @@ class TargetInterpolator {
 
   // Jumps setpoint and target to `pose` (start-up, or after the arm moved on its own).
   void Reset(const Pose& pose);
-  void SetTarget(const Pose& target) { target_ = target; }
+  void SetTarget(const Pose& target);
   // Advances the setpoint by at most speed * dt toward the target and returns it.
   const Pose& Step(double dt_s);
 
