@@ -59,7 +59,7 @@ endif()
 
 enable_testing()
 include(GoogleTest)
-foreach(test_name test_lcmtypes test_guard test_interpolator test_netft test_config)
+foreach(test_name test_lcmtypes test_guard test_interpolator test_netft test_config test_silence_timer)
   add_executable(${test_name} test/${test_name}.cpp)
   target_link_libraries(${test_name} PRIVATE ecs_bridge_core GTest::gtest_main)
   target_compile_definitions(${test_name} PRIVATE ECS_SOURCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}/..")

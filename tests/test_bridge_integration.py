@@ -108,6 +108,29 @@ def test_killing_the_twin_raises_a_fault_within_100_ms(cell):
                  "guard state FAULT")
 
 
+def test_a_stall_of_the_whole_host_is_not_a_lost_link(cell):
+    """A paused VM stops the twin and the bridge alike: nothing went silent while the bridge was listening."""
+    rec, sim, bridge = cell["rec"], cell["sim"], cell["bridge"]
+    arm(rec, SESSION)
+    rec.clear(channels.FAULT)
+    for proc in (bridge, sim):
+        proc.send_signal(signal.SIGSTOP)
+    time.sleep(0.3)
+    for proc in (bridge, sim):  # the bridge, at the higher priority, would run first
+        proc.send_signal(signal.SIGCONT)
+    time.sleep(0.5)
+    errors = [m.message for _, m in rec.get(channels.FAULT) if m.severity == ecs_lcm.fault_t.SEVERITY_ERROR]
+    assert errors == []
+    assert rec.latest(channels.ROBOT_STATE).guard_state == ecs_lcm.robot_state_t.GUARD_ARMED
+    # ...and the twin alone going quiet for as long is still caught.
+    sim.send_signal(signal.SIGSTOP)
+    try:
+        rec.wait_for(lambda: any(m.code == ecs_lcm.fault_t.FAULT_ARM_LINK_LOST for _, m in rec.get(channels.FAULT)),
+                     1.0, "an arm-link fault")
+    finally:
+        sim.send_signal(signal.SIGCONT)
+
+
 def bad_targets(position, quaternion):
     """(name, message, expected rejection) for every kind of bad target, from an armed session at seq 1.
 

@@ -186,12 +186,16 @@ void Bridge::CheckArmLink(double now_steady_s, int64_t now_wall_utime) {
     interpolator_.Reset(s.pose);
     interpolator_ready_ = true;
   }
-  const bool lost = now_steady_s - s.receipt_steady_s > config_.arm_link_timeout_s;
+  if (s.receipt_steady_s != last_arm_receipt_s_) {
+    arm_silence_.Heard(now_steady_s);
+    last_arm_receipt_s_ = s.receipt_steady_s;
+  }
+  const bool lost = arm_silence_.Check(now_steady_s) > config_.arm_link_timeout_s;
   if (lost && !link_lost_reported_) {
     guard_.LatchFault();
     link_lost_reported_ = true;
     char why[96];
-    std::snprintf(why, sizeof(why), "no arm state for %.0f ms", (now_steady_s - s.receipt_steady_s) * 1e3);
+    std::snprintf(why, sizeof(why), "no arm state for %.0f ms", arm_silence_.silent_s() * 1e3);
     PublishFault(fault_t::FAULT_ARM_LINK_LOST, fault_t::SEVERITY_ERROR, true, why, now_wall_utime);
   } else if (!lost && link_lost_reported_) {
     // The arm may have moved while we could not see it: restart the setpoint from where it is.

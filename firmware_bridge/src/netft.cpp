@@ -98,7 +98,8 @@ void Client::Send(uint16_t command, uint32_t count) {
 void Client::StartStreaming(double now_steady_s) {
   Send(kCmdStartRealtime, 0);
   last_start_request_s_ = now_steady_s;
-  if (last_receipt_s_ == 0) last_receipt_s_ = now_steady_s;
+  if (!started_) silence_.Heard(now_steady_s);
+  started_ = true;
 }
 
 void Client::StopStreaming() { Send(kCmdStop, 0); }
@@ -129,13 +130,13 @@ std::vector<Sample> Client::Poll(double now_steady_s) {
     last_status_word_ = record->status;
     if (record->status != 0) ++stats_.bad_status;
     ++stats_.received;
-    last_receipt_s_ = now_steady_s;
     samples.push_back(
         Sample{*record, ToWrench(*record, options_.counts_per_force, options_.counts_per_torque), now_steady_s});
   }
   if (!samples.empty()) {
+    silence_.Heard(now_steady_s);
     status_ = samples.back().record.status == 0 ? SensorStatus::kOk : SensorStatus::kError;
-  } else if (now_steady_s - last_receipt_s_ > options_.silence_timeout_s) {
+  } else if (silence_.Check(now_steady_s) > options_.silence_timeout_s) {
     status_ = SensorStatus::kSilent;
     if (now_steady_s - last_start_request_s_ > options_.silence_timeout_s) {
       ++stats_.restarts;

@@ -13,6 +13,7 @@
 #include "ecs_bridge/guard.hpp"
 #include "ecs_bridge/interpolator.hpp"
 #include "ecs_bridge/netft.hpp"
+#include "ecs_bridge/silence_timer.hpp"
 
 namespace ecs_bridge {
 
@@ -57,6 +58,8 @@ class Bridge {
 
   bool interpolator_ready_ = false;
   bool link_lost_reported_ = false;
+  SilenceTimer arm_silence_{kMaxCountedCheckGapS};
+  double last_arm_receipt_s_ = -1.0;
   netft::SensorStatus reported_ft_status_ = netft::SensorStatus::kOk;
   int64_t reported_short_packets_ = 0;
   int64_t reported_lost_ = 0;

@@ -14,6 +14,7 @@
 #include <vector>
 
 #include "ecs_bridge/pose.hpp"
+#include "ecs_bridge/silence_timer.hpp"
 
 namespace ecs_bridge::netft {
 
@@ -95,7 +96,8 @@ class Client {
   bool have_sequence_ = false;
   uint32_t last_sequence_ = 0;
   uint32_t last_status_word_ = 0;
-  double last_receipt_s_ = 0;
+  SilenceTimer silence_{kMaxCountedCheckGapS};
+  bool started_ = false;
   double last_start_request_s_ = 0;
   SensorStatus status_ = SensorStatus::kSilent;
   ClientStats stats_;
