@@ -1,6 +1,7 @@
 #include "ecs_bridge/config.hpp"
 
 #include <cmath>
+#include <filesystem>
 #include <set>
 #include <sstream>
 
@@ -79,6 +80,45 @@ class Section {
   std::set<std::string> used_;
 };
 
+// Top's values win; tables present in both merge key by key (as ecs_runtime.config.merge).
+void Merge(toml::table& base, const toml::table& top) {
+  for (const auto& [key, value] : top) {
+    auto* base_table = base.get_as<toml::table>(key.str());
+    if (base_table && value.is_table()) {
+      Merge(*base_table, *value.as_table());
+    } else {
+      base.insert_or_assign(key.str(), value);
+    }
+  }
+}
+
+// Reads a TOML file and resolves its `extends` chain (a file name relative to the file), as the Python loader does,
+// so that the bridge reads hardware.toml as every other process does.
+toml::table ReadToml(const std::filesystem::path& path, std::vector<std::filesystem::path> seen = {}) {
+  std::error_code ec;
+  const auto resolved = std::filesystem::weakly_canonical(path, ec);
+  for (const auto& p : seen) {
+    if (p == resolved) throw ConfigError("config " + path.string() + ": `extends` loops back to itself");
+  }
+  toml::table root;
+  try {
+    root = toml::parse_file(resolved.string());
+  } catch (const toml::parse_error& e) {
+    std::ostringstream why;
+    why << "config " << path.string() << ": " << e.description();
+    throw ConfigError(why.str());
+  }
+  const toml::node* base = root.get("extends");
+  if (!base) return root;
+  const auto base_name = base->value_exact<std::string>();
+  if (!base_name) throw ConfigError("config " + path.string() + ": `extends` must be a file name");
+  seen.push_back(resolved);
+  toml::table merged = ReadToml(resolved.parent_path() / *base_name, seen);
+  root.erase("extends");
+  Merge(merged, root);
+  return merged;
+}
+
 void ApplyOverride(toml::table& root, const std::string& text) {
   const auto eq = text.find('=');
   if (eq == std::string::npos || eq == 0) throw ConfigError("--set '" + text + "': expected key=value");
@@ -107,15 +147,7 @@ void ApplyOverride(toml::table& root, const std::string& text) {
 }  // namespace
 
 BridgeConfig LoadBridgeConfig(const std::string& path, const std::vector<std::string>& overrides) {
-  toml::table root;
-  try {
-    root = toml::parse_file(path);
-  } catch (const toml::parse_error& e) {
-    std::ostringstream why;
-    why << "config " << path << ": " << e.description();
-    throw ConfigError(why.str());
-  }
-  if (root.contains("extends")) throw ConfigError("config " + path + ": `extends` is not supported by the bridge");
+  toml::table root = ReadToml(path);
   for (const auto& o : overrides) ApplyOverride(root, o);
 
   BridgeConfig c;

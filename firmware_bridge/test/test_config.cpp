@@ -20,6 +20,30 @@ TEST(Config, LoadsTheTwinConfig) {
   EXPECT_GT(c.realtime_priority, 0);
 }
 
+TEST(Config, LoadsTheHardwareConfigThroughExtends) {
+  const BridgeConfig twin = LoadBridgeConfig(kTwinConfig, {});
+  const BridgeConfig c =
+      LoadBridgeConfig(std::string(ECS_SOURCE_DIR) + "/ecs_runtime/configs/hardware.toml", {"bridge.tare_samples=7"});
+  EXPECT_EQ(c.backend, "franka");
+  EXPECT_EQ(c.robot_ip, "172.16.0.2");
+  EXPECT_EQ(c.netft.host, "192.168.1.1");
+  EXPECT_EQ(c.netft.port, twin.netft.port);  // the rest of [bridge.netft] comes from twin.toml
+  EXPECT_DOUBLE_EQ(c.guard.max_force_n, twin.guard.max_force_n);
+  EXPECT_EQ(c.tare_samples, 7);
+}
+
+TEST(Config, AnExtendsLoopIsAnError) {
+  const std::string dir = ::testing::TempDir();
+  std::ofstream(dir + "/loop_a.toml") << "extends = \"loop_b.toml\"\n";
+  std::ofstream(dir + "/loop_b.toml") << "extends = \"loop_a.toml\"\n";
+  try {
+    LoadBridgeConfig(dir + "/loop_a.toml", {});
+    FAIL();
+  } catch (const ConfigError& e) {
+    EXPECT_NE(std::string(e.what()).find("loops back"), std::string::npos) << e.what();
+  }
+}
+
 TEST(Config, OverridesApply) {
   const BridgeConfig c = LoadBridgeConfig(kTwinConfig, {"bridge.guard.max_force_n=12.5", "bridge.netft.port=5000",
                                                         "bridge.realtime_priority=0"});
