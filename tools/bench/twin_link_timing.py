@@ -68,7 +68,6 @@ def one_run(seconds: float, extra: list[str], load: int) -> dict:
             p.kill()
         procs.stop_all()
         rec.close()
-        rec.clear()
     stopped = re.search(r"stopped: (\{.*\})", output(sim))
     stats = ast.literal_eval(stopped.group(1)) if stopped else {}
     scheduling = re.search(r"NetFT on [\d.:]+, (.*)", output(sim))
