@@ -8,9 +8,8 @@
 #include <sched.h>
 #include <time.h>
 
-#include <cerrno>
-
 #include <atomic>
+#include <cerrno>
 #include <chrono>
 #include <csignal>
 #include <cstdio>
