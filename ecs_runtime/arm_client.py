@@ -1,16 +1,17 @@
 """Driving the arm through firmware_bridge over LCM: arm a session, send targets in steps the guard accepts,
-wait for them to be reached and settled, read the F/T and clouds. Used by calibration and data collection on LCM."""
+wait for them to be reached and settled, read the F/T and clouds. Used by calibration and the runtime.
+
+Every wait and time stamp is on the clock it is given (clock.py): twin time on the twin, so a loaded host slows it
+down and never times it out."""
 from __future__ import annotations
 
 import collections
 import random
-import select
-import time
 
 import numpy as np
 
 from ecs_runtime import channels, ecs_lcm, se3
-from ecs_runtime.bus import now_utime
+from ecs_runtime.clock import WallClock
 
 
 class ArmClientError(RuntimeError):
@@ -18,13 +19,16 @@ class ArmClientError(RuntimeError):
 
 
 class ArmClient:
-    def __init__(self, bus, max_step_m: float, max_step_rad: float, max_age_s: float = 0.3):
+    def __init__(self, bus, max_step_m: float, max_step_rad: float, max_age_s: float = 0.3, clock=None,
+                 check=None):
         self.bus = bus
+        self.clock = clock or WallClock()
+        self.check = check  # runs between waits; raises to end them (a process of the cell died, say)
         self.max_step_m, self.max_step_rad, self.max_age_s = max_step_m, max_step_rad, max_age_s
         self.session_id = random.randint(1, 2**62)
         self.seq = 0
         self.state: ecs_lcm.robot_state_t | None = None
-        self.state_time: float | None = None  # monotonic s when the latest state arrived
+        self.state_time: float | None = None  # clock s when the latest state arrived
         self.faults: list[ecs_lcm.fault_t] = []
         self.wrenches: collections.deque = collections.deque(maxlen=5000)
         self.clouds: collections.deque = collections.deque(maxlen=4)
@@ -34,35 +38,26 @@ class ArmClient:
 
     def _on_state(self, _c, data):
         self.state = ecs_lcm.robot_state_t.decode(data)
-        self.state_time = time.monotonic()
+        self.state_time = self.clock.now_s()
 
     def _on_fault(self, _c, data):
         self.faults.append(ecs_lcm.fault_t.decode(data))
 
     def _on_wrench(self, _c, data):
         m = ecs_lcm.wrench_t.decode(data)
-        self.wrenches.append((time.monotonic(), m))
+        self.wrenches.append((self.clock.now_s(), m))
 
     def _on_cloud(self, _c, data):
-        self.clouds.append((time.monotonic(), ecs_lcm.point_cloud_t.decode(data)))
+        self.clouds.append((self.clock.now_s(), ecs_lcm.point_cloud_t.decode(data)))
 
     def spin(self, seconds: float) -> None:
-        deadline = time.monotonic() + seconds
-        while True:
-            left = deadline - time.monotonic()
-            if left <= 0:
-                return
-            if select.select([self.bus.fileno()], [], [], min(left, 0.02))[0]:
-                self.bus.handle_timeout(0)
+        self.clock.wait_until(self.bus, lambda: False, seconds, check=self.check)
 
     def wait_for(self, predicate, timeout_s: float, what: str):
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            value = predicate()
-            if value:
-                return value
-            self.spin(0.005)
-        raise ArmClientError(f"timed out after {timeout_s:.0f} s waiting for {what}")
+        value = self.clock.wait_until(self.bus, predicate, timeout_s, check=self.check)
+        if value is None:
+            raise ArmClientError(f"timed out after {timeout_s:.0f} s waiting for {what}")
+        return value
 
     def pose(self) -> np.ndarray:
         if self.state is None:
@@ -73,14 +68,14 @@ class ArmClient:
         self.wait_for(lambda: self.state is not None, 10.0, "robot state from firmware_bridge")
         self.spin(0.3)  # fill the bridge's force tare
         req = ecs_lcm.bridge_request_t()
-        req.utime, req.session_id, req.request, req.reason = now_utime(), self.session_id, req.REQUEST_ARM, "ecs"
+        req.utime, req.session_id, req.request, req.reason = self.clock.now_utime(), self.session_id, req.REQUEST_ARM, "ecs"
         self.bus.publish(channels.BRIDGE_REQUEST, req.encode())
         self.wait_for(lambda: self.state.session_id == self.session_id and
                       self.state.guard_state == ecs_lcm.robot_state_t.GUARD_ARMED, 5.0, "the bridge to arm")
 
     def disarm(self) -> None:
         req = ecs_lcm.bridge_request_t()
-        req.utime, req.session_id, req.request, req.reason = now_utime(), self.session_id, req.REQUEST_DISARM, "done"
+        req.utime, req.session_id, req.request, req.reason = self.clock.now_utime(), self.session_id, req.REQUEST_DISARM, "done"
         self.bus.publish(channels.BRIDGE_REQUEST, req.encode())
         self.spin(0.05)
 
@@ -88,7 +83,7 @@ class ArmClient:
         p, q = se3.pose_to_pq(T)
         self.seq += 1
         msg = ecs_lcm.ee_target_t()
-        msg.utime, msg.session_id, msg.seq = now_utime(), self.session_id, self.seq
+        msg.utime, msg.session_id, msg.seq = self.clock.now_utime(), self.session_id, self.seq
         msg.position_m, msg.quaternion_wxyz, msg.max_age_s = list(p), list(q), self.max_age_s
         self.bus.publish(channels.EE_TARGET, msg.encode())
         return self.seq
@@ -108,7 +103,7 @@ class ArmClient:
     def move_to(self, T_goal: np.ndarray, settle_s: float, timeout_s: float = 30.0,
                 tolerance_m: float = 0.003, tolerance_rad: float = 0.02) -> None:
         """Steps toward T_goal from the measured pose (each step within the guard's limits), then settles."""
-        deadline = time.monotonic() + timeout_s
+        deadline = self.clock.now_s() + timeout_s
         while True:
             self._check()
             T = self.pose()
@@ -129,7 +124,7 @@ class ArmClient:
                                      f"{self.state.last_rejection})")
             self.wait_for(lambda: self.state.setpoint_at_target, 10.0, "the setpoint to reach the target")
             self.spin(0.05)
-            if time.monotonic() > deadline:
+            if self.clock.now_s() > deadline:
                 raise ArmClientError("could not reach the pose (controller error or a blocked path)")
             if scale >= 1.0:
                 # Last step sent: the impedance controller stops short under load, so accept what it reaches.
@@ -137,12 +132,12 @@ class ArmClient:
                 break
         self.spin(settle_s)
 
-    def raw_wrenches_since(self, t_monotonic: float) -> tuple[np.ndarray, list]:
-        rows = [(m, t) for t, m in self.wrenches if t >= t_monotonic]
+    def raw_wrenches_since(self, t_s: float) -> tuple[np.ndarray, list]:
+        rows = [(m, t) for t, m in self.wrenches if t >= t_s]
         return np.array([list(m.force_n) + list(m.torque_nm) for m, _ in rows]).reshape(-1, 6), [m for m, _ in rows]
 
-    def cloud_after(self, t_monotonic: float, timeout_s: float = 3.0) -> np.ndarray:
-        got = self.wait_for(lambda: next(((t, c) for t, c in reversed(self.clouds) if t > t_monotonic), None),
+    def cloud_after(self, t_s: float, timeout_s: float = 3.0) -> np.ndarray:
+        got = self.wait_for(lambda: next(((t, c) for t, c in reversed(self.clouds) if t > t_s), None),
                             timeout_s, "a camera cloud")
         cloud = got[1]
         return np.frombuffer(cloud.data, "<f4").reshape(-1, 3).astype(float)

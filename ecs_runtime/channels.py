@@ -28,6 +28,9 @@ TWIN_ARM_SETPOINT = "ECS_TWIN_ARM_SETPOINT"
 TWIN_ARM_STATE = "ECS_TWIN_ARM_STATE"
 TWIN_CONTACT_TRUTH = "ECS_TWIN_CONTACT_TRUTH"  # physics ground truth, for evaluation only
 TWIN_SCENE = "ECS_TWIN_SCENE"  # scrape scores and obstacle contact, for evaluation only
+# Twin time: ecs-sim owns the clock on the twin; processes that must see exact instants hold it.
+TWIN_CLOCK = "ECS_TWIN_CLOCK"
+TWIN_HOLD = "ECS_TWIN_HOLD"
 
 # Contact features.
 CONTACT_PREDICTED = "ECS_CONTACT_PREDICTED"  # ecs-runtime's model rollout
@@ -51,6 +54,8 @@ MESSAGE_TYPES = MappingProxyType({
     TWIN_ARM_STATE: ecs_lcm.arm_state_t,
     TWIN_CONTACT_TRUTH: ecs_lcm.contact_state_t,
     TWIN_SCENE: ecs_lcm.twin_scene_t,
+    TWIN_CLOCK: ecs_lcm.twin_clock_t,
+    TWIN_HOLD: ecs_lcm.twin_hold_t,
     CONTACT_PREDICTED: ecs_lcm.contact_state_t,
     CONTACT_MEASURED: ecs_lcm.contact_state_t,
     PLANNER_STATUS: ecs_lcm.planner_status_t,

@@ -177,8 +177,10 @@ class SimConfig:
     tool: Literal["spatula", "sphere"]  # "sphere": the camera calibration target instead of the spatula
     scene: SceneName
     seed: int
-    realtime_factor: float  # ecs-sim paces physics at this multiple of wall time
-    realtime_priority: int  # ecs-sim's SCHED_FIFO priority, 1-99; 0 keeps the default scheduler
+    realtime_factor: float  # twin time runs at most this multiple of wall time; 0: as fast as the lockstep allows
+    clock_rate_hz: float  # twin_clock_t per simulated second; holders step the twin one such period at a time
+    liveness_timeout_s: float  # wall time without progress from a process the twin waits on -> it is gone
+    start_held: bool  # time stands at 0 until the job's owner holds the clock (the launcher sets it: seeded runs)
     arm: ArmSimConfig
     ft: FtSimConfig
     camera: DepthCameraConfig
@@ -187,8 +189,14 @@ class SimConfig:
     calibration_sphere: CalibrationSphereConfig
 
     def __post_init__(self):
-        _positive("sim", self, "timestep_s", "contact_timeconst_s", "contact_tolerance_m", "realtime_factor")
-        _priority("sim", self.realtime_priority)
+        _positive("sim", self, "timestep_s", "contact_timeconst_s", "contact_tolerance_m", "clock_rate_hz",
+                  "liveness_timeout_s")
+        if not self.realtime_factor >= 0:
+            raise ConfigError(f"sim.realtime_factor: must be >= 0 (0: as fast as the lockstep allows), got "
+                              f"{self.realtime_factor}")
+        if self.clock_rate_hz > 1000.0 or abs(1000.0 / self.clock_rate_hz - round(1000.0 / self.clock_rate_hz)) > 1e-9:
+            raise ConfigError(f"sim.clock_rate_hz: must divide the 1 kHz control tick (1000, 500, 250, 200, ...), "
+                              f"got {self.clock_rate_hz}")
         if self.contact_timeconst_s < 2 * self.timestep_s:
             raise ConfigError("sim.contact_timeconst_s: must be >= 2 * sim.timestep_s")
 
@@ -237,10 +245,11 @@ class FrankaConfig:
     rotational_stiffness_nm_per_rad: float
     collision_torque_threshold_nm: float
     collision_force_threshold_n: float
+    arm_link_timeout_s: float  # wall time without a robot state from libfranka -> latched fault
 
     def __post_init__(self):
         _positive("bridge.franka", self, "translational_stiffness_n_per_m", "rotational_stiffness_nm_per_rad",
-                  "collision_torque_threshold_nm", "collision_force_threshold_n")
+                  "collision_torque_threshold_nm", "collision_force_threshold_n", "arm_link_timeout_s")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -251,17 +260,17 @@ class BridgeConfig:
     control_rate_hz: float
     state_rate_hz: float
     heartbeat_rate_hz: float
-    arm_link_timeout_s: float
+    twin_link_timeout_s: float  # twin backend: wall time without any arm state from ecs-sim -> the twin is gone
     wrench_decimation: int
     tare_samples: int
-    realtime_priority: int  # SCHED_FIFO priority of the control loop, 1-99; 0 keeps the default scheduler
+    realtime_priority: int  # franka backend: SCHED_FIFO priority of the control loop, 1-99; 0: default scheduler
     netft: NetFtConfig
     guard: GuardConfig
     motion: MotionConfig
     franka: FrankaConfig
 
     def __post_init__(self):
-        _positive("bridge", self, "control_rate_hz", "heartbeat_rate_hz", "arm_link_timeout_s",
+        _positive("bridge", self, "control_rate_hz", "heartbeat_rate_hz", "twin_link_timeout_s",
                   "wrench_decimation", "tare_samples")
         if self.state_rate_hz < 100:
             raise ConfigError(f"bridge.state_rate_hz: must be >= 100, got {self.state_rate_hz}")

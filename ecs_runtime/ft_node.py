@@ -1,19 +1,22 @@
 """ecs-ft: raw wrench (ECS_WRENCH_RAW, from the bridge) -> filtered, gravity-compensated wrench in the EE frame
 (ECS_WRENCH_FILTERED) at ft_node.publish_rate_hz. Needs the F/T calibration file (`ecs-calibrate ft`) and a fresh
-EE orientation (ECS_ROBOT_STATE); without one it publishes nothing and says so in its heartbeat."""
+EE orientation (ECS_ROBOT_STATE); without one it publishes nothing and says so in its heartbeat.
+
+Sample times are the raw samples' stamps (twin time on the twin). On the twin it holds the clock one period at a time,
+so everything it filters up to a twin time is out before the twin passes it."""
 from __future__ import annotations
 
 import argparse
+import logging
 import os
-import select
 import signal
 import sys
-import time
 
 import numpy as np
 
 from ecs_runtime import channels, ecs_lcm, se3
-from ecs_runtime.bus import BusError, now_utime, open_bus
+from ecs_runtime.bus import BusError, open_bus
+from ecs_runtime.clock import ClockStalled, WallClock, clock_for
 from ecs_runtime.calibration.files import CalibrationFileError, load_ft, resolve
 from ecs_runtime.config import EcsConfig, FtNodeConfig, add_config_args, config_from_args, default_config_path
 from ecs_runtime.ft_filter import FtCalibration, FtPipeline, WrenchFilter
@@ -27,12 +30,16 @@ def make_pipeline(cfg: FtNodeConfig, calib: FtCalibration) -> FtPipeline:
     return FtPipeline(wf, calib, cfg.sensor_in_ee_m, int(round(1e6 / cfg.publish_rate_hz)))
 
 
+log = logging.getLogger("ecs-ft")
+
+
 class FtNode:
-    def __init__(self, cfg: FtNodeConfig, calib: FtCalibration, bus):
+    def __init__(self, cfg: FtNodeConfig, calib: FtCalibration, bus, clock=None):
         self.cfg, self.bus = cfg, bus
+        self.clock = clock or WallClock()
         self.pipeline = make_pipeline(cfg, calib)
         self.R_base_ee: np.ndarray | None = None
-        self.state_time = -1e9
+        self.state_utime = None  # the orientation's stamp: the bridge stamps it and the raw wrenches alike
         self.rejected = 0
         self.published = 0
         self.stale = False
@@ -46,7 +53,7 @@ class FtNode:
             self.rejected += 1
             return
         self.R_base_ee = se3.quat_to_matrix(msg.ee_quaternion_wxyz)
-        self.state_time = time.monotonic()
+        self.state_utime = msg.utime
 
     def _on_raw(self, _c, data):
         try:
@@ -57,7 +64,8 @@ class FtNode:
         except ValueError:
             self.rejected += 1
             return
-        self.stale = self.R_base_ee is None or time.monotonic() - self.state_time > self.cfg.robot_state_timeout_s
+        self.stale = self.R_base_ee is None or \
+            (msg.utime - self.state_utime) * 1e-6 > self.cfg.robot_state_timeout_s
         if self.stale:
             return
         try:
@@ -77,7 +85,7 @@ class FtNode:
 
     def heartbeat(self, seq: int):
         msg = ecs_lcm.heartbeat_t()
-        msg.utime, msg.process, msg.pid, msg.seq = now_utime(), "ecs-ft", os.getpid(), seq
+        msg.utime, msg.process, msg.pid, msg.seq = self.clock.now_utime(), "ecs-ft", os.getpid(), seq
         msg.state = msg.STATE_DEGRADED if self.stale else msg.STATE_RUNNING
         msg.detail = (f"published {self.published}, rejected {self.rejected}, spikes {self.pipeline.filter.rejected}"
                       + ("; no fresh EE orientation" if self.stale else ""))
@@ -95,19 +103,41 @@ def main(argv=None) -> int:
     except (CalibrationFileError, BusError) as exc:
         print(f"ecs-ft: {exc}", file=sys.stderr)
         return 2
-    node = FtNode(config.ft_node, calib, bus)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    clock = clock_for(config, bus, "ecs-ft")
+    node = FtNode(config.ft_node, calib, bus, clock)
     stop = []
     signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
     signal.signal(signal.SIGINT, lambda *_: stop.append(1))
-    seq, next_beat = 0, 0.0
-    while not stop:
-        if select.select([bus.fileno()], [], [], 0.05)[0]:
-            bus.handle_timeout(0)
-        if time.monotonic() >= next_beat:
+    run(node, clock, bus, lambda: bool(stop))
+    clock.release(bus)
+    return 0
+
+
+def run(node: FtNode, clock, bus, stopped) -> None:
+    """Filters until stopped(); one heartbeat per second of the clock. A stalled twin is waited out, not a fault of
+    ours: the twin and the job name who stopped."""
+    seq, next_beat, stalled = 0, None, None
+    while not stopped():
+        try:
+            if next_beat is None:
+                clock.start(bus)
+                next_beat = clock.now_s()
+            clock.step(bus)
+        except ClockStalled as exc:
+            if str(exc) != stalled:
+                log.warning("waiting: %s", exc)
+            stalled = str(exc)
             seq += 1
             node.heartbeat(seq)
-            next_beat = time.monotonic() + 1.0
-    return 0
+            continue
+        if stalled is not None:
+            log.info("twin time runs again")
+            stalled = None
+        if clock.now_s() >= next_beat:
+            seq += 1
+            node.heartbeat(seq)
+            next_beat = clock.now_s() + 1.0
 
 
 if __name__ == "__main__":

@@ -1,25 +1,41 @@
 """The one place that starts processes. On the twin it brings up what is not already running (ecs-sim,
-firmware_bridge, ecs-ft) as children and tears them down at exit; on hardware it only checks they are live."""
+firmware_bridge, ecs-ft) as children and tears them down at exit; on hardware it only checks they are live.
+
+A job owns its bus. On the twin the config's LCM URL is taken by the first job (a lock file per URL); a second job
+started beside it gets a stack of its own on a private port, with its own NetFT port, so any number of stacks run
+side by side without cross-talk. A URL the user sets (`--set lcm.url=...`) is used as given, or refused when
+another job owns it. The job's clock comes from here too: the twin's, held by the job from time 0 in a stack it
+starts, so a seeded run repeats exactly.
+"""
 from __future__ import annotations
 
+import ctypes
+import fcntl
+import hashlib
 import os
 import select
 import signal
+import socket
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+from urllib.parse import urlsplit, urlunsplit
 
 from ecs_runtime import channels, ecs_lcm
+from ecs_runtime.bus import BusError, open_bus
+from ecs_runtime.clock import clock_for
 from ecs_runtime.config import EcsConfig
 
 REPO = Path(__file__).resolve().parents[1]
 PROCESS_NAMES = {"sim": "ecs-sim", "bridge": "firmware_bridge", "ft": "ecs-ft"}
+LOCK_DIR = Path(tempfile.gettempdir())
+PR_SET_PDEATHSIG = 1
 
 
 class CellError(RuntimeError):
-    """A process the job needs is not running and cannot be started; the message says which and how."""
+    """A process the job needs is not running, cannot be started or died; the message says which and how."""
 
 
 def bridge_binary() -> Path:
@@ -30,7 +46,7 @@ def bridge_binary() -> Path:
 
 
 def live_processes(bus, window_s: float = 1.5) -> set[str]:
-    """Names of the processes whose heartbeat arrives on the bus within window_s."""
+    """Names of the processes whose heartbeat arrives on the bus within window_s (wall time: nothing runs yet)."""
     seen: set[str] = set()
     sub = bus.subscribe(channels.HEARTBEAT, lambda _c, data: seen.add(ecs_lcm.heartbeat_t.decode(data).process))
     deadline = time.monotonic() + window_s
@@ -41,20 +57,67 @@ def live_processes(bus, window_s: float = 1.5) -> set[str]:
     return seen
 
 
-class Cell:
-    """Context manager: the processes in `need` are live inside the block."""
+def take_bus(url: str):
+    """An exclusive lock on url for this process's life (released by the kernel when it dies), or None."""
+    name = hashlib.sha1(url.encode()).hexdigest()[:16]
+    handle = open(LOCK_DIR / f"ecs-bus-{name}.lock", "a+")
+    try:
+        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        handle.close()
+        return None
+    handle.seek(0)
+    handle.truncate()
+    handle.write(f"{os.getpid()} {url}\n")
+    handle.flush()
+    return handle
 
-    def __init__(self, config: EcsConfig, config_path: Path, overrides: list[str], bus, need=("sim", "bridge"),
-                 extra_overrides: list[str] = ()):
-        self.config, self.config_path, self.bus = config, Path(config_path), bus
+
+def free_udp_port(host: str = "") -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind((host, 0))
+        return s.getsockname()[1]
+
+
+def with_port(url: str, port: int) -> str:
+    parts = urlsplit(url)
+    return urlunsplit(parts._replace(netloc=f"{parts.hostname}:{port}"))
+
+
+def _die_with_parent() -> None:
+    # A child of a job that dies (SIGKILL included) must not run on, holding the bus and a NetFT port.
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+    except (OSError, AttributeError):
+        pass
+
+
+def exit_description(code: int) -> str:
+    if code < 0:
+        try:
+            return f"killed by {signal.Signals(-code).name}"
+        except ValueError:
+            return f"killed by signal {-code}"
+    return f"exited with status {code}"
+
+
+class Cell:
+    """Context manager: the processes in `need` are live inside the block, on `bus`, with the job's `clock`."""
+
+    def __init__(self, config: EcsConfig, config_path: Path, overrides: list[str], need=("sim", "bridge"),
+                 extra_overrides: list[str] = (), process: str = "ecs-job", follow: tuple[str, ...] = ()):
+        self.config, self.config_path = config, Path(config_path)
         # The job's own overrides first, so that what the user set on the command line wins.
         self.overrides = list(extra_overrides) + list(overrides)
-        self.need = need
+        self.need, self.process, self.follow = need, process, follow
         self.children: list[subprocess.Popen] = []
+        self.bus = self.clock = self.lock = None
+        self.url = config.lcm.url
+        self.stack_overrides: list[str] = []
 
     def _args(self):
         out = ["--config", str(self.config_path)]
-        for item in self.overrides:
+        for item in self.overrides + self.stack_overrides:
             out += ["--set", item]
         return out
 
@@ -64,45 +127,90 @@ class Cell:
         module = {"sim": "ecs_runtime.sim.process", "ft": "ecs_runtime.ft_node"}[key]
         return [sys.executable, "-m", module, *self._args()]
 
+    def _choose_bus(self) -> bool:
+        """Takes the config's URL or a private one; True when the stack must be started from scratch."""
+        self.lock = take_bus(self.url)
+        if self.lock is not None:
+            return False
+        if any(o.startswith("lcm.url=") for o in self.overrides):
+            raise CellError(f"another job owns the LCM bus {self.url} (its lock is in {LOCK_DIR}); "
+                            "leave lcm.url unset to run a stack of its own beside it")
+        for _ in range(20):
+            url = with_port(self.url, free_udp_port())
+            self.lock = take_bus(url)
+            if self.lock is not None:
+                break
+        else:
+            raise CellError("no free LCM port for a stack of its own")
+        netft_port = free_udp_port("127.0.0.1")
+        self.url = url
+        self.stack_overrides = [f"lcm.url={url}", f"sim.ft.rdt_port={netft_port}", f"bridge.netft.port={netft_port}"]
+        return True
+
     def __enter__(self):
-        live = live_processes(self.bus)
+        hardware = self.config.target == "hardware"
+        fresh = False if hardware else self._choose_bus()
+        try:
+            self.bus = open_bus(self.url)
+        except BusError as exc:
+            self._unlock()
+            raise CellError(str(exc)) from None
+        live = set() if fresh else live_processes(self.bus)
         missing = [k for k in self.need if PROCESS_NAMES[k] not in live]
-        if missing and self.config.target == "hardware":
+        if missing and hardware:
             raise CellError("not running: " + ", ".join(PROCESS_NAMES[k] for k in missing) +
                             " (on hardware, start them first; only the twin is brought up automatically)")
+        if "sim" in missing:
+            # Time stands at 0 until this job holds the clock: every run of a stack it starts begins alike.
+            self.stack_overrides.append("sim.start_held=true")
+        seen: set[str] = set()
+        sub = self.bus.subscribe(channels.HEARTBEAT, lambda _c, data: seen.add(_heartbeat_process(data)))
         for key in missing:
             log = tempfile.NamedTemporaryFile("w", prefix=f"ecs-{key}-", suffix=".log", delete=False)
-            # ecs-sim and the bridge raise their own scheduling priority (sim/bridge.realtime_priority).
-            proc = subprocess.Popen(self._command(key), stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+            proc = subprocess.Popen(self._command(key), stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
+                                    preexec_fn=_die_with_parent)
             proc.ecs_name, proc.log_path = PROCESS_NAMES[key], log.name
             self.children.append(proc)
         try:
-            self._wait_live()
-        except CellError:
+            self._wait_live(seen)
+            self.bus.unsubscribe(sub)
+            self.clock = clock_for(self.config, self.bus, self.process, owner=True,
+                                   follow=tuple(f for f in self.follow if any(PROCESS_NAMES[k] == f for k in self.need)))
+            self.clock.start(self.bus)
+        except Exception:
             self.__exit__(None, None, None)
             raise
         return self
 
-    def _wait_live(self, timeout_s: float = 30.0):
+    def _wait_live(self, seen: set[str], timeout_s: float = 30.0):
         wanted = {PROCESS_NAMES[k] for k in self.need}
-        seen: set[str] = set()
-        sub = self.bus.subscribe(channels.HEARTBEAT,
-                                 lambda _c, data: seen.add(ecs_lcm.heartbeat_t.decode(data).process))
         deadline = time.monotonic() + timeout_s
-        try:
-            while not wanted <= seen:
-                for proc in self.children:
-                    if proc.poll() is not None:
-                        raise CellError(f"{proc.ecs_name} exited with {proc.returncode}; log: {proc.log_path}")
-                if time.monotonic() > deadline:
-                    raise CellError(f"no heartbeat from {', '.join(sorted(wanted - seen))} within {timeout_s:.0f} s")
-                if select.select([self.bus.fileno()], [], [], 0.05)[0]:
-                    self.bus.handle_timeout(0)
-        finally:
-            self.bus.unsubscribe(sub)
+        while not wanted <= seen:
+            self.check()
+            if time.monotonic() > deadline:
+                raise CellError(f"no heartbeat from {', '.join(sorted(wanted - seen))} within {timeout_s:.0f} s")
+            if select.select([self.bus.fileno()], [], [], 0.05)[0]:
+                self.bus.handle_timeout(0)
+
+    def check(self) -> None:
+        """Raises CellError naming a child that is gone."""
+        for proc in self.children:
+            if proc.poll() is not None:
+                raise CellError(f"{proc.ecs_name} {exit_description(proc.returncode)}; log: {proc.log_path}")
+
+    def logs(self) -> dict[str, str]:
+        return {proc.ecs_name: proc.log_path for proc in self.children}
+
+    def _unlock(self):
+        if self.lock is not None:
+            self.lock.close()
+            self.lock = None
 
     def __exit__(self, *exc):
-        for proc in self.children:
+        if self.clock is not None:
+            self.clock.release(self.bus)
+        # The twin first: a bridge stopped before it would leave it waiting for an answer.
+        for proc in sorted(self.children, key=lambda p: p.ecs_name != "ecs-sim"):
             if proc.poll() is None:
                 proc.send_signal(signal.SIGTERM)
         for proc in self.children:
@@ -111,4 +219,12 @@ class Cell:
             except subprocess.TimeoutExpired:
                 proc.kill()
         self.children.clear()
+        self._unlock()
         return False
+
+
+def _heartbeat_process(data: bytes) -> str:
+    try:
+        return ecs_lcm.heartbeat_t.decode(data).process
+    except ValueError:
+        return ""

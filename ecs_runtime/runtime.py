@@ -16,7 +16,6 @@ import argparse
 import dataclasses
 import json
 import logging
-import select
 import signal
 import sys
 import time
@@ -27,7 +26,7 @@ import numpy as np
 
 from ecs_runtime import channels, ecs_lcm, se3
 from ecs_runtime.arm_client import ArmClient, ArmClientError
-from ecs_runtime.bus import BusError, now_utime, open_bus
+from ecs_runtime.clock import ClockStalled, handle_pending
 from ecs_runtime.calibration.files import CalibrationFileError, load_camera, load_ft, resolve
 from ecs_runtime.config import EcsConfig, add_config_args, config_from_args, default_config_path
 from ecs_runtime.dataset.cloud import EmptyCloudError, prepare_cloud
@@ -71,8 +70,8 @@ class Inputs:
     """What the loop reads beyond what ArmClient keeps (robot state, faults, camera clouds): filtered wrenches,
     scans and the twin's scene; every message on the bus goes to the log on the way."""
 
-    def __init__(self, bus, recorder):
-        self.bus, self.recorder = bus, recorder
+    def __init__(self, bus, recorder, clock):
+        self.bus, self.recorder, self.clock = bus, recorder, clock
         self.wrenches = WrenchHistory(512)
         self.wrench_time: float | None = None
         self.scans: dict[int, ecs_lcm.point_cloud_t] = {}
@@ -85,7 +84,7 @@ class Inputs:
             if channel == channels.WRENCH_FILTERED:
                 m = ecs_lcm.wrench_t.decode(data)
                 self.wrenches.append(m.utime, np.concatenate([m.force_n, m.torque_nm]))
-                self.wrench_time = time.monotonic()
+                self.wrench_time = self.clock.now_s()
             elif channel == channels.SCANNER_CLOUD:
                 m = ecs_lcm.point_cloud_t.decode(data)
                 self.scans[m.seq] = m
@@ -98,13 +97,13 @@ class Inputs:
 class Recorder:
     """Every message on the bus, in arrival order, into one LCM log (lcm-logplayer replays it)."""
 
-    def __init__(self, path: Path):
-        self.path = path
+    def __init__(self, path: Path, clock=None):
+        self.path, self.clock = path, clock
         self.log = lcm.EventLog(str(path), "w", overwrite=True)
         self.count = 0
 
     def write(self, channel: str, data: bytes) -> None:
-        self.log.write_event(now_utime(), channel, data)
+        self.log.write_event(self.clock.now_utime(), channel, data)
         self.count += 1
 
     def close(self) -> None:
@@ -112,14 +111,17 @@ class Recorder:
 
 
 class Runtime:
-    def __init__(self, config: EcsConfig, goal: Goal, model, bus, camera_T: np.ndarray, spatula_name: str,
+    def __init__(self, config: EcsConfig, goal: Goal, model, cell, camera_T: np.ndarray, spatula_name: str,
                  record: RunRecord, recorder: Recorder):
-        self.cfg, self.rc, self.goal, self.model, self.bus = config, config.runtime, goal, model, bus
+        self.cfg, self.rc, self.goal, self.model = config, config.runtime, goal, model
+        self.cell, self.bus, self.clock = cell, cell.bus, cell.clock
         self.T_base_camera = camera_T
         self.record = record
-        self.inputs = Inputs(bus, recorder)
+        recorder.clock = self.clock
+        self.inputs = Inputs(self.bus, recorder, self.clock)
         g = config.bridge.guard
-        self.arm = ArmClient(bus, g.max_step_translation_m, g.max_step_rotation_rad)
+        self.arm = ArmClient(self.bus, g.max_step_translation_m, g.max_step_rotation_rad, clock=self.clock,
+                             check=self.check_faults)
         self.spatula = load_spatula(spatula_name)
         self.rigid = RigidContactModel(self.spatula, config.sim.ft.flange_to_tool_m, self.rc.model.table_height_m, 0.01)
         self.mppi = Mppi(self.rc.mppi)
@@ -134,21 +136,15 @@ class Runtime:
     # I/O helpers
 
     def spin_until(self, predicate, timeout_s: float):
-        deadline = time.monotonic() + timeout_s
-        while True:
-            value = predicate()
-            if value:
-                return value
-            self.check_faults()
-            left = deadline - time.monotonic()
-            if left <= 0:
-                return None
-            if select.select([self.bus.fileno()], [], [], min(left, 0.01))[0]:
-                self.bus.handle_timeout(0)
+        return self.clock.wait_until(self.bus, predicate, timeout_s, check=self.check_faults)
 
     def check_faults(self) -> None:
         if self._stop_requested:
             raise Stop(FAULT.FAULT_CLEARED, "interrupted", "interrupted")
+        try:
+            self.cell.check()
+        except CellError as exc:
+            raise Stop(FAULT.FAULT_PROCESS_DIED, str(exc), "process died") from None
         errors = [f for f in self.arm.faults if f.source != PROCESS and f.severity == FAULT.SEVERITY_ERROR
                   and f.code != FAULT.FAULT_CLEARED]
         if errors:
@@ -161,7 +157,7 @@ class Runtime:
 
     def publish_fault(self, code: int, message: str) -> None:
         msg = ecs_lcm.fault_t()
-        msg.utime, msg.source, msg.code = now_utime(), PROCESS, code
+        msg.utime, msg.source, msg.code = self.clock.now_utime(), PROCESS, code
         msg.severity, msg.latched, msg.message = FAULT.SEVERITY_ERROR, False, message
         self.bus.publish(channels.FAULT, msg.encode())
 
@@ -179,7 +175,7 @@ class Runtime:
         if not self.spin_until(lambda: self.arm.state.setpoint_at_target, self.rc.step_timeout_s):
             raise Stop(FAULT.FAULT_COMMAND_EXPIRED, f"{what}: target not reached in {self.rc.step_timeout_s} s",
                        "bridge fault")
-        move_end = now_utime()
+        move_end = self.clock.now_utime()
         if not self.spin_until(lambda: np.linalg.norm(self.arm.state.ee_twist[:3]) < self.rc.settle_speed_m_per_s,
                                self.rc.step_timeout_s):
             raise Stop(FAULT.FAULT_COMMAND_EXPIRED, f"{what}: the arm did not settle in {self.rc.step_timeout_s} s",
@@ -188,7 +184,7 @@ class Runtime:
         return move_end
 
     def stale_check(self) -> None:
-        now = time.monotonic()
+        now = self.clock.now_s()
         rc = self.rc
         state_age = now - self.arm.state_time if self.arm.state_time else float("inf")
         if state_age > rc.max_state_age_s:
@@ -215,7 +211,7 @@ class Runtime:
     def fresh_cloud(self, settled_at: float) -> np.ndarray:
         clouds = self.arm.clouds  # (arrival monotonic s, point_cloud_t), newest last
         if not self.spin_until(lambda: clouds and clouds[-1][0] > settled_at, self.rc.max_cloud_age_s):
-            age = time.monotonic() - clouds[-1][0] if clouds else float("inf")
+            age = self.clock.now_s() - clouds[-1][0] if clouds else float("inf")
             raise Stop(FAULT.FAULT_STALE_INPUT, f"no camera cloud since the arm settled; the latest is {age:.2f} s "
                        f"old (max_cloud_age_s = {self.rc.max_cloud_age_s})", "stale input")
         return np.frombuffer(clouds[-1][1].data, "<f4").reshape(-1, 3).astype(float)
@@ -231,7 +227,7 @@ class Runtime:
         margin = 0.015
         self.scan_id += 1
         req = ecs_lcm.scan_request_t()
-        req.utime, req.request_id, req.use_roi = now_utime(), self.scan_id, True
+        req.utime, req.request_id, req.use_roi = self.clock.now_utime(), self.scan_id, True
         req.roi_min_m = [blade[:, 0].min() - margin, blade[:, 1].min() - margin, self.rc.model.table_height_m + 1e-4]
         req.roi_max_m = [blade[:, 0].max() + margin, blade[:, 1].max() + margin, self.rc.model.table_height_m + 0.02]
         self.bus.publish(channels.SCANNER_REQUEST, req.encode())
@@ -245,7 +241,7 @@ class Runtime:
 
     def publish_contact(self, channel, source, producer, index, prob, lines_world, wrenches) -> None:
         msg = ecs_lcm.contact_state_t()
-        msg.utime, msg.source, msg.producer, msg.action_index = now_utime(), source, producer, index
+        msg.utime, msg.source, msg.producer, msg.action_index = self.clock.now_utime(), source, producer, index
         msg.num_steps = len(prob)
         msg.contact_probability = [float(p) for p in prob]
         msg.line_world_m = [list(np.asarray(line, float).ravel()) for line in lines_world]
@@ -254,7 +250,8 @@ class Runtime:
 
     def publish_status(self, index, plan_cost, planning_ms, action, safety, message) -> None:
         msg = ecs_lcm.planner_status_t()
-        msg.utime, msg.action_index, msg.goal_index = now_utime(), index, min(self.goal_index, len(self.goal.lines))
+        msg.utime, msg.action_index = self.clock.now_utime(), index
+        msg.goal_index = min(self.goal_index, len(self.goal.lines))
         msg.num_goals, msg.cost, msg.planning_time_ms = len(self.goal.lines), plan_cost, planning_ms
         msg.num_samples, msg.horizon = self.rc.mppi.num_samples, self.rc.mppi.horizon
         msg.action = [float(a) for a in action]
@@ -284,7 +281,7 @@ class Runtime:
         except ArmClientError as exc:
             raise Stop(FAULT.FAULT_COMMAND_REJECTED, f"approach: {exc}", "bridge fault") from None
         self.check_faults()
-        return now_utime()
+        return self.clock.now_utime()
 
     def run(self) -> Stop:
         rc, record = self.rc, self.record
@@ -293,10 +290,14 @@ class Runtime:
             self.arm.arm()
         except ArmClientError as exc:
             return Stop(FAULT.FAULT_DEVICE_MISSING, str(exc), "bridge fault")
+        except ClockStalled as exc:
+            return Stop(FAULT.FAULT_PROCESS_DIED, str(exc), "process died")
+        except Stop as stop:
+            return stop
         try:
             move_end = self.approach()
             for index in range(rc.max_steps + 1):
-                settled_at = time.monotonic()
+                settled_at = self.clock.now_s()
                 cloud_camera = self.fresh_cloud(settled_at)
                 self.stale_check()
                 T_world_ee = self.arm.pose()
@@ -325,6 +326,8 @@ class Runtime:
             return stop
         except ArmClientError as exc:  # the bridge stopped answering (no state, no arm): it holds the arm
             return Stop(FAULT.FAULT_COMMAND_REJECTED, str(exc), "bridge fault")
+        except ClockStalled as exc:  # a process the twin's time waits on is gone; the twin holds the arm
+            return Stop(FAULT.FAULT_PROCESS_DIED, str(exc), "process died")
 
     def plan_step(self, index: int, cloud_camera: np.ndarray, history: np.ndarray, T_world_ee: np.ndarray):
         rc = self.rc
@@ -373,8 +376,13 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog=PROCESS, description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--goal", type=Path, required=True, help="goal file (goals/*.json)")
+    parser.add_argument("--seed", type=int, default=None,
+                        help="seed of MPPI's sampling and of the twin's noise (runtime.mppi.seed, sim.seed); on a "
+                             "twin this run starts, the same goal, config and seed give the same actions")
     add_config_args(parser)
     args = parser.parse_args(argv)
+    if args.seed is not None:
+        args.overrides = list(args.overrides) + [f"runtime.mppi.seed={args.seed}", f"sim.seed={args.seed}"]
     config = config_from_args(args, EcsConfig, PROCESS)
     config_path = args.config or default_config_path()
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
@@ -397,22 +405,28 @@ def main(argv: list[str] | None = None) -> int:
         return refuse(str(exc))
     stamp = time.strftime("%Y%m%d-%H%M%S")
     run_dir = Path(rc.out_dir) / f"{stamp}-{goal.name}-{model.name.replace(':', '-')}"
-    run_dir.mkdir(parents=True, exist_ok=True)
-    record = RunRecord(goal=goal, model=model.name, config_path=str(config_path), overrides=list(args.overrides))
-    try:
-        bus = open_bus(config.lcm.url)
-    except BusError as exc:
-        return refuse(str(exc))
+    for n in range(2, 1000):  # two runs started in the same second get folders of their own
+        try:
+            run_dir.mkdir(parents=True)
+            break
+        except FileExistsError:
+            run_dir = Path(rc.out_dir) / f"{stamp}-{goal.name}-{model.name.replace(':', '-')}-{n}"
+    record = RunRecord(goal=goal, model=model.name, config_path=str(config_path), overrides=list(args.overrides),
+                       seed=rc.mppi.seed if args.seed is None else args.seed)
     recorder = Recorder(run_dir / "run.lcmlog")
     stop: Stop
     t0 = time.monotonic()
+    twin_start = twin_end = None
     try:
-        with Cell(config, config_path, args.overrides, bus, need=("sim", "bridge", "ft"),
-                  extra_overrides=[f"sim.scene={goal.scene}"]):
-            runtime = Runtime(config, goal, model, bus, camera_T, spatula_name, record, recorder)
+        with Cell(config, config_path, args.overrides, need=("sim", "bridge", "ft"),
+                  extra_overrides=[f"sim.scene={goal.scene}"], process=PROCESS, follow=("ecs-ft",)) as cell:
+            log.info("LCM bus %s; run folder %s", cell.url, run_dir)
+            twin_start = cell.clock.now_s()
+            runtime = Runtime(config, goal, model, cell, camera_T, spatula_name, record, recorder)
             signal.signal(signal.SIGINT, runtime.request_stop)
             signal.signal(signal.SIGTERM, runtime.request_stop)
             stop = runtime.run()
+            twin_end = cell.clock.now_s()
             if stop.code != FAULT.FAULT_CLEARED:
                 runtime.publish_fault(stop.code, stop.message)
             runtime.publish_status(len(record.plans), float("nan"), 0.0, np.zeros(6),
@@ -422,17 +436,21 @@ def main(argv: list[str] | None = None) -> int:
                 runtime.arm.disarm()
             except Exception:  # the bridge may be gone; the hold at the last target is the bridge's job
                 pass
-            # A moment for our own last messages (and what is queued) to reach the log; the streams never pause.
+            # Let time run on without us, and give our own last messages (and what is queued) a moment to reach
+            # the log.
+            cell.clock.release(cell.bus)
             deadline = time.monotonic() + 0.3
             while time.monotonic() < deadline:
-                if select.select([bus.fileno()], [], [], 0.02)[0]:
-                    bus.handle_timeout(0)
+                handle_pending(cell.bus, 0.02)
     except CellError as exc:
         stop = Stop(FAULT.FAULT_PROCESS_DIED, str(exc), "cell")
+    except ClockStalled as exc:
+        stop = Stop(FAULT.FAULT_PROCESS_DIED, str(exc), "process died")
     finally:
         recorder.close()
+    twin_s = None if twin_start is None or twin_end is None else twin_end - twin_start
     summary_path, picture_path = write_report(record, run_dir, stop.reason, stop.message,
-                                              time.monotonic() - t0, recorder.count)
+                                              time.monotonic() - t0, recorder.count, twin_s)
     summary = json.loads(summary_path.read_text())
     iou = summary.get("iou")
     iou_text = f"IoU {iou:.3f}" if iou is not None else "IoU n/a"

@@ -11,14 +11,14 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 
 from ecs_runtime import se3
 from ecs_runtime.arm_client import ArmClient, ArmClientError, rotation_about_base
-from ecs_runtime.bus import BusError, open_bus
+from ecs_runtime.bus import BusError
+from ecs_runtime.clock import ClockStalled
 from ecs_runtime.calibration.camera import solve_camera
 from ecs_runtime.calibration.files import resolve, write_camera, write_ft
 from ecs_runtime.calibration.ft import CalibrationError, check_samples, solve_ft
@@ -37,7 +37,7 @@ def collect_ft(client: ArmClient, config: EcsConfig, log=print):
     rotations, means = [], []
     for i, rv in enumerate(cal.ft_poses_deg):
         client.move_to(rotation_about_base(center, rv), cal.settle_s)
-        t0 = time.monotonic()
+        t0 = client.clock.now_s()
         client.spin(cal.ft_samples_per_pose / config.bridge.control_rate_hz * 1.2 + 0.05)
         samples, _ = client.raw_wrenches_since(t0)
         check_samples(samples, i, FROZEN_STD)
@@ -60,7 +60,7 @@ def collect_camera(client: ArmClient, config: EcsConfig, log=print):
         client.move_to(T, cal.settle_s)
         found = []
         for _ in range(cal.camera_clouds_per_pose):
-            cloud = client.cloud_after(time.monotonic())
+            cloud = client.cloud_after(client.clock.now_s())
             try:
                 found.append(find_sphere(cloud, cal.sphere_radius_m).center)
             except CalibrationError as exc:
@@ -75,11 +75,13 @@ def collect_camera(client: ArmClient, config: EcsConfig, log=print):
     return np.array(centers), np.array(poses), rejected
 
 
-def run(kind: str, config: EcsConfig, config_path: Path, overrides: list[str], out: Path, bus, log=print) -> Path:
+def run(kind: str, config: EcsConfig, config_path: Path, overrides: list[str], out: Path, log=print) -> Path:
     extra = ["sim.tool=sphere"] if kind == "camera" and config.target == "twin" else []
     g = config.bridge.guard
-    with Cell(config, config_path, overrides, bus, need=("sim", "bridge"), extra_overrides=extra):
-        client = ArmClient(bus, g.max_step_translation_m, g.max_step_rotation_rad)
+    with Cell(config, config_path, overrides, need=("sim", "bridge"), extra_overrides=extra,
+              process="ecs-calibrate") as cell:
+        client = ArmClient(cell.bus, g.max_step_translation_m, g.max_step_rotation_rad, clock=cell.clock,
+                           check=cell.check)
         client.arm()
         try:
             if kind == "ft":
@@ -115,10 +117,9 @@ def main(argv: list[str] | None = None) -> int:
     rel = config.calibration.ft_file if args.kind == "ft" else config.calibration.camera_file
     out = args.out or resolve(config_path, rel)
     try:
-        bus = open_bus(config.lcm.url)
         print(f"ecs-calibrate {args.kind}: writing {out}")
-        run(args.kind, config, config_path, args.overrides, out, bus)
-    except (CalibrationError, ArmClientError, CellError, BusError) as exc:
+        run(args.kind, config, config_path, args.overrides, out)
+    except (CalibrationError, ArmClientError, CellError, BusError, ClockStalled) as exc:
         print(f"ecs-calibrate {args.kind}: {exc}; no calibration written", file=sys.stderr)
         return 1
     print(f"ecs-calibrate {args.kind}: wrote {out}")

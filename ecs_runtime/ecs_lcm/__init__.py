@@ -15,5 +15,7 @@ from .planner_status_t import planner_status_t as planner_status_t
 from .point_cloud_t import point_cloud_t as point_cloud_t
 from .robot_state_t import robot_state_t as robot_state_t
 from .scan_request_t import scan_request_t as scan_request_t
+from .twin_clock_t import twin_clock_t as twin_clock_t
+from .twin_hold_t import twin_hold_t as twin_hold_t
 from .twin_scene_t import twin_scene_t as twin_scene_t
 from .wrench_t import wrench_t as wrench_t

@@ -9,20 +9,27 @@ import struct
 
 class arm_setpoint_t(object):
     """
-    The twin's arm link, bridge -> ecs-sim: the interpolated setpoint the arm's impedance controller tracks. The
-    twin plays the Panda's role here: the bridge is its only client, and it holds the last setpoint when none come.
+    The twin's arm link, bridge -> ecs-sim: the interpolated setpoint the arm's impedance controller tracks, the
+    bridge's answer to one arm_state_t. The twin plays the Panda's role here: the bridge is its only client, and it
+    holds the last setpoint when none come.
     """
 
-    __slots__ = ["utime", "seq", "position_m", "quaternion_wxyz"]
+    __slots__ = ["utime", "tick", "seq", "position_m", "quaternion_wxyz"]
 
-    __typenames__ = ["int64_t", "int64_t", "double", "double"]
+    __typenames__ = ["int64_t", "int64_t", "int64_t", "double", "double"]
 
-    __dimensions__ = [None, None, [3], [4]]
+    __dimensions__ = [None, None, None, [3], [4]]
 
     def __init__(self):
         self.utime = 0
         """
-        us since the Unix epoch, bridge's wall clock, when the setpoint was computed
+        us since the Unix epoch, twin time of the tick this answers (arm_state_t.utime)
+        LCM Type: int64_t
+        """
+
+        self.tick = 0
+        """
+        count, arm_state_t.tick this setpoint answers; the twin steps past that tick once it has the answer
         LCM Type: int64_t
         """
 
@@ -52,7 +59,7 @@ class arm_setpoint_t(object):
         return buf.getvalue()
 
     def _encode_one(self, buf):
-        buf.write(struct.pack(">qq", self.utime, self.seq))
+        buf.write(struct.pack(">qqq", self.utime, self.tick, self.seq))
         buf.write(struct.pack('>3d', *self.position_m[:3]))
         buf.write(struct.pack('>4d', *self.quaternion_wxyz[:4]))
 
@@ -69,7 +76,7 @@ class arm_setpoint_t(object):
     @staticmethod
     def _decode_one(buf):
         self = arm_setpoint_t()
-        self.utime, self.seq = struct.unpack(">qq", buf.read(16))
+        self.utime, self.tick, self.seq = struct.unpack(">qqq", buf.read(24))
         self.position_m = struct.unpack('>3d', buf.read(24))
         self.quaternion_wxyz = struct.unpack('>4d', buf.read(32))
         return self
@@ -77,7 +84,7 @@ class arm_setpoint_t(object):
     @staticmethod
     def _get_hash_recursive(parents):
         if arm_setpoint_t in parents: return 0
-        tmphash = (0xa20345570a4e36d2) & 0xffffffffffffffff
+        tmphash = (0xea4c288f5a337798) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None

@@ -8,18 +8,23 @@ from io import BytesIO
 import struct
 
 class arm_state_t(object):
-    """ The twin's arm link, ecs-sim -> bridge: what the Panda's state would tell the bridge, every control tick. """
+    """
+    The twin's arm link, ecs-sim -> bridge: what the Panda's state would tell the bridge, every control tick. As in
+    libfranka's FCI, each state is one control tick: the bridge answers it with one arm_setpoint_t carrying the same
+    tick, and the twin steps on only when that answer has arrived (lockstep). While the world is paused the twin
+    repeats the current tick's state now and then, so the bridge can tell a paused twin from a gone one.
+    """
 
-    __slots__ = ["utime", "sim_time_s", "last_setpoint_seq", "ee_position_m", "ee_quaternion_wxyz", "ee_twist", "robot_mode"]
+    __slots__ = ["utime", "sim_time_s", "tick", "last_setpoint_seq", "ee_position_m", "ee_quaternion_wxyz", "ee_twist", "robot_mode"]
 
-    __typenames__ = ["int64_t", "double", "int64_t", "double", "double", "double", "int8_t"]
+    __typenames__ = ["int64_t", "double", "int64_t", "int64_t", "double", "double", "double", "int8_t"]
 
-    __dimensions__ = [None, None, None, [3], [4], [6], None]
+    __dimensions__ = [None, None, None, None, [3], [4], [6], None]
 
     def __init__(self):
         self.utime = 0
         """
-        us since the Unix epoch, ecs-sim's wall clock, when the state was sampled
+        us since the Unix epoch, twin time (ecs-sim's start on the wall clock + simulated time) of the sample
         LCM Type: int64_t
         """
 
@@ -27,6 +32,12 @@ class arm_state_t(object):
         """
         s, simulation time of the sample
         LCM Type: double
+        """
+
+        self.tick = 0
+        """
+        count, control ticks since ecs-sim started (1 kHz of simulated time); a repeated state carries the same tick
+        LCM Type: int64_t
         """
 
         self.last_setpoint_seq = 0
@@ -55,7 +66,7 @@ class arm_state_t(object):
 
         self.robot_mode = 0
         """
-        robot_state_t.MODE_*: MODE_MOVE while setpoints arrive, MODE_IDLE when none came within the link timeout
+        robot_state_t.MODE_*: MODE_MOVE while the bridge answers, MODE_IDLE when it does not
         LCM Type: int8_t
         """
 
@@ -67,7 +78,7 @@ class arm_state_t(object):
         return buf.getvalue()
 
     def _encode_one(self, buf):
-        buf.write(struct.pack(">qdq", self.utime, self.sim_time_s, self.last_setpoint_seq))
+        buf.write(struct.pack(">qdqq", self.utime, self.sim_time_s, self.tick, self.last_setpoint_seq))
         buf.write(struct.pack('>3d', *self.ee_position_m[:3]))
         buf.write(struct.pack('>4d', *self.ee_quaternion_wxyz[:4]))
         buf.write(struct.pack('>6d', *self.ee_twist[:6]))
@@ -86,7 +97,7 @@ class arm_state_t(object):
     @staticmethod
     def _decode_one(buf):
         self = arm_state_t()
-        self.utime, self.sim_time_s, self.last_setpoint_seq = struct.unpack(">qdq", buf.read(24))
+        self.utime, self.sim_time_s, self.tick, self.last_setpoint_seq = struct.unpack(">qdqq", buf.read(32))
         self.ee_position_m = struct.unpack('>3d', buf.read(24))
         self.ee_quaternion_wxyz = struct.unpack('>4d', buf.read(32))
         self.ee_twist = struct.unpack('>6d', buf.read(48))
@@ -96,7 +107,7 @@ class arm_state_t(object):
     @staticmethod
     def _get_hash_recursive(parents):
         if arm_state_t in parents: return 0
-        tmphash = (0x32e06f168f88ff67) & 0xffffffffffffffff
+        tmphash = (0x23b0e4675459c12) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None

@@ -17,6 +17,7 @@ class RunRecord:
     model: str
     config_path: str
     overrides: list[str]
+    seed: int | None = None  # MPPI's and the twin's
     measurements: list[dict] = dataclasses.field(default_factory=list)
     plans: list[dict] = dataclasses.field(default_factory=list)
     scene: dict | None = None
@@ -92,12 +93,13 @@ def picture(record: RunRecord, goal_area, realized, value, path: Path) -> None:
 
 
 def write_report(record: RunRecord, run_dir: Path, reason: str, message: str, wall_s: float,
-                 logged_events: int) -> tuple[Path, Path]:
+                 logged_events: int, twin_s: float | None = None) -> tuple[Path, Path]:
     value, goal_area, realized = run_iou(record)
     summary = {
         "goal": record.goal.name, "goal_file": record.goal.path, "scene": record.goal.scene, "model": record.model,
-        "config": record.config_path, "overrides": record.overrides,
+        "config": record.config_path, "overrides": record.overrides, "seed": record.seed,
         "exit_reason": reason, "message": message, "steps": len(record.plans), "wall_time_s": round(wall_s, 2),
+        "twin_time_s": None if twin_s is None else round(twin_s, 3),
         "iou": value, "goal_area_m2": goal_area.area, "realized_area_m2": realized.area,
         "goal_lines": len(record.goal.lines), "goal_reached": reason == "goal reached",
         "faults": [] if reason in ("goal reached",) else [{"reason": reason, "message": message}],

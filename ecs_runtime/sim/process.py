@@ -1,12 +1,18 @@
-"""ecs-sim: the twin as a real-time process that speaks what the hardware speaks.
+"""ecs-sim: the twin as a process that speaks what the hardware speaks, and owns time.
+
+  - Time: twin time is simulated time, from the wall clock at start on (utime of every message it sends). The twin
+    steps in 1 ms control ticks in lockstep with the bridge (each arm state is answered by one setpoint before the
+    next tick, as libfranka's FCI), never past a holder's twin_hold_t, and at most sim.realtime_factor x wall time
+    (0: as fast as that allows). twin_clock_t on ECS_TWIN_CLOCK every 1/sim.clock_rate_hz. A slow host pauses the
+    world; a bridge that stops answering for sim.liveness_timeout_s of wall time is named in a fault.
 
   - F/T: an emulated ATI NetFT box (RDT over UDP on 127.0.0.1, sim.ft.rdt_port), one record per sensor sample.
   - Camera: point_cloud_t on ECS_CAMERA_CLOUD at sim.camera.rate_hz, optical frame, capture time in utime.
   - Scanner: one world-frame cloud on ECS_SCANNER_CLOUD per scan_request_t on ECS_SCANNER_REQUEST (its ROI only,
     when it names one).
   - Scene: twin_scene_t on ECS_TWIN_SCENE with each camera frame (scrape scores, obstacle contact; evaluation only).
-  - Arm: the bridge sends arm_setpoint_t on ECS_TWIN_ARM_SETPOINT; ecs-sim answers arm_state_t on
-    ECS_TWIN_ARM_STATE every control tick. Without setpoints the arm holds its last one.
+  - Arm: arm_state_t on ECS_TWIN_ARM_STATE every control tick; the bridge answers with arm_setpoint_t on
+    ECS_TWIN_ARM_SETPOINT. Without setpoints the arm holds its last one.
   - Ground truth (evaluation only): contact_state_t on ECS_TWIN_CONTACT_TRUTH with each camera cloud.
 
 Malformed messages are counted, logged once per channel and dropped; the process keeps running.
@@ -24,7 +30,8 @@ import time
 import numpy as np
 
 from ecs_runtime import channels, ecs_lcm
-from ecs_runtime.bus import BusError, now_utime, open_bus
+from ecs_runtime.bus import BusError, open_bus
+from ecs_runtime.clock import SilenceTimer
 from ecs_runtime.config import EcsConfig, add_config_args, config_from_args
 from ecs_runtime.sim.netft import NetFtEmulator
 from ecs_runtime.spatula import SpatulaError
@@ -33,27 +40,58 @@ from ecs_runtime.messages import cloud_message
 
 log = logging.getLogger("ecs-sim")
 CONTROL_PERIOD_S = 0.001  # the Panda's 1 kHz control tick
+CONTROL_PERIOD_US = 1000
+# A setpoint stamped further than this from the tick it answers is not the bridge's answer (a replayed log, say).
 LINK_TIMEOUT_S = 0.1
+# While the world is paused, the tick's state, the clock and (each second) the heartbeat are repeated this often
+# (wall time), so the others can tell a paused twin from a gone one.
+KEEPALIVE_S = 0.05
+# A holder of the clock that says nothing for this long (wall) is gone: a planner computing is silent meanwhile.
+HOLD_LAPSE_S = 10.0
 
+
+class Holder:
+    def __init__(self, name: str, until_utime: int, owner: bool, now_wall: float):
+        self.name, self.until_utime, self.owner = name, until_utime, owner
+        self.silence = SilenceTimer()
+        self.silence.heard(now_wall)
 
 
 class SimProcess:
-    def __init__(self, config: EcsConfig, bus, netft_port: int | None = None):
+    """The twin on the bus. Twin time is the simulated time from `epoch_utime` (the wall clock at start) on."""
+
+    def __init__(self, config: EcsConfig, bus, netft_port: int | None = None, wall=time.monotonic):
         self.cfg = config.sim
         self.bus = bus
+        self.wall = wall
         self.twin = Twin(self.cfg)
         self.netft = NetFtEmulator(self.cfg.ft.rdt_port if netft_port is None else netft_port,
                                    self.cfg.ft.counts_per_force, self.cfg.ft.counts_per_torque)
+        self.epoch_utime = time.time_ns() // 1000
+        self.tick = 0
+        self.clock_every = int(round(1.0 / (self.cfg.clock_rate_hz * CONTROL_PERIOD_S)))
         self.rejected: dict[str, int] = {}
         self.setpoint_seq = -1
         self.setpoint_gaps = 0
-        self.last_setpoint_wall = None
+        self.answered_tick = -1
+        self.bridge_coupled = False
+        self.bridge_faults = 0
+        self.holders: dict[tuple[str, int], Holder] = {}
+        self.lapsed_holds = 0
+        self.claimed = not self.cfg.start_held
+        self.waited_s = {"firmware_bridge": 0.0, "holders": 0.0}
         self.scan_requests: list[ecs_lcm.scan_request_t] = []
         self.obstacle_touched = False
         self.camera_seq = 0
         self.heartbeat_seq = 0
+        self.last_heartbeat_wall = -1e9
+        self._stop = False
         self.bus.subscribe(channels.TWIN_ARM_SETPOINT, self._on_setpoint)
         self.bus.subscribe(channels.SCANNER_REQUEST, self._on_scan_request)
+        self.bus.subscribe(channels.TWIN_HOLD, self._on_hold).set_queue_capacity(1000)
+
+    def utime(self, tick: int | None = None) -> int:
+        return self.epoch_utime + (self.tick if tick is None else tick) * CONTROL_PERIOD_US
 
     def _reject(self, channel: str, why: str) -> None:
         count = self.rejected.get(channel, 0) + 1
@@ -69,18 +107,26 @@ class SimProcess:
             if not (np.all(np.isfinite(p)) and np.all(np.isfinite(q)) and abs(np.linalg.norm(q) - 1.0) < 1e-3):
                 raise ValueError("non-finite position or non-unit quaternion")
             # The Panda's link is not LCM, so nothing replayed from a log can reach it; here it could, so the
-            # twin drops setpoints that are not fresh.
-            age_s = (now_utime() - msg.utime) * 1e-6
-            if abs(age_s) > LINK_TIMEOUT_S:
-                raise ValueError(f"stale setpoint ({age_s * 1e3:.0f} ms old)")
+            # twin drops setpoints that do not answer a tick of this twin.
+            age_s = (self.utime() - msg.utime) * 1e-6
+            if abs(age_s) > LINK_TIMEOUT_S or msg.tick > self.tick:
+                raise ValueError(f"stale setpoint ({age_s * 1e3:.0f} ms from this tick, tick {msg.tick} of "
+                                 f"{self.tick})")
         except ValueError as exc:
             self._reject(channel, str(exc))
             return
+        if self.bridge_coupled and msg.tick != self.tick:
+            return  # a repeated answer to an earlier tick
+        if self.bridge_coupled and self.answered_tick == self.tick:
+            return  # the same answer again (the bridge re-answers a repeated state)
         if self.setpoint_seq >= 0 and msg.seq != self.setpoint_seq + 1:
             self.setpoint_gaps += 1
         self.setpoint_seq = msg.seq
         self.twin._set_setpoint_pq(p, q / np.linalg.norm(q))
-        self.last_setpoint_wall = time.monotonic()
+        self.answered_tick = self.tick
+        if not self.bridge_coupled:
+            log.info("firmware_bridge answers: lockstep from tick %d", self.tick)
+        self.bridge_coupled = True
 
     def _on_scan_request(self, channel: str, data: bytes) -> None:
         try:
@@ -88,19 +134,52 @@ class SimProcess:
         except ValueError as exc:
             self._reject(channel, str(exc))
 
+    def _on_hold(self, channel: str, data: bytes) -> None:
+        try:
+            msg = ecs_lcm.twin_hold_t.decode(data)
+        except ValueError as exc:
+            self._reject(channel, str(exc))
+            return
+        key = (msg.process, msg.pid)
+        if msg.until_utime == msg.RELEASE:
+            if self.holders.pop(key, None) is not None:
+                log.info("%s (pid %d) released the clock", msg.process, msg.pid)
+            return
+        holder = self.holders.get(key)
+        if holder is None:
+            holder = self.holders[key] = Holder(msg.process, msg.until_utime, msg.owner, self.wall())
+            log.info("%s (pid %d) holds the clock%s", msg.process, msg.pid, " (the job's owner)" if msg.owner else "")
+        holder.until_utime = max(holder.until_utime, msg.until_utime)
+        holder.silence.heard(self.wall())
+        if msg.owner and not self.claimed:
+            self.claimed = True
+            log.info("time starts: %s owns the run", msg.process)
+
+    def held_until(self) -> int:
+        if not self.claimed:
+            return self.utime(0)
+        return min((h.until_utime for h in self.holders.values()), default=2**63 - 1)
+
+    # -- messages of one tick
     def _arm_state(self) -> ecs_lcm.arm_state_t:
         tw = self.twin
         msg = ecs_lcm.arm_state_t()
-        msg.utime, msg.sim_time_s, msg.last_setpoint_seq = now_utime(), tw.data.time, self.setpoint_seq
+        msg.utime, msg.sim_time_s, msg.tick = self.utime(), self.tick * CONTROL_PERIOD_S, self.tick
+        msg.last_setpoint_seq = self.setpoint_seq
         msg.ee_position_m = list(tw.data.xpos[tw.ee_body])
         msg.ee_quaternion_wxyz = list(tw.data.xquat[tw.ee_body])
         msg.ee_twist = list(tw.ee_twist())
-        live = self.last_setpoint_wall is not None and time.monotonic() - self.last_setpoint_wall < LINK_TIMEOUT_S
-        msg.robot_mode = ecs_lcm.robot_state_t.MODE_MOVE if live else ecs_lcm.robot_state_t.MODE_IDLE
+        msg.robot_mode = ecs_lcm.robot_state_t.MODE_MOVE if self.bridge_coupled else ecs_lcm.robot_state_t.MODE_IDLE
         return msg
 
+    def _publish_clock(self, waiting_for: str = "") -> None:
+        msg = ecs_lcm.twin_clock_t()
+        msg.utime, msg.sim_time_s, msg.tick = self.utime(), self.tick * CONTROL_PERIOD_S, self.tick
+        msg.wall_utime, msg.waiting_for = time.time_ns() // 1000, waiting_for
+        self.bus.publish(channels.TWIN_CLOCK, msg.encode())
+
     def _publish_camera(self) -> None:
-        utime = now_utime()
+        utime = self.utime()
         points = self.twin.camera_cloud()
         self.camera_seq += 1
         self.bus.publish(channels.CAMERA_CLOUD, cloud_message(
@@ -120,7 +199,7 @@ class SimProcess:
     def _publish_scene(self, obstacle_contacts: int) -> None:
         tw = self.twin
         msg = ecs_lcm.twin_scene_t()
-        msg.utime, msg.scene, msg.spatula = now_utime(), tw.scene, tw.spatula.name
+        msg.utime, msg.scene, msg.spatula = self.utime(), tw.scene, tw.spatula.name
         msg.has_target = tw.scene != "empty"
         if msg.has_target:
             removed = tw.material_removed()
@@ -130,89 +209,152 @@ class SimProcess:
 
     def _publish_heartbeat(self) -> None:
         self.heartbeat_seq += 1
+        self.last_heartbeat_wall = self.wall()
         msg = ecs_lcm.heartbeat_t()
-        msg.utime, msg.process, msg.pid, msg.seq = now_utime(), "ecs-sim", os.getpid(), self.heartbeat_seq
+        msg.utime, msg.process, msg.pid, msg.seq = self.utime(), "ecs-sim", os.getpid(), self.heartbeat_seq
         msg.state = msg.STATE_RUNNING
-        msg.detail = f"sim {self.twin.data.time:.1f} s; rejected {sum(self.rejected.values())}"
+        msg.detail = (f"twin time {self.tick * CONTROL_PERIOD_S:.1f} s; rejected {sum(self.rejected.values())}; "
+                      f"holders {', '.join(sorted(h.name for h in self.holders.values())) or 'none'}")
         self.bus.publish(channels.HEARTBEAT, msg.encode())
 
-    def run(self, duration_s: float | None = None, clock=time.monotonic, paced: bool = True,
-            sim_duration_s: float | None = None) -> dict:
-        """Steps physics in 1 ms control ticks, paced to wall time x realtime_factor (unless paced=False).
+    def _publish_fault(self, code: int, severity: int, message: str) -> None:
+        msg = ecs_lcm.fault_t()
+        msg.utime, msg.source, msg.code, msg.severity, msg.latched = self.utime(), "ecs-sim", code, severity, False
+        msg.message = message
+        self.bus.publish(channels.FAULT, msg.encode())
+        (log.error if severity == msg.SEVERITY_ERROR else log.warning)("%s", message)
 
-        Stops after duration_s of wall time or sim_duration_s of simulated time, whichever comes first.
-        """
+    def _handle_pending(self, wait_s: float = 0.0) -> None:
+        while select.select([self.bus.fileno()], [], [], wait_s)[0]:
+            self.bus.handle_timeout(0)
+            wait_s = 0.0
+
+    # -- waiting: the world pauses, nothing faults; a process that is gone is named
+    def _wait(self, done, waiting_for, on_silence, until_wall: float | None = None) -> float:
+        """Handles messages until done() (or until_wall), repeating this tick's state and clock meanwhile;
+        on_silence(now_wall) runs the watchdogs. Returns the wall time waited."""
+        start = last_keepalive = self.wall()
+        while not done() and not self._stop:
+            now = self.wall()
+            if until_wall is not None and now >= until_wall:
+                break
+            timeout = KEEPALIVE_S if until_wall is None else min(KEEPALIVE_S, until_wall - now)
+            self._handle_pending(max(0.0, min(timeout, 0.01)))
+            now = self.wall()
+            if now - last_keepalive >= KEEPALIVE_S:
+                last_keepalive = now
+                self.bus.publish(channels.TWIN_ARM_STATE, self._arm_state().encode())
+                self._publish_clock(waiting_for())
+                if now - self.last_heartbeat_wall >= 1.0:
+                    self._publish_heartbeat()
+            if on_silence is not None and on_silence(now):
+                break
+        return self.wall() - start
+
+    def _wait_for_bridge(self) -> None:
+        silence = SilenceTimer()
+        silence.heard(self.wall())
+
+        def gone(now):
+            if silence.check(now) <= self.cfg.liveness_timeout_s:
+                return False
+            self.bridge_coupled = False
+            self.bridge_faults += 1
+            self._publish_fault(ecs_lcm.fault_t.FAULT_PROCESS_DIED, ecs_lcm.fault_t.SEVERITY_ERROR,
+                                f"firmware_bridge stopped answering the arm link: no setpoint for tick {self.tick} "
+                                f"in {self.cfg.liveness_timeout_s:.1f} s of wall time; the arm holds its last "
+                                "setpoint and the twin runs on")
+            return True
+        self.waited_s["firmware_bridge"] += self._wait(lambda: self.answered_tick >= self.tick,
+                                                       lambda: "firmware_bridge", gone)
+
+    def _wait_for_holders(self) -> None:
+        next_utime = self.utime(self.tick + 1)
+
+        def blocking():
+            return [h for h in self.holders.values() if h.until_utime < next_utime]
+
+        def waiting_for():
+            if not self.claimed:
+                return "the job's owner (start held)"
+            return ", ".join(sorted({h.name for h in blocking()}))
+
+        def lapse(now):
+            for key, holder in list(self.holders.items()):
+                if holder.until_utime < next_utime and holder.silence.check(now) > HOLD_LAPSE_S:
+                    del self.holders[key]
+                    self.lapsed_holds += 1
+                    self._publish_fault(ecs_lcm.fault_t.FAULT_PROCESS_DIED, ecs_lcm.fault_t.SEVERITY_WARNING,
+                                        f"{holder.name} (pid {key[1]}) held the twin's clock and said nothing for "
+                                        f"{HOLD_LAPSE_S:.0f} s of wall time: its hold lapsed, time runs on")
+            return False
+        self.waited_s["holders"] += self._wait(lambda: self.held_until() >= next_utime, waiting_for, lapse)
+
+    def run(self, duration_s: float | None = None, paced: bool = True, sim_duration_s: float | None = None) -> dict:
+        """Steps physics in 1 ms control ticks, in lockstep with the bridge once it answers, never past a holder's
+        hold, and (when paced) no faster than sim.realtime_factor x wall time.
+
+        Stops after duration_s of wall time or sim_duration_s of simulated time, whichever comes first."""
         tw, cfg = self.twin, self.cfg
         steps_per_tick = max(1, int(round(CONTROL_PERIOD_S / cfg.timestep_s)))
         ft_every = max(1, int(round(1.0 / (cfg.ft.rdt_rate_hz * CONTROL_PERIOD_S))))
         cam_every = max(1, int(round(1.0 / (cfg.camera.rate_hz * CONTROL_PERIOD_S))))
         hb_every = int(round(1.0 / CONTROL_PERIOD_S))
-        start_wall, start_sim, tick = clock(), tw.data.time, 0
-        # The bridge faults when arm state stops for bridge.arm_link_timeout_s: the longest wait is the margin.
-        last_arm_state, longest_gap, gaps_over_20ms = None, 0.0, 0
+        factor = cfg.realtime_factor if paced else 0.0
+        start_wall, start_tick = self.wall(), self.tick
+        pace_wall, pace_tick = start_wall, self.tick
         self._stop = False
         while not self._stop:
-            wall = clock() - start_wall
-            sim_elapsed = tw.data.time - start_sim
-            if (duration_s is not None and wall >= duration_s) or \
-                    (sim_duration_s is not None and sim_elapsed >= sim_duration_s - 1e-9):
+            if duration_s is not None and self.wall() - start_wall >= duration_s:
                 break
-            if paced and sim_elapsed > wall * cfg.realtime_factor:
-                # Ahead of wall time: wait for messages instead of spinning.
-                ready = select.select([self.bus.fileno()], [], [], min(0.0005, sim_elapsed / cfg.realtime_factor - wall))
-                if ready[0]:
-                    self.bus.handle_timeout(0)
-                continue
-            while select.select([self.bus.fileno()], [], [], 0)[0]:
-                self.bus.handle_timeout(0)
+            # This tick's outputs: the F/T record first, then the state the bridge answers.
             self.netft.poll()
-            tw.physics_step(steps_per_tick)
-            tick += 1
-            if tick % ft_every == 0:
+            if self.tick > 0 and self.tick % ft_every == 0:
                 self.netft.publish(tw.ft_reading())
             self.bus.publish(channels.TWIN_ARM_STATE, self._arm_state().encode())
-            now = clock()
-            if last_arm_state is not None:
-                longest_gap = max(longest_gap, now - last_arm_state)
-                gaps_over_20ms += now - last_arm_state > 0.02
-            last_arm_state = now
-            if tick % cam_every == 0:
+            if self.tick > 0 and self.tick % cam_every == 0:
                 self._publish_camera()
             while self.scan_requests:
                 request = self.scan_requests.pop(0)
                 box = (np.array(request.roi_min_m), np.array(request.roi_max_m)) if request.use_roi else None
                 self.bus.publish(channels.SCANNER_CLOUD, cloud_message(
                     tw.scan(box), request.request_id, ecs_lcm.point_cloud_t.SOURCE_SCANNER, "base",
-                    now_utime()).encode())
-            if tick % hb_every == 1:
+                    self.utime()).encode())
+            if self.tick % hb_every == 0:
                 self._publish_heartbeat()
-        wall = clock() - start_wall
-        return {"wall_s": wall, "sim_s": tw.data.time - start_sim,
-                "realtime_factor": (tw.data.time - start_sim) / wall if wall > 0 else 0.0,
+            if self.bridge_coupled:
+                self._wait_for_bridge()
+            else:
+                self._handle_pending()
+            # The clock comes after the bridge's answer: everything stamped up to it has been sent.
+            if self.tick % self.clock_every == 0:
+                self._publish_clock()
+            if sim_duration_s is not None and (self.tick - start_tick) * CONTROL_PERIOD_S >= sim_duration_s - 1e-9:
+                break
+            self._wait_for_holders()
+            if factor > 0:
+                due = pace_wall + (self.tick + 1 - pace_tick) * CONTROL_PERIOD_S / factor
+                now = self.wall()
+                if now > due + 0.1:  # behind after a stall: carry on from here, no burst to catch up
+                    pace_wall, pace_tick = now, self.tick + 1
+                elif now < due:
+                    self._wait(lambda: False, lambda: "", None, until_wall=due)
+            tw.physics_step(steps_per_tick)
+            self.tick += 1
+        wall = self.wall() - start_wall
+        sim_s = (self.tick - start_tick) * CONTROL_PERIOD_S
+        return {"wall_s": wall, "sim_s": sim_s, "realtime_factor": sim_s / wall if wall > 0 else 0.0,
                 "rdt_records": self.netft.rdt_sequence, "camera_clouds": self.camera_seq,
                 "rejected": dict(self.rejected), "setpoint_gaps": self.setpoint_gaps,
-                "longest_arm_state_gap_ms": round(longest_gap * 1e3, 1), "arm_state_gaps_over_20ms": gaps_over_20ms}
+                "bridge_faults": self.bridge_faults, "lapsed_holds": self.lapsed_holds,
+                "waited_for_bridge_s": round(self.waited_s["firmware_bridge"], 3),
+                "waited_for_holders_s": round(self.waited_s["holders"], 3)}
 
     def stop(self, *_):
         self._stop = True
 
     def close(self):
         self.netft.close()
-
-
-def use_realtime_priority(priority: int) -> str:
-    """Puts this process under SCHED_FIFO at `priority` (0: leaves it as is); says what it got.
-
-    ecs-sim stands in for the arm's controller and the F/T box: under the default scheduler a loaded host holds
-    its loop back long enough to trip the bridge's link and F/T-silence limits."""
-    if priority <= 0:
-        return "default scheduler (sim.realtime_priority = 0)"
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-    except PermissionError:
-        return (f"default scheduler: SCHED_FIFO {priority} needs root or CAP_SYS_NICE; the bridge may fault on a "
-                "loaded host")
-    return f"SCHED_FIFO {priority}"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -231,9 +373,10 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     signal.signal(signal.SIGINT, sim.stop)
     signal.signal(signal.SIGTERM, sim.stop)
-    scheduling = use_realtime_priority(config.sim.realtime_priority)
-    log.info("running: spatula %s, scene %s, NetFT on 127.0.0.1:%d, %s", sim.twin.spatula.name, sim.twin.scene,
-             sim.netft.port, scheduling)
+    log.info("running: spatula %s, scene %s, NetFT on 127.0.0.1:%d, twin time from %d us, real-time factor %s%s",
+             sim.twin.spatula.name, sim.twin.scene, sim.netft.port, sim.epoch_utime,
+             config.sim.realtime_factor or "0 (as fast as the lockstep allows)",
+             "; held at 0 until the job's owner holds the clock" if config.sim.start_held else "")
     stats = sim.run(args.duration_s)
     sim.close()
     log.info("stopped: %s", stats)

@@ -179,30 +179,39 @@ void Bridge::PollNetFt(double now_steady_s, int64_t now_wall_utime) {
   }
 }
 
-void Bridge::CheckArmLink(double now_steady_s, int64_t now_wall_utime) {
+void Bridge::CheckArmLink(double now_steady_s, int64_t now_utime) {
   const auto& s = arm_.state();
   if (!s.valid) return;
   if (!interpolator_ready_) {
     interpolator_.Reset(s.pose);
     interpolator_ready_ = true;
   }
+  // The twin's link is lockstep: each state is a tick, so it cannot be late in twin time. Whether the twin is gone is
+  // judged in wall time by the twin loop (SetArmLinkLost). libfranka's states come on the wall clock.
+  if (config_.backend != "franka") return;
   if (s.receipt_steady_s != last_arm_receipt_s_) {
     arm_silence_.Heard(now_steady_s);
     last_arm_receipt_s_ = s.receipt_steady_s;
   }
-  const bool lost = arm_silence_.Check(now_steady_s) > config_.arm_link_timeout_s;
+  if (arm_silence_.Check(now_steady_s) > config_.franka.arm_link_timeout_s) {
+    char why[96];
+    std::snprintf(why, sizeof(why), "no arm state for %.0f ms", arm_silence_.silent_s() * 1e3);
+    SetArmLinkLost(true, why, now_utime);
+  } else {
+    SetArmLinkLost(false, "", now_utime);
+  }
+}
+
+void Bridge::SetArmLinkLost(bool lost, const std::string& why, int64_t now_utime) {
   if (lost && !link_lost_reported_) {
     guard_.LatchFault();
     link_lost_reported_ = true;
-    char why[96];
-    std::snprintf(why, sizeof(why), "no arm state for %.0f ms", arm_silence_.silent_s() * 1e3);
-    PublishFault(fault_t::FAULT_ARM_LINK_LOST, fault_t::SEVERITY_ERROR, true, why, now_wall_utime);
+    PublishFault(fault_t::FAULT_ARM_LINK_LOST, fault_t::SEVERITY_ERROR, true, why, now_utime);
   } else if (!lost && link_lost_reported_) {
     // The arm may have moved while we could not see it: restart the setpoint from where it is.
-    interpolator_.Reset(s.pose);
+    if (arm_.state().valid) interpolator_.Reset(arm_.state().pose);
     link_lost_reported_ = false;
-    PublishFault(fault_t::FAULT_CLEARED, fault_t::SEVERITY_INFO, false, "arm link back; re-arm to move",
-                 now_wall_utime);
+    PublishFault(fault_t::FAULT_CLEARED, fault_t::SEVERITY_INFO, false, "arm link back; re-arm to move", now_utime);
   }
 }
 

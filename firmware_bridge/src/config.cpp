@@ -166,7 +166,7 @@ BridgeConfig LoadBridgeConfig(const std::string& path, const std::vector<std::st
   c.state_rate_hz = b.Number("state_rate_hz");
   if (c.state_rate_hz < 100.0) throw ConfigError("bad value for 'bridge.state_rate_hz': must be >= 100");
   c.heartbeat_rate_hz = b.Number("heartbeat_rate_hz");
-  c.arm_link_timeout_s = b.Number("arm_link_timeout_s");
+  c.twin_link_timeout_s = b.Number("twin_link_timeout_s");
   c.wrench_decimation = b.Integer("wrench_decimation");
   c.tare_samples = b.Integer("tare_samples");
   c.realtime_priority = b.IntegerIn("realtime_priority", 0, 99);
@@ -205,10 +205,35 @@ BridgeConfig LoadBridgeConfig(const std::string& path, const std::vector<std::st
     c.franka.rotational_stiffness_nm_per_rad = f.Number("rotational_stiffness_nm_per_rad");
     c.franka.collision_torque_threshold_nm = f.Number("collision_torque_threshold_nm");
     c.franka.collision_force_threshold_n = f.Number("collision_force_threshold_n");
+    c.franka.arm_link_timeout_s = f.Number("arm_link_timeout_s");
     f.Finish();
   }
   b.Finish();
   return c;
+}
+
+void CheckLcmUrl(const std::string& url) {
+  if (url.rfind("udpm://", 0) != 0) return;
+  const auto query_start = url.find('?');
+  if (query_start == std::string::npos) return;
+  std::string query = url.substr(query_start + 1);
+  size_t pos = 0;
+  while (pos <= query.size()) {
+    size_t end = query.find('&', pos);
+    if (end == std::string::npos) end = query.size();
+    const std::string item = query.substr(pos, end - pos);
+    const auto eq = item.find('=');
+    if (item.substr(0, eq) == "ttl") {
+      const std::string value = eq == std::string::npos ? "" : item.substr(eq + 1);
+      bool zero = !value.empty();
+      for (char ch : value) zero = zero && ch == '0';
+      if (!zero) {
+        throw ConfigError("lcm.url '" + url + "' has ttl=" + value +
+                          "; ecs requires ttl=0 so traffic stays on this host");
+      }
+    }
+    pos = end + 1;
+  }
 }
 
 }  // namespace ecs_bridge

@@ -3,7 +3,8 @@
 //   firmware_bridge --config ecs_runtime/configs/twin.toml [--set bridge.guard.max_force_n=20 ...]
 //
 // Reads the [lcm] and [bridge] sections of the config, checks all of it before touching any hardware, then runs
-// one loop at bridge.control_rate_hz until SIGINT or SIGTERM, when it sends the NetFT stop command and exits 0.
+// one loop until SIGINT or SIGTERM, when it sends the NetFT stop command and exits 0. On the Panda libfranka's 1 kHz
+// callback drives it, on the wall clock; on the twin each of the twin's arm states is one tick, on twin time.
 #include <poll.h>
 #include <sched.h>
 #include <time.h>
@@ -36,13 +37,14 @@ void OnSignal(int) { g_stop = true; }
 double SteadyNowS() {
   return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
 }
+#ifdef ECS_WITH_LIBFRANKA
 int64_t WallNowUtime() {
   return std::chrono::duration_cast<std::chrono::microseconds>(std::chrono::system_clock::now().time_since_epoch())
       .count();
 }
 
-// The loop stands in for real-time hardware: under the default scheduler a loaded host can hold it back for tens
-// of milliseconds, long enough to trip the arm-link and F/T-silence limits.
+// On the Panda the control loop is real-time work: under the default scheduler a loaded host can hold it back for
+// tens of milliseconds. The twin runs in lockstep and needs no priority.
 void UseRealtimePriority(int priority) {
   if (priority <= 0) return;
   sched_param param{};
@@ -54,6 +56,7 @@ void UseRealtimePriority(int priority) {
     std::fprintf(stderr, "firmware_bridge: control loop under SCHED_FIFO %d\n", priority);
   }
 }
+#endif
 
 constexpr const char* kUsage = R"(usage: firmware_bridge --config FILE [--set section.key=value ...]
 
@@ -96,6 +99,55 @@ int RunFranka(const ecs_bridge::BridgeConfig& config, lcm::LCM& bus, ecs_bridge:
 }
 #endif
 
+// The twin backend: ecs-sim owns time. Each new arm state is one control tick (twin time), answered by one setpoint;
+// the twin steps on only when the answer has arrived. Whether the twin is still there is judged in wall time: no
+// state at all, new or repeated, for twin_link_timeout_s while this loop was running is a lost link.
+int RunTwin(const ecs_bridge::BridgeConfig& config, lcm::LCM& bus, ecs_bridge::netft::Client& netft) {
+  ecs_bridge::TwinArm arm(bus, ecs_bridge::channels::kTwinArmState, ecs_bridge::channels::kTwinArmSetpoint);
+  ecs_bridge::Bridge bridge(config, bus, arm, netft);
+  bool streaming = false;
+  arm.set_on_tick([&] {
+    // The box is the twin's: ask it to stream once it is there, so the request is not lost to a twin still starting.
+    if (!streaming) netft.StartStreaming(arm.sim_time_s());
+    streaming = true;
+    if (bridge.arm_link_lost()) bridge.SetArmLinkLost(false, "", arm.utime());
+    bridge.Tick(arm.sim_time_s(), arm.utime());
+  });
+  std::fprintf(stderr, "firmware_bridge: running, backend %s, NetFT %s:%d, lockstep with the twin (twin time)\n",
+               arm.name(), config.netft.host.c_str(), config.netft.port);
+
+  // The loop checks at least every 10 ms; a longer gap means this process was held up itself.
+  ecs_bridge::SilenceTimer twin_silence(0.05);
+  twin_silence.Heard(SteadyNowS());
+  double last_wall_heartbeat_s = SteadyNowS();
+  pollfd fds[1] = {{bus.getFileno(), POLLIN, 0}};
+  while (!g_stop) {
+    if (::poll(fds, 1, 10) > 0 && (fds[0].revents & POLLIN)) {
+      while (bus.handleTimeout(0) > 0) {
+      }
+    }
+    const double wall = SteadyNowS();
+    if (arm.TakeHeard()) {
+      twin_silence.Heard(wall);
+      continue;
+    }
+    if (twin_silence.Check(wall) > config.twin_link_timeout_s && arm.state().valid && !bridge.arm_link_lost()) {
+      char why[160];
+      std::snprintf(why, sizeof(why), "no arm state from the twin for %.0f ms of wall time (ecs-sim stopped or gone)",
+                    twin_silence.silent_s() * 1e3);
+      bridge.SetArmLinkLost(true, why, arm.utime());
+    }
+    // Twin time stands still while the twin is silent: say we are alive on the wall clock.
+    if (twin_silence.silent_s() > config.twin_link_timeout_s && wall - last_wall_heartbeat_s >= 1.0) {
+      bridge.PublishHeartbeat(arm.utime());
+      last_wall_heartbeat_s = wall;
+    }
+  }
+  bridge.Shutdown(arm.utime());
+  std::fprintf(stderr, "firmware_bridge: stopped\n");
+  return 0;
+}
+
 int DoMain(int argc, char** argv) {
   std::string config_path;
   std::vector<std::string> overrides;
@@ -126,9 +178,10 @@ int DoMain(int argc, char** argv) {
     std::fprintf(stderr, "firmware_bridge: config error: %s\n", e.what());
     return 2;
   }
-  if (config.lcm_url.find("udpm://") == 0 && config.lcm_url.find("ttl=") != std::string::npos &&
-      config.lcm_url.find("ttl=0") == std::string::npos) {
-    std::fprintf(stderr, "firmware_bridge: config error: lcm.url must keep ttl=0\n");
+  try {
+    ecs_bridge::CheckLcmUrl(config.lcm_url);
+  } catch (const ecs_bridge::ConfigError& e) {
+    std::fprintf(stderr, "firmware_bridge: config error: %s\n", e.what());
     return 2;
   }
 #ifndef ECS_WITH_LIBFRANKA
@@ -153,44 +206,14 @@ int DoMain(int argc, char** argv) {
   }
   std::signal(SIGINT, OnSignal);
   std::signal(SIGTERM, OnSignal);
-  UseRealtimePriority(config.realtime_priority);
 #ifdef ECS_WITH_LIBFRANKA
-  if (config.backend == "franka") return RunFranka(config, bus, *netft);
-#endif
-  ecs_bridge::TwinArm arm(bus, ecs_bridge::channels::kTwinArmState, ecs_bridge::channels::kTwinArmSetpoint,
-                          &SteadyNowS);
-  ecs_bridge::Bridge bridge(config, bus, arm, *netft);
-  std::fprintf(stderr, "firmware_bridge: running, backend %s, NetFT %s:%d, %.0f Hz\n", arm.name(),
-               config.netft.host.c_str(), config.netft.port, config.control_rate_hz);
-  netft->StartStreaming(SteadyNowS());
-
-  const double period = 1.0 / config.control_rate_hz;
-  double next_tick = SteadyNowS();
-  pollfd fds[2] = {{bus.getFileno(), POLLIN, 0}, {netft->fd(), POLLIN, 0}};
-  while (!g_stop) {
-    // Handle whatever arrives until the tick is due, then tick. Messages never wait longer than one period.
-    while (!g_stop) {
-      const double wait = next_tick - SteadyNowS();
-      if (wait <= 0) break;
-      const int timeout_ms = static_cast<int>(wait * 1e3);
-      if (::poll(fds, 2, timeout_ms) > 0 && (fds[0].revents & POLLIN)) bus.handleTimeout(0);
-      if (timeout_ms == 0) {
-        timespec ts{0, static_cast<long>(wait * 1e9)};
-        nanosleep(&ts, nullptr);
-      }
-    }
-    while (bus.handleTimeout(0) > 0) {
-    }
-    bridge.Tick(SteadyNowS(), WallNowUtime());
-    next_tick += period;
-    // After a stall (debugger, overloaded machine) do not try to catch up with a burst of ticks.
-    if (SteadyNowS() - next_tick > 10 * period) next_tick = SteadyNowS() + period;
+  if (config.backend == "franka") {
+    UseRealtimePriority(config.realtime_priority);
+    return RunFranka(config, bus, *netft);
   }
-  bridge.Shutdown(WallNowUtime());
-  std::fprintf(stderr, "firmware_bridge: stopped\n");
-  return 0;
+#endif
+  return RunTwin(config, bus, *netft);
 }
-
 }  // namespace
 
 int main(int argc, char** argv) { return DoMain(argc, argv); }

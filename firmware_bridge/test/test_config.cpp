@@ -17,7 +17,8 @@ TEST(Config, LoadsTheTwinConfig) {
   EXPECT_GT(c.guard.max_force_n, 0);
   EXPECT_GE(c.state_rate_hz, 100);
   EXPECT_NE(c.netft.counts_per_force, c.netft.counts_per_torque);
-  EXPECT_GT(c.realtime_priority, 0);
+  EXPECT_EQ(c.realtime_priority, 0);  // the twin runs in lockstep: no real-time scheduling
+  EXPECT_GT(c.twin_link_timeout_s, 0.5);
 }
 
 TEST(Config, LoadsTheHardwareConfigThroughExtends) {
@@ -30,6 +31,8 @@ TEST(Config, LoadsTheHardwareConfigThroughExtends) {
   EXPECT_EQ(c.netft.port, twin.netft.port);  // the rest of [bridge.netft] comes from twin.toml
   EXPECT_DOUBLE_EQ(c.guard.max_force_n, twin.guard.max_force_n);
   EXPECT_EQ(c.tare_samples, 7);
+  EXPECT_GT(c.realtime_priority, 0);  // the Panda's control loop is real-time work
+  EXPECT_LT(c.franka.arm_link_timeout_s, 0.1);
 }
 
 TEST(Config, AnExtendsLoopIsAnError) {
@@ -86,6 +89,19 @@ TEST(Config, UnknownKeyInTheFile) {
     FAIL();
   } catch (const ConfigError& e) {
     EXPECT_NE(std::string(e.what()).find("bridge.extra"), std::string::npos) << e.what();
+  }
+}
+
+TEST(Config, TheLcmUrlMustKeepTtlZero) {
+  EXPECT_NO_THROW(CheckLcmUrl("udpm://239.255.76.67:7667?ttl=0"));
+  EXPECT_NO_THROW(CheckLcmUrl("udpm://239.255.76.67:7667"));
+  EXPECT_NO_THROW(CheckLcmUrl("udpm://239.255.76.67:7667?recv_buf_size=2097152&ttl=0"));
+  EXPECT_NO_THROW(CheckLcmUrl("memq://"));
+  // Matched as text, each of these once passed for "ttl=0".
+  for (const char* url : {"udpm://239.255.76.67:7667?ttl=01", "udpm://239.255.76.67:7667?ttl=0&ttl=1",
+                          "udpm://239.255.76.67:7667?ttl=10", "udpm://239.255.76.67:7667?ttl=1&x=ttl=0",
+                          "udpm://239.255.76.67:7667?ttl="}) {
+    EXPECT_THROW(CheckLcmUrl(url), ConfigError) << url;
   }
 }
 

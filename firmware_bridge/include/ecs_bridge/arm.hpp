@@ -3,10 +3,14 @@
 // backend exercises in every test.
 #pragma once
 
+#include <functional>
+#include <utility>
+
 #include <Eigen/Core>
 #include <lcm/lcm-cpp.hpp>
 
 #include "ecs_bridge/pose.hpp"
+#include "ecs_lcm/arm_setpoint_t.hpp"
 #include "ecs_lcm/arm_state_t.hpp"
 
 namespace ecs_bridge {
@@ -26,36 +30,51 @@ class ArmBackend {
   virtual const char* name() const = 0;
   virtual const ArmState& state() const = 0;
   // Sends the setpoint the arm's impedance controller tracks until the next call.
-  virtual void SendSetpoint(const Pose& setpoint, int64_t wall_utime) = 0;
+  virtual void SendSetpoint(const Pose& setpoint, int64_t utime) = 0;
   // Explicit error recovery (libfranka automaticErrorRecovery); only ever called on an operator's request.
   virtual void Recover() = 0;
   // States that arrived but could not be used (malformed, non-finite); reported in the heartbeat.
   virtual int64_t rejected_states() const = 0;
 };
 
-// The twin's arm: ecs-sim publishes arm_state_t, the bridge answers arm_setpoint_t. The LCM instance is the
-// bridge's own; its handle loop delivers the states.
+// The twin's arm: ecs-sim publishes arm_state_t, the bridge answers each tick with one arm_setpoint_t (lockstep, as
+// libfranka's FCI drives the control callback by the robot's state packets). The LCM instance is the bridge's own;
+// its handle loop delivers the states, and on_tick runs the bridge's control step for each new tick, in arrival order.
+// Time on the twin is the twin's: the state's simulated time and twin utime.
 class TwinArm final : public ArmBackend {
  public:
-  TwinArm(lcm::LCM& bus, const std::string& state_channel, const std::string& setpoint_channel,
-          double (*steady_now_s)());
+  TwinArm(lcm::LCM& bus, const std::string& state_channel, const std::string& setpoint_channel);
   const char* name() const override { return "twin"; }
   const ArmState& state() const override { return state_; }
-  void SendSetpoint(const Pose& setpoint, int64_t wall_utime) override;
+  void SendSetpoint(const Pose& setpoint, int64_t utime) override;
   void Recover() override {}
   int64_t rejected_states() const override { return malformed_; }
   int64_t received_states() const { return received_; }
+
+  // Called once per new tick, after the state is stored; it must end in one SendSetpoint (the answer).
+  void set_on_tick(std::function<void()> on_tick) { on_tick_ = std::move(on_tick); }
+  // Any state, new or repeated, since the last call: the twin is alive (paused or not).
+  bool TakeHeard() { return std::exchange(heard_, false); }
+  int64_t tick() const { return tick_; }
+  double sim_time_s() const { return sim_time_s_; }
+  int64_t utime() const { return utime_; }
 
  private:
   void OnState(const lcm::ReceiveBuffer* rbuf, const std::string& channel);
 
   lcm::LCM& bus_;
   std::string setpoint_channel_;
-  double (*steady_now_s_)();
+  std::function<void()> on_tick_;
   ArmState state_;
   int64_t seq_ = 0;
   int64_t malformed_ = 0;
   int64_t received_ = 0;
+  int64_t tick_ = -1;
+  double sim_time_s_ = 0.0;
+  int64_t utime_ = 0;
+  bool heard_ = false;
+  bool have_answer_ = false;
+  ecs_lcm::arm_setpoint_t last_answer_{};
 };
 
 }  // namespace ecs_bridge

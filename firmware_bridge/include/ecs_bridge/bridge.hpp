@@ -1,5 +1,6 @@
 // The bridge's one loop: targets in, guard, interpolation, setpoints out; F/T in, raw wrench out; robot state,
-// heartbeat and fault events out. Backend-independent: the arm is an ArmBackend, time is passed in.
+// heartbeat and fault events out. Backend-independent: the arm is an ArmBackend, time is passed in (twin time on
+// the twin, the steady and system clocks on hardware).
 #pragma once
 
 #include <cstdint>
@@ -32,6 +33,10 @@ class Bridge {
   void Tick(double now_steady_s, int64_t now_wall_utime);
   // On shutdown: stop the NetFT stream and say so.
   void Shutdown(int64_t now_wall_utime);
+  // The arm link is lost (latches a fault, says why, once) or back (says so; re-arming is needed to move).
+  void SetArmLinkLost(bool lost, const std::string& why, int64_t now_utime);
+  bool arm_link_lost() const { return link_lost_reported_; }
+  void PublishHeartbeat(int64_t now_utime);
 
   const CommandGuard& guard() const { return guard_; }
   const BridgeStats& stats() const { return stats_; }
@@ -42,7 +47,6 @@ class Bridge {
   void PollNetFt(double now_steady_s, int64_t now_wall_utime);
   void CheckArmLink(double now_steady_s, int64_t now_wall_utime);
   void PublishState(int64_t now_wall_utime);
-  void PublishHeartbeat(int64_t now_wall_utime);
   void PublishFault(int32_t code, int8_t severity, bool latched, const std::string& message, int64_t utime);
   void HoldAtMeasured();
   double ForceAboveTare() const;
@@ -60,7 +64,8 @@ class Bridge {
   bool link_lost_reported_ = false;
   SilenceTimer arm_silence_{kMaxCountedCheckGapS};
   double last_arm_receipt_s_ = -1.0;
-  netft::SensorStatus reported_ft_status_ = netft::SensorStatus::kOk;
+  // Not streaming yet is not a fault: "F/T streaming" is said when the first record comes, silence after that.
+  netft::SensorStatus reported_ft_status_ = netft::SensorStatus::kSilent;
   int64_t reported_short_packets_ = 0;
   int64_t reported_lost_ = 0;
   double last_lost_report_s_ = -1e9;

@@ -23,6 +23,7 @@ struct FrankaConfig {
   double rotational_stiffness_nm_per_rad = 30.0;
   double collision_torque_threshold_nm = 20.0;
   double collision_force_threshold_n = 20.0;
+  double arm_link_timeout_s = 0.085;  // wall time without a libfranka robot state -> latched fault
 };
 
 struct BridgeConfig {
@@ -32,10 +33,10 @@ struct BridgeConfig {
   double control_rate_hz = 1000.0;
   double state_rate_hz = 200.0;     // robot_state_t publish rate
   double heartbeat_rate_hz = 1.0;
-  double arm_link_timeout_s = 0.05; // no arm state for this long -> latched fault
+  double twin_link_timeout_s = 1.0; // twin backend: wall time without any arm state -> the twin is gone
   int wrench_decimation = 1;        // publish every Nth F/T record
   int tare_samples = 50;            // F/T records averaged into the force tare at arming
-  int realtime_priority = 0;        // SCHED_FIFO priority of the control loop, 1-99; 0 keeps the default scheduler
+  int realtime_priority = 0;        // franka backend: SCHED_FIFO priority, 1-99; 0 keeps the default scheduler
   netft::ClientOptions netft;
   GuardLimits guard;
   MotionLimits motion;
@@ -45,5 +46,9 @@ struct BridgeConfig {
 // Throws ConfigError (one line, naming the key) for a missing file, bad TOML, unknown, missing or mistyped keys.
 // overrides are "section.key=value" with a TOML value, applied after the file.
 BridgeConfig LoadBridgeConfig(const std::string& path, const std::vector<std::string>& overrides);
+
+// Throws ConfigError unless a udpm:// URL's TTL is exactly 0 (parsed from the query; absent is LCM's default, 0):
+// ecs traffic must never leave this host. Other providers (memq://, file://) pass.
+void CheckLcmUrl(const std::string& url);
 
 }  // namespace ecs_bridge
