@@ -44,7 +44,7 @@ test: setup
 	$(MAKE) --no-print-directory pytest ctest
 
 pytest:
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n auto
 
 ctest:
 	ctest --test-dir $(BRIDGE_BUILD) --output-on-failure

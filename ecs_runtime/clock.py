@@ -131,6 +131,9 @@ class TwinClock(WallClock):
             msg = ecs_lcm.twin_clock_t.decode(data)
         except ValueError:
             return
+        epoch = msg.utime - msg.tick * 1000
+        if self.clock is not None and epoch != self.clock.utime - self.clock.tick * 1000:
+            return  # another twin's clock (a log replayed onto the bus)
         if self.clock is None or msg.utime >= self.clock.utime:
             self.clock = msg
         self.clocks_heard += 1
@@ -156,7 +159,7 @@ class TwinClock(WallClock):
     def start(self, bus=None) -> None:
         """Waits for the twin's clock (and for the followed processes to hold it); from here time is held."""
         self._wait(lambda: self.clock is not None and all(p in self.followed for p in self.follow),
-                   lambda: self._stall_message(None))
+                   self._stall_message(None))
         self.boundary_utime = self.clock.utime
         self._until = self.boundary_utime
         if self.holding:
@@ -170,7 +173,7 @@ class TwinClock(WallClock):
         self._until = target
         if self.holding:
             self._publish_hold(self.boundary_utime, target)
-        self._wait(lambda: self._through(target), lambda: self._stall_message(target))
+        self._wait(lambda: self._through(target), self._stall_message(target))
         self.boundary_utime = max(target, min([self.clock.utime] + [self.followed[p] for p in self.follow]))
 
     def _through(self, target: int) -> bool:

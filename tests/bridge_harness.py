@@ -17,7 +17,6 @@ from pathlib import Path
 import lcm
 
 from ecs_runtime import channels, doctor, ecs_lcm
-from ecs_runtime.bus import now_utime
 
 REPO = Path(__file__).resolve().parents[1]
 BRIDGE_BIN = REPO / "build" / "firmware_bridge" / "firmware_bridge"
@@ -42,7 +41,8 @@ def private_lcm_url() -> str:
 class Recorder:
     """Collects decoded messages on the bridge's channels in a background thread."""
     url: str
-    channels: tuple = (channels.ROBOT_STATE, channels.WRENCH_RAW, channels.FAULT, channels.HEARTBEAT)
+    channels: tuple = (channels.ROBOT_STATE, channels.WRENCH_RAW, channels.FAULT, channels.HEARTBEAT,
+                       channels.TWIN_CLOCK)
     messages: dict = field(default_factory=dict)
 
     def __post_init__(self):
@@ -97,6 +97,34 @@ class Recorder:
         self.thread.join(timeout=1)
 
 
+class FakeTwin:
+    """Arm states at 1 kHz of wall time, as a twin that never waits: drives a bridge that has no ecs-sim."""
+
+    def __init__(self, url: str, position=(0.5, 0.0, 0.3)):
+        self.bus = lcm.LCM(url)
+        self.position = list(position)
+        self.epoch_utime = time.time_ns() // 1000
+        self.tick = 0
+        self._stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _run(self):
+        start = time.monotonic()
+        while not self._stop.is_set():
+            msg = ecs_lcm.arm_state_t()
+            msg.utime, msg.sim_time_s, msg.tick = self.epoch_utime + 1000 * self.tick, 1e-3 * self.tick, self.tick
+            msg.ee_position_m, msg.ee_quaternion_wxyz = self.position, [1.0, 0.0, 0.0, 0.0]
+            msg.robot_mode = ecs_lcm.robot_state_t.MODE_MOVE
+            self.bus.publish(channels.TWIN_ARM_STATE, msg.encode())
+            self.tick += 1
+            time.sleep(max(0.0, start + 1e-3 * self.tick - time.monotonic()))
+
+    def close(self):
+        self._stop.set()
+        self.thread.join(timeout=1)
+
+
 class Processes:
     def __init__(self):
         self.procs: list[subprocess.Popen] = []
@@ -134,17 +162,24 @@ def start_bridge(procs: Processes, url: str, netft_port: int, extra=()):
     return procs.start([str(BRIDGE_BIN), "--config", str(CONFIG), *overrides(url, netft_port, extra)], "bridge")
 
 
+def twin_utime(rec: Recorder) -> int:
+    """Now, on the bridge's clock (twin time): its latest robot state's stamp."""
+    rec.wait_for(lambda: rec.latest(channels.ROBOT_STATE) is not None, 20.0, "robot state")
+    return rec.latest(channels.ROBOT_STATE).utime
+
+
 def arm(rec: Recorder, session_id: int):
     req = ecs_lcm.bridge_request_t()
-    req.utime, req.session_id, req.request, req.reason = now_utime(), session_id, req.REQUEST_ARM, "test"
+    req.utime, req.session_id, req.request, req.reason = twin_utime(rec), session_id, req.REQUEST_ARM, "test"
     rec.publish(channels.BRIDGE_REQUEST, req)
     rec.wait_for(lambda: (s := rec.latest(channels.ROBOT_STATE)) is not None and s.session_id == session_id
                  and s.guard_state == ecs_lcm.robot_state_t.GUARD_ARMED, 5.0, "the bridge to arm")
 
 
-def target(session_id: int, seq: int, position, quaternion, utime=None, max_age_s=0.5):
+def target(session_id: int, seq: int, position, quaternion, utime, max_age_s=0.5):
+    """An EE target stamped `utime`: the bridge's clock (twin_utime) for a fresh one."""
     msg = ecs_lcm.ee_target_t()
-    msg.utime = now_utime() if utime is None else utime
+    msg.utime = utime
     msg.session_id, msg.seq = session_id, seq
     msg.position_m, msg.quaternion_wxyz, msg.max_age_s = list(position), list(quaternion), max_age_s
     return msg

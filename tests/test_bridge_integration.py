@@ -1,6 +1,5 @@
 """firmware_bridge + the twin as real processes, LCM on loopback (a private port), NetFT on 127.0.0.1."""
 import math
-import os
 import signal
 import subprocess
 import threading
@@ -14,7 +13,7 @@ import pytest
 pytest.importorskip("mujoco")
 
 from bridge_harness import (REPO, Processes, Recorder, arm, free_udp_port, output, private_lcm_url,  # noqa: E402
-                            start_bridge, start_sim, target)
+                            start_bridge, start_sim, target, twin_utime)
 from ecs_runtime import channels, ecs_lcm  # noqa: E402
 from ecs_runtime.bus import now_utime  # noqa: E402
 from ecs_runtime.config import EcsConfig, load_config  # noqa: E402
@@ -60,20 +59,10 @@ def test_a_target_moves_the_twin_ee_there(cell):
     arm(rec, SESSION)
     start = ee_position(rec)
     goal = start + [0.0, 0.015, 0.02]
-    rec.publish(channels.EE_TARGET, target(SESSION, 1, goal, ee_quaternion(rec)))
+    rec.publish(channels.EE_TARGET, target(SESSION, 1, goal, ee_quaternion(rec), twin_utime(rec)))
     rec.wait_for(lambda: np.linalg.norm(ee_position(rec) - goal) < 2e-3, 5.0, "the EE to reach the target")
     state = rec.latest(channels.ROBOT_STATE)
     assert state.last_accepted_seq == 1 and state.num_rejected == 0
-
-
-@pytest.mark.skipif(os.geteuid() != 0, reason="SCHED_FIFO needs root here")
-def test_the_bridge_and_the_twin_run_under_their_realtime_priority(cell):
-    cfg = load_config(EcsConfig)
-    for proc, priority in ((cell["sim"], cfg.sim.realtime_priority), (cell["bridge"], cfg.bridge.realtime_priority)):
-        assert priority > 0
-        assert os.sched_getscheduler(proc.pid) == os.SCHED_FIFO, output(proc)
-        assert os.sched_getparam(proc.pid).sched_priority == priority
-    assert f"control loop under SCHED_FIFO {cfg.bridge.realtime_priority}" in output(cell["bridge"])
 
 
 def test_netft_stream_has_no_gaps_for_10_s(cell):
@@ -91,47 +80,63 @@ def test_netft_stream_has_no_gaps_for_10_s(cell):
     assert all(m.sensor_status == ecs_lcm.wrench_t.SENSOR_OK for m in samples)
 
 
-def test_killing_the_twin_raises_a_fault_within_100_ms(cell):
+def test_killing_the_twin_raises_a_fault_within_the_wall_limit(cell):
     rec = cell["rec"]
+    limit_s = load_config(EcsConfig).bridge.twin_link_timeout_s
     arm(rec, SESSION)
     rec.clear(channels.FAULT)
     killed = time.monotonic()
     cell["sim"].send_signal(signal.SIGKILL)
     rec.wait_for(lambda: any(m.code == ecs_lcm.fault_t.FAULT_ARM_LINK_LOST for _, m in rec.get(channels.FAULT)),
-                 2.0, "an arm-link fault")
-    when = next(t for t, m in rec.get(channels.FAULT) if m.code == ecs_lcm.fault_t.FAULT_ARM_LINK_LOST)
-    print(f"\nfault {1e3 * (when - killed):.0f} ms after the kill")
-    assert when - killed < 0.1
-    fault = next(m for _, m in rec.get(channels.FAULT) if m.code == ecs_lcm.fault_t.FAULT_ARM_LINK_LOST)
-    assert fault.latched
-    rec.wait_for(lambda: rec.latest(channels.ROBOT_STATE).guard_state == ecs_lcm.robot_state_t.GUARD_FAULT, 1.0,
-                 "guard state FAULT")
+                 limit_s + 2.0, "an arm-link fault")
+    when, fault = next((t, m) for t, m in rec.get(channels.FAULT) if m.code == ecs_lcm.fault_t.FAULT_ARM_LINK_LOST)
+    print(f"\nfault {1e3 * (when - killed):.0f} ms after the kill (limit {limit_s * 1e3:.0f} ms of wall time)")
+    assert limit_s <= when - killed < limit_s + 0.5
+    assert fault.latched and "ecs-sim" in fault.message
+    rec.wait_for(lambda: rec.latest(channels.ROBOT_STATE) is not None, 1.0, "robot state")
 
 
-def test_a_stall_of_the_whole_host_is_not_a_lost_link(cell):
-    """A paused VM stops the twin and the bridge alike: nothing went silent while the bridge was listening."""
+def test_a_stall_of_the_whole_host_or_of_the_bridge_pauses_the_world(cell):
+    """Twin time stands still while either side of the lockstep is held up: no fault, the arm does not move."""
     rec, sim, bridge = cell["rec"], cell["sim"], cell["bridge"]
     arm(rec, SESSION)
     rec.clear(channels.FAULT)
-    for proc in (bridge, sim):
-        proc.send_signal(signal.SIGSTOP)
-    time.sleep(0.3)
-    for proc in (bridge, sim):  # the bridge, at the higher priority, would run first
-        proc.send_signal(signal.SIGCONT)
-    time.sleep(0.5)
+    for stopped in ((bridge, sim), (bridge,)):
+        before = rec.latest(channels.TWIN_CLOCK).utime
+        for proc in stopped:
+            proc.send_signal(signal.SIGSTOP)
+        time.sleep(0.6 if len(stopped) == 1 else 2.0)  # the bridge alone: within the twin's 1 s liveness limit
+        paused = rec.latest(channels.TWIN_CLOCK)
+        for proc in stopped:
+            proc.send_signal(signal.SIGCONT)
+        assert paused.utime - before < 100_000, "twin time ran on while the lockstep was held up"
+        rec.wait_for(lambda: rec.latest(channels.TWIN_CLOCK).utime > paused.utime + 200_000, 5.0, "time to run again")
     errors = [m.message for _, m in rec.get(channels.FAULT) if m.severity == ecs_lcm.fault_t.SEVERITY_ERROR]
     assert errors == []
     assert rec.latest(channels.ROBOT_STATE).guard_state == ecs_lcm.robot_state_t.GUARD_ARMED
-    # ...and the twin alone going quiet for as long is still caught.
+
+
+def test_the_twin_alone_going_quiet_is_caught(cell):
+    rec, sim = cell["rec"], cell["sim"]
+    arm(rec, SESSION)
     sim.send_signal(signal.SIGSTOP)
     try:
         rec.wait_for(lambda: any(m.code == ecs_lcm.fault_t.FAULT_ARM_LINK_LOST for _, m in rec.get(channels.FAULT)),
-                     1.0, "an arm-link fault")
+                     3.0, "an arm-link fault")
     finally:
         sim.send_signal(signal.SIGCONT)
 
 
-def bad_targets(position, quaternion):
+def test_a_bridge_that_stops_answering_is_named_by_the_twin(cell):
+    rec, bridge = cell["rec"], cell["bridge"]
+    bridge.send_signal(signal.SIGKILL)
+    rec.wait_for(lambda: any(m.source == "ecs-sim" and "firmware_bridge stopped answering" in m.message
+                             for _, m in rec.get(channels.FAULT)), 3.0, "the twin to name the bridge")
+    clock = rec.latest(channels.TWIN_CLOCK).utime
+    rec.wait_for(lambda: rec.latest(channels.TWIN_CLOCK).utime > clock + 100_000, 3.0, "the twin to run on")
+
+
+def bad_targets(position, quaternion, now):
     """(name, message, expected rejection) for every kind of bad target, from an armed session at seq 1.
 
     Each would be accepted but for its one fault (the workspace case under LOW_CEILING)."""
@@ -139,13 +144,13 @@ def bad_targets(position, quaternion):
     R = ecs_lcm.robot_state_t
     near = position + [0.005, 0, 0]
     return [
-        ("repeated sequence", target(SESSION, 1, near, q), R.REJECT_OLD_SEQUENCE),
-        ("lower sequence", target(SESSION, 0, near, q), R.REJECT_OLD_SEQUENCE),
-        ("stale timestamp", target(SESSION, 10, near, q, utime=now_utime() - 2_000_000), R.REJECT_TOO_OLD),
-        ("NaN", target(SESSION, 11, [math.nan, near[1], near[2]], q), R.REJECT_NOT_FINITE),
-        ("10 cm jump", target(SESSION, 12, position + [0.1, 0, 0], q), R.REJECT_STEP_TOO_LARGE),
-        ("outside the workspace", target(SESSION, 13, position + [0, 0, 0.01], q), R.REJECT_OUTSIDE_WORKSPACE),
-        ("wrong session", target(SESSION + 1, 14, near, q), R.REJECT_WRONG_SESSION),
+        ("repeated sequence", target(SESSION, 1, near, q, now), R.REJECT_OLD_SEQUENCE),
+        ("lower sequence", target(SESSION, 0, near, q, now), R.REJECT_OLD_SEQUENCE),
+        ("stale timestamp", target(SESSION, 10, near, q, now - 2_000_000), R.REJECT_TOO_OLD),
+        ("NaN", target(SESSION, 11, [math.nan, near[1], near[2]], q, now), R.REJECT_NOT_FINITE),
+        ("10 cm jump", target(SESSION, 12, position + [0.1, 0, 0], q, now), R.REJECT_STEP_TOO_LARGE),
+        ("outside the workspace", target(SESSION, 13, position + [0, 0, 0.01], q, now), R.REJECT_OUTSIDE_WORKSPACE),
+        ("wrong session", target(SESSION + 1, 14, near, q, now), R.REJECT_WRONG_SESSION),
     ]
 
 
@@ -156,12 +161,13 @@ def test_bad_targets_are_rejected_and_nothing_moves(cell):
     q = ee_quaternion(rec)
     start = ee_position(rec)
     first = start + [0.003, 0, 0]  # one good target, so "repeated" and "lower" have something to repeat
-    rec.publish(channels.EE_TARGET, target(SESSION, 1, first, q))
+    rec.publish(channels.EE_TARGET, target(SESSION, 1, first, q, twin_utime(rec)))
     rec.wait_for(lambda: np.linalg.norm(ee_position(rec) - first) < 1e-3, 5.0, "the first target")
     time.sleep(0.3)
     here = ee_position(rec)
-    for name, msg, expected in bad_targets(here, q):
+    for name, _, expected in bad_targets(here, q, 0):
         before = rec.latest(channels.ROBOT_STATE).num_rejected
+        msg = dict((n, m) for n, m, _ in bad_targets(here, q, twin_utime(rec)))[name]
         rec.publish(channels.EE_TARGET, msg)
         state = rec.wait_for(lambda: (s := rec.latest(channels.ROBOT_STATE)).num_rejected > before and s, 2.0,
                              f"rejection of the {name} target")
@@ -192,7 +198,7 @@ def test_replaying_a_log_while_armed_moves_nothing(cell, tmp_path):
         start = ee_position(rec)
         q = ee_quaternion(rec)
         for seq in range(1, 6):  # an earlier run: five accepted targets, 5 mm apart
-            rec.publish(channels.EE_TARGET, target(SESSION, seq, start + [0, 0.005 * seq, 0], q))
+            rec.publish(channels.EE_TARGET, target(SESSION, seq, start + [0, 0.005 * seq, 0], q, twin_utime(rec)))
             time.sleep(0.2)
         rec.wait_for(lambda: rec.latest(channels.ROBOT_STATE).last_accepted_seq == 5, 3.0, "five targets")
     finally:

@@ -10,7 +10,7 @@ import time
 
 import pytest
 
-from bridge_harness import Processes, Recorder, free_udp_port, output, private_lcm_url, start_bridge
+from bridge_harness import FakeTwin, Processes, Recorder, free_udp_port, output, private_lcm_url, start_bridge
 from ecs_runtime import channels, ecs_lcm
 
 CPF, CPT = 1_000_000.0, 2_000_000.0  # the twin config's scales, which the bridge reads
@@ -78,6 +78,7 @@ def rig():
     box = FakeNetFt(port)
     procs = Processes()
     rec = Recorder(url)
+    twin = FakeTwin(url)  # the bridge ticks on arm states
     bridge = start_bridge(procs, url, port)
     try:
         rec.wait_for(lambda: (w := rec.latest(channels.WRENCH_RAW)) is not None and w.sensor_status == 0, 5.0,
@@ -85,6 +86,7 @@ def rig():
         yield box, rec, bridge
     finally:
         procs.stop_all()
+        twin.close()
         rec.close()
         box.close()
 

@@ -29,7 +29,7 @@ def run_runtime(tmp_path, goal, *sets, timeout=240):
     port = free_udp_port()
     args = [sys.executable, "-m", "ecs_runtime.runtime", "--goal", str(goal)]
     for s in (f"lcm.url={private_lcm_url()}", f"sim.ft.rdt_port={port}", f"bridge.netft.port={port}",
-              f'runtime.out_dir="{tmp_path / "runs"}"', *sets):
+              f'runtime.out_dir="{tmp_path / "runs"}"', "sim.realtime_factor=0", *sets):
         args += ["--set", s]
     proc = subprocess.run(args, capture_output=True, text=True, timeout=timeout, cwd=tmp_path)
     runs = sorted((tmp_path / "runs").glob("*")) if (tmp_path / "runs").exists() else []

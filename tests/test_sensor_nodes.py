@@ -34,6 +34,7 @@ def test_ft_node_filters_and_compensates_over_lcm():
     R = se3.rotvec_to_matrix([0.3, -0.2, 0.1])
     state = ecs_lcm.robot_state_t()
     _, state.ee_quaternion_wxyz = se3.pose_to_pq(se3.make_pose(R, np.zeros(3)))
+    state.utime = 1_000_000
     bus.publish(channels.ROBOT_STATE, state.encode())
     pump(bus)
     g_s = R.T @ [0, 0, -9.81]
@@ -50,6 +51,7 @@ def test_ft_node_filters_and_compensates_over_lcm():
         bus.publish(channels.WRENCH_RAW, raw.encode())
         pump(bus, 0.0)
         if k % 50 == 0:
+            state.utime = raw.utime  # the bridge stamps both on one clock
             bus.publish(channels.ROBOT_STATE, state.encode())
     pump(bus, 0.2)
     assert 35 <= len(out) <= 41  # 100 Hz over 0.4 s of samples

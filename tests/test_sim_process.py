@@ -1,9 +1,6 @@
 """ecs-sim speaks what the hardware speaks: NetFT RDT on 127.0.0.1, LCM clouds, the arm link (memq:// bus)."""
-import os
 import socket
 import struct
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -119,19 +116,16 @@ def test_arm_link_moves_the_ee_and_reports_state(sim):
     process, bus = sim
     states = collect(bus, channels.TWIN_ARM_STATE)
     start = process.twin.ee_pose()
-    msg = ecs_lcm.arm_setpoint_t()
-    msg.utime, msg.seq = now_utime(), 1
-    msg.position_m = list(start[:3, 3] + [0.0, 0.02, 0.03])
-    msg.quaternion_wxyz = list(process.twin.data.xquat[process.twin.ee_body])
-    bus.publish(channels.TWIN_ARM_SETPOINT, msg.encode())
+    setpoint = (list(start[:3, 3] + [0.0, 0.02, 0.03]), list(process.twin.data.xquat[process.twin.ee_body]))
+    answered = answer_every_tick(bus, setpoint=setpoint)
     process.run(sim_duration_s=1.0, paced=False)
     bus.handle_timeout(0)
     while bus.handle_timeout(0) > 0:
         pass
     assert states, "no arm state published"
     last = states[-1]
-    np.testing.assert_allclose(last.ee_position_m, msg.position_m, atol=1e-3)
-    assert last.last_setpoint_seq == 1
+    np.testing.assert_allclose(last.ee_position_m, setpoint[0], atol=1e-3)
+    assert last.last_setpoint_seq == len(answered) - 1  # the state before the last answer
 
 
 def test_camera_clouds_scans_and_truth_are_published(sim):
@@ -178,39 +172,101 @@ def test_malformed_messages_are_counted_and_the_twin_keeps_running(sim, channel,
     np.testing.assert_allclose(process.twin.ee_pose()[:3, 3], before[:3, 3], atol=1e-3)
 
 
-def test_the_longest_wait_between_arm_states_is_reported(sim):
-    process, _ = sim
-    now = [0.0]
-    physics_step = process.twin.physics_step
+def answer_every_tick(bus, skip_from_tick=None, setpoint=None):
+    """A bridge in miniature: answers each arm state with `setpoint` (position, quaternion), else where the EE is;
+    none from skip_from_tick on."""
+    answered = []
 
-    def step(n):  # each control tick takes 1 ms of "wall time", the 30th one 60 ms
-        physics_step(n)
-        now[0] += 0.060 if round(process.twin.data.time * 1e3) == 30 else 0.001
-    process.twin.physics_step = step
-    stats = process.run(sim_duration_s=0.1, paced=False, clock=lambda: now[0])
-    assert stats["longest_arm_state_gap_ms"] == pytest.approx(60.0, abs=0.2)
-    assert stats["arm_state_gaps_over_20ms"] == 1
-
-
-def scheduling_in_a_child(priority: int) -> str:
-    code = ("import os; from ecs_runtime.sim.process import use_realtime_priority; "
-            f"print(use_realtime_priority({priority})); print(os.sched_getscheduler(0) == os.SCHED_FIFO)")
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=REPO, timeout=60)
-    assert proc.returncode == 0, proc.stderr
-    return proc.stdout
+    def on_state(_c, data):
+        state = ecs_lcm.arm_state_t.decode(data)
+        if skip_from_tick is not None and state.tick >= skip_from_tick or (answered and answered[-1] == state.tick):
+            return
+        msg = ecs_lcm.arm_setpoint_t()
+        msg.utime, msg.tick, msg.seq = state.utime, state.tick, len(answered) + 1
+        msg.position_m, msg.quaternion_wxyz = setpoint or (list(state.ee_position_m), list(state.ee_quaternion_wxyz))
+        bus.publish(channels.TWIN_ARM_SETPOINT, msg.encode())
+        answered.append(state.tick)
+    bus.subscribe(channels.TWIN_ARM_STATE, on_state)
+    return answered
 
 
-def test_realtime_priority_zero_keeps_the_default_scheduler():
-    assert scheduling_in_a_child(0).splitlines() == ["default scheduler (sim.realtime_priority = 0)", "False"]
+def test_lockstep_each_tick_is_answered_before_the_next(sim):
+    process, bus = sim
+    answered = answer_every_tick(bus)
+    stats = process.run(sim_duration_s=0.2, paced=False)
+    assert answered == list(range(len(answered))) and len(answered) >= 200
+    assert process.bridge_coupled and stats["bridge_faults"] == 0 and stats["setpoint_gaps"] == 0
 
 
-@pytest.mark.skipif(os.geteuid() != 0, reason="SCHED_FIFO needs root here")
-def test_realtime_priority_is_taken_with_the_privilege():
-    assert scheduling_in_a_child(10).splitlines() == ["SCHED_FIFO 10", "True"]
+def test_a_bridge_that_stops_answering_is_named_and_the_twin_runs_on():
+    cfg = load_config(EcsConfig, None, ["lcm.url=memq://", "sim.liveness_timeout_s=0.2"])
+    bus = open_bus("memq://")
+    process = SimProcess(cfg, bus, netft_port=0)
+    faults = collect(bus, channels.FAULT)
+    answer_every_tick(bus, skip_from_tick=10)
+    stats = process.run(sim_duration_s=0.1, paced=False)
+    process.close()
+    while bus.handle_timeout(0) > 0:
+        pass
+    assert stats["bridge_faults"] == 1 and stats["sim_s"] >= 0.1
+    assert stats["waited_for_bridge_s"] >= 0.2
+    assert any("firmware_bridge stopped answering" in f.message and f.source == "ecs-sim" for f in faults)
 
 
-def test_a_refused_realtime_priority_is_reported(monkeypatch):
-    def refuse(*_):
-        raise PermissionError(1, "Operation not permitted")
-    monkeypatch.setattr(sim_process.os, "sched_setscheduler", refuse)
-    assert "needs root or CAP_SYS_NICE" in sim_process.use_realtime_priority(10)
+def hold(process, until_tick, name="holder", owner=False, utime=None):
+    msg = ecs_lcm.twin_hold_t()
+    msg.utime = process.utime() if utime is None else utime
+    msg.process, msg.pid, msg.owner = name, 1, owner
+    msg.until_utime = msg.RELEASE if until_tick is None else process.utime(until_tick)
+    return msg.encode()
+
+
+def test_time_stands_at_a_hold_and_runs_on_when_it_is_released(sim):
+    process, bus = sim
+    clocks = collect(bus, channels.TWIN_CLOCK)
+    bus.publish(channels.TWIN_HOLD, hold(process, 20))
+    process.run(duration_s=0.3, paced=False)
+    assert process.tick == 20
+    while bus.handle_timeout(0) > 0:
+        pass
+    assert clocks[-1].tick == 20 and clocks[-1].waiting_for == "holder"
+    bus.publish(channels.TWIN_HOLD, hold(process, None))
+    process.run(sim_duration_s=0.05, paced=False)
+    assert process.tick >= 70 and not process.holders
+
+
+def test_a_twin_started_held_waits_for_the_owner_and_replayed_holds_are_refused():
+    cfg = load_config(EcsConfig, None, ["lcm.url=memq://", "sim.start_held=true"])
+    bus = open_bus("memq://")
+    process = SimProcess(cfg, bus, netft_port=0)
+    try:
+        bus.publish(channels.TWIN_HOLD, hold(process, 50, name="ecs-ft"))  # not the owner: time stands
+        bus.publish(channels.TWIN_HOLD, hold(process, 50, name="replayed", owner=True, utime=process.utime() - 5_000_000))
+        process.run(duration_s=0.2, paced=False)
+        assert process.tick == 0 and process.rejected == {channels.TWIN_HOLD: 1}
+        bus.publish(channels.TWIN_HOLD, hold(process, 10, name="ecs-runtime", owner=True))
+        process.run(duration_s=0.2, paced=False)
+        assert process.tick == 10
+    finally:
+        process.close()
+
+
+def test_a_silent_holder_lapses(sim, monkeypatch):
+    process, bus = sim
+    monkeypatch.setattr(sim_process, "HOLD_LAPSE_S", 0.2)
+    faults = collect(bus, channels.FAULT)
+    bus.publish(channels.TWIN_HOLD, hold(process, 5))
+    stats = process.run(sim_duration_s=0.05, paced=False)
+    while bus.handle_timeout(0) > 0:
+        pass
+    assert stats["lapsed_holds"] == 1 and process.tick >= 50
+    assert any("its hold lapsed" in f.message for f in faults)
+
+
+def test_realtime_factor_paces_twin_time():
+    cfg = load_config(EcsConfig, None, ["lcm.url=memq://", "sim.realtime_factor=0.5", "sim.camera.rate_hz=1"])
+    bus = open_bus("memq://")
+    process = SimProcess(cfg, bus, netft_port=0)
+    stats = process.run(sim_duration_s=0.1)
+    process.close()
+    assert stats["wall_s"] >= 0.19  # 0.1 s of twin time at half real time

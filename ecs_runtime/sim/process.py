@@ -86,6 +86,7 @@ class SimProcess:
         self.heartbeat_seq = 0
         self.last_heartbeat_wall = -1e9
         self._stop = False
+        self._deadline = None  # run()'s end in wall time, if it has one
         self.bus.subscribe(channels.TWIN_ARM_SETPOINT, self._on_setpoint)
         self.bus.subscribe(channels.SCANNER_REQUEST, self._on_scan_request)
         self.bus.subscribe(channels.TWIN_HOLD, self._on_hold).set_queue_capacity(1000)
@@ -109,9 +110,9 @@ class SimProcess:
             # The Panda's link is not LCM, so nothing replayed from a log can reach it; here it could, so the
             # twin drops setpoints that do not answer a tick of this twin.
             age_s = (self.utime() - msg.utime) * 1e-6
-            if abs(age_s) > LINK_TIMEOUT_S or msg.tick > self.tick:
-                raise ValueError(f"stale setpoint ({age_s * 1e3:.0f} ms from this tick, tick {msg.tick} of "
-                                 f"{self.tick})")
+            if msg.utime != self.utime(msg.tick) or abs(age_s) > LINK_TIMEOUT_S or msg.tick > self.tick:
+                raise ValueError(f"not an answer to this twin's tick (tick {msg.tick} stamped {msg.utime}, "
+                                 f"{age_s * 1e3:.0f} ms from tick {self.tick})")
         except ValueError as exc:
             self._reject(channel, str(exc))
             return
@@ -139,6 +140,12 @@ class SimProcess:
             msg = ecs_lcm.twin_hold_t.decode(data)
         except ValueError as exc:
             self._reject(channel, str(exc))
+            return
+        # A holder has handled messages up to a recent instant of this twin's time; anything else (a log replayed
+        # onto the bus, say) is not a holder.
+        if not self.utime() - 1_000_000 <= msg.utime <= self.utime():
+            self._reject(channel, f"hold handled up to {msg.utime}, not a recent instant of this twin "
+                                  f"({self.utime()})")
             return
         key = (msg.process, msg.pid)
         if msg.until_utime == msg.RELEASE:
@@ -234,6 +241,8 @@ class SimProcess:
         """Handles messages until done() (or until_wall), repeating this tick's state and clock meanwhile;
         on_silence(now_wall) runs the watchdogs. Returns the wall time waited."""
         start = last_keepalive = self.wall()
+        if self._deadline is not None:
+            until_wall = self._deadline if until_wall is None else min(until_wall, self._deadline)
         while not done() and not self._stop:
             now = self.wall()
             if until_wall is not None and now >= until_wall:
@@ -304,8 +313,9 @@ class SimProcess:
         start_wall, start_tick = self.wall(), self.tick
         pace_wall, pace_tick = start_wall, self.tick
         self._stop = False
+        self._deadline = None if duration_s is None else start_wall + duration_s
         while not self._stop:
-            if duration_s is not None and self.wall() - start_wall >= duration_s:
+            if self._deadline is not None and self.wall() >= self._deadline:
                 break
             # This tick's outputs: the F/T record first, then the state the bridge answers.
             self.netft.poll()
@@ -324,6 +334,8 @@ class SimProcess:
                 self._publish_heartbeat()
             if self.bridge_coupled:
                 self._wait_for_bridge()
+                if self.bridge_coupled and self.answered_tick < self.tick:
+                    break  # stopped or out of time while waiting
             else:
                 self._handle_pending()
             # The clock comes after the bridge's answer: everything stamped up to it has been sent.
@@ -332,6 +344,8 @@ class SimProcess:
             if sim_duration_s is not None and (self.tick - start_tick) * CONTROL_PERIOD_S >= sim_duration_s - 1e-9:
                 break
             self._wait_for_holders()
+            if self.held_until() < self.utime(self.tick + 1):
+                break  # stopped or out of time while held
             if factor > 0:
                 due = pace_wall + (self.tick + 1 - pace_tick) * CONTROL_PERIOD_S / factor
                 now = self.wall()
@@ -339,6 +353,8 @@ class SimProcess:
                     pace_wall, pace_tick = now, self.tick + 1
                 elif now < due:
                     self._wait(lambda: False, lambda: "", None, until_wall=due)
+                    if self._stop:
+                        break
             tw.physics_step(steps_per_tick)
             self.tick += 1
         wall = self.wall() - start_wall

@@ -136,6 +136,7 @@ int RunTwin(const ecs_bridge::BridgeConfig& config, lcm::LCM& bus, ecs_bridge::n
       std::snprintf(why, sizeof(why), "no arm state from the twin for %.0f ms of wall time (ecs-sim stopped or gone)",
                     twin_silence.silent_s() * 1e3);
       bridge.SetArmLinkLost(true, why, arm.utime());
+      arm.AcceptNewTwin();
     }
     // Twin time stands still while the twin is silent: say we are alive on the wall clock.
     if (twin_silence.silent_s() > config.twin_link_timeout_s && wall - last_wall_heartbeat_s >= 1.0) {

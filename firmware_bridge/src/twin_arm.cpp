@@ -24,13 +24,21 @@ void TwinArm::OnState(const lcm::ReceiveBuffer* rbuf, const std::string&) {
     ++malformed_;
     return;
   }
+  // A state of another twin (another epoch: a log replayed onto the bus), or of this one's past, is not the arm.
+  // Only once the link is lost may a new twin (ecs-sim restarted) take over.
+  const int64_t epoch_utime = msg.utime - msg.tick * kTickUs;
+  if (tick_ >= 0 && !accept_new_twin_ && (epoch_utime != epoch_utime_ || msg.tick < tick_)) {
+    ++malformed_;
+    return;
+  }
+  accept_new_twin_ = false;
+  epoch_utime_ = epoch_utime;
   heard_ = true;
   if (msg.tick == tick_) {
     // The twin is paused on this tick and repeats its state: answer again, in case the answer was lost.
     if (have_answer_) bus_.publish(setpoint_channel_, &last_answer_);
     return;
   }
-  // A tick below the last one is a new twin (ecs-sim restarted): follow it.
   tick_ = msg.tick;
   sim_time_s_ = msg.sim_time_s;
   utime_ = msg.utime;

@@ -33,7 +33,7 @@ class ArmBackend {
   virtual void SendSetpoint(const Pose& setpoint, int64_t utime) = 0;
   // Explicit error recovery (libfranka automaticErrorRecovery); only ever called on an operator's request.
   virtual void Recover() = 0;
-  // States that arrived but could not be used (malformed, non-finite); reported in the heartbeat.
+  // States that arrived but could not be used (malformed, non-finite, another twin's); reported in the heartbeat.
   virtual int64_t rejected_states() const = 0;
 };
 
@@ -55,6 +55,8 @@ class TwinArm final : public ArmBackend {
   void set_on_tick(std::function<void()> on_tick) { on_tick_ = std::move(on_tick); }
   // Any state, new or repeated, since the last call: the twin is alive (paused or not).
   bool TakeHeard() { return std::exchange(heard_, false); }
+  // After a lost link: the next state may come from a new twin (another epoch, ticks from 0).
+  void AcceptNewTwin() { accept_new_twin_ = true; }
   int64_t tick() const { return tick_; }
   double sim_time_s() const { return sim_time_s_; }
   int64_t utime() const { return utime_; }
@@ -73,6 +75,9 @@ class TwinArm final : public ArmBackend {
   double sim_time_s_ = 0.0;
   int64_t utime_ = 0;
   bool heard_ = false;
+  bool accept_new_twin_ = false;
+  int64_t epoch_utime_ = 0;  // twin time at tick 0: utime = epoch + tick * 1 ms
+  static constexpr int64_t kTickUs = 1000;
   bool have_answer_ = false;
   ecs_lcm::arm_setpoint_t last_answer_{};
 };

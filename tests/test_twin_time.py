@@ -1,0 +1,178 @@
+"""Twin time end to end: ecs-runtime with the stack it starts (ecs-sim, firmware_bridge, ecs-ft as real processes).
+
+A stack held up pauses the world and nothing faults; a process that is gone is named within the wall-time limit;
+a seeded run repeats exactly; two stacks on one host keep to themselves."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import lcm
+import numpy as np
+import pytest
+
+pytest.importorskip("mujoco")
+
+from bridge_harness import free_udp_port, private_lcm_url  # noqa: E402
+from ecs_runtime import channels, ecs_lcm  # noqa: E402
+from ecs_runtime.config import EcsConfig, load_config  # noqa: E402
+
+LIVENESS_S = load_config(EcsConfig).sim.liveness_timeout_s
+MODULES = {"ecs-sim": "ecs_runtime.sim.process", "firmware_bridge": "firmware_bridge", "ecs-ft": "ecs_runtime.ft_node"}
+
+
+def goal_file(tmp_path, lines):
+    data = {"name": f"line{lines}", "frame": "world", "epsilon_m": 0.008,
+            "lines": [[[0.55 + 0.01 * i, -0.04, 0.0], [0.55 + 0.01 * i, 0.04, 0.0]] for i in range(lines)]}
+    path = tmp_path / f"line{lines}.json"
+    path.write_text(json.dumps(data))
+    return path
+
+
+class Run:
+    """ecs-runtime as a child; its log lines are collected as they come."""
+
+    def __init__(self, tmp_path, goal, *sets, private=True, seed=None):
+        args = [sys.executable, "-m", "ecs_runtime.runtime", "--goal", str(goal)]
+        if seed is not None:
+            args += ["--seed", str(seed)]
+        own = []
+        if private:
+            port = free_udp_port()
+            own = [f"lcm.url={private_lcm_url()}", f"sim.ft.rdt_port={port}", f"bridge.netft.port={port}"]
+        self.out_dir = tmp_path / "runs"
+        for s in (*own, f'runtime.out_dir="{self.out_dir}"', "sim.realtime_factor=0", *sets):
+            args += ["--set", s]
+        self.proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+        self.lines: list[str] = []
+        self.readers = [threading.Thread(target=self._read, args=(stream,), daemon=True)
+                        for stream in (self.proc.stdout, self.proc.stderr)]
+        for reader in self.readers:
+            reader.start()
+
+    def _read(self, stream):
+        for line in stream:
+            self.lines.append(line.rstrip("\n"))
+
+    def wait_for_line(self, text, timeout_s=120.0):
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if any(text in line for line in self.lines):
+                return
+            assert self.proc.poll() is None, "\n".join(self.lines)
+            time.sleep(0.05)
+        raise AssertionError(f"no {text!r} within {timeout_s} s:\n" + "\n".join(self.lines[-30:]))
+
+    def child(self, name) -> int:
+        children = Path(f"/proc/{self.proc.pid}/task/{self.proc.pid}/children").read_text().split()
+        for pid in map(int, children):
+            if MODULES[name] in Path(f"/proc/{pid}/cmdline").read_bytes().decode(errors="replace"):
+                return pid
+        raise AssertionError(f"no {name} child")
+
+    def finish(self, timeout_s=300.0):
+        rc = self.proc.wait(timeout=timeout_s)
+        for reader in self.readers:
+            reader.join(timeout=5)
+        return rc
+
+    def summary(self):
+        runs = sorted(self.out_dir.glob("*"))
+        return json.loads((runs[-1] / "summary.json").read_text()), runs[-1]
+
+    def result_line(self):
+        return next(line for line in self.lines if line.startswith("ecs-runtime:"))
+
+
+def ee_targets(run_dir):
+    out = []
+    for ev in lcm.EventLog(str(run_dir / "run.lcmlog"), "r"):
+        if ev.channel == channels.EE_TARGET:
+            m = ecs_lcm.ee_target_t.decode(ev.data)
+            out.append(list(m.position_m) + list(m.quaternion_wxyz))
+    return np.array(out)
+
+
+@pytest.mark.parametrize("name", ["ecs-sim", "firmware_bridge", "ecs-ft"])
+def test_a_killed_process_ends_the_run_naming_it(tmp_path, name):
+    run = Run(tmp_path, goal_file(tmp_path, 12))
+    run.wait_for_line("action 2:")
+    os.kill(run.child(name), signal.SIGKILL)
+    killed = time.monotonic()
+    assert run.finish() == 1
+    elapsed = time.monotonic() - killed
+    line = run.result_line()
+    print(f"\n{name} killed: the run ended {elapsed:.2f} s later: {line[:160]}")
+    assert name in line and "stopped" in line
+    assert elapsed < LIVENESS_S + 3.0  # the limit, plus the stop: disarm, summary, picture
+    summary, _ = run.summary()
+    assert summary["exit_reason"] in ("process died", "cell")
+
+
+def test_a_stopped_stack_pauses_and_the_run_goes_on(tmp_path):
+    run = Run(tmp_path, goal_file(tmp_path, 6))
+    run.wait_for_line("action 1:")
+    pids = [run.proc.pid] + [run.child(n) for n in MODULES]
+    for pid in pids:
+        os.kill(pid, signal.SIGSTOP)
+    time.sleep(2.0)
+    for pid in reversed(pids):
+        os.kill(pid, signal.SIGCONT)
+    assert run.finish() == 0, "\n".join(run.lines[-20:])
+    summary, _ = run.summary()
+    assert summary["exit_reason"] == "goal reached" and summary["iou"] > 0.5
+
+
+def test_a_stopped_twin_is_a_fault_naming_the_twin(tmp_path):
+    run = Run(tmp_path, goal_file(tmp_path, 12))
+    run.wait_for_line("action 1:")
+    sim = run.child("ecs-sim")
+    os.kill(sim, signal.SIGSTOP)
+    try:
+        assert run.finish(timeout_s=60) == 1
+    finally:
+        try:
+            os.kill(sim, signal.SIGCONT)
+        except ProcessLookupError:
+            pass
+    assert "ecs-sim" in run.result_line()
+
+
+def test_a_seeded_run_repeats_exactly_and_another_seed_differs(tmp_path):
+    goal = goal_file(tmp_path, 4)
+    results = []
+    for k, seed in enumerate((5, 5, 6)):
+        (tmp_path / str(k)).mkdir()
+        run = Run(tmp_path / str(k), goal, seed=seed)
+        assert run.finish() == 0, "\n".join(run.lines[-20:])
+        summary, run_dir = run.summary()
+        assert summary["seed"] == seed
+        results.append((ee_targets(run_dir), summary["iou"]))
+    (a, iou_a), (b, iou_b), (c, _) = results
+    assert a.shape == b.shape and np.abs(a - b).max() <= 1e-9 and round(iou_a, 4) == round(iou_b, 4)
+    assert a.shape != c.shape or np.abs(a - c).max() > 1e-6
+
+
+def test_two_stacks_at_once_keep_to_themselves(tmp_path):
+    goal = goal_file(tmp_path, 4)
+    runs = []
+    for k in range(2):
+        (tmp_path / str(k)).mkdir()
+        runs.append(Run(tmp_path / str(k), goal, private=False))
+    for run in runs:
+        assert run.finish() == 0, "\n".join(run.lines[-20:])
+    epochs = []
+    for run in runs:
+        summary, run_dir = run.summary()
+        assert summary["exit_reason"] == "goal reached"
+        clocks = [ecs_lcm.twin_clock_t.decode(ev.data) for ev in lcm.EventLog(str(run_dir / "run.lcmlog"), "r")
+                  if ev.channel == channels.TWIN_CLOCK]
+        run_epochs = {c.utime - 1000 * c.tick for c in clocks}
+        assert len(run_epochs) == 1, "one run's log holds another twin's clock"
+        epochs.append(run_epochs.pop())
+        assert any("LCM bus" in line for line in run.lines)
+    assert epochs[0] != epochs[1]
