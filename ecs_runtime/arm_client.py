@@ -73,11 +73,12 @@ class ArmClient:
         self.wait_for(lambda: self.state.session_id == self.session_id and
                       self.state.guard_state == ecs_lcm.robot_state_t.GUARD_ARMED, 5.0, "the bridge to arm")
 
-    def disarm(self) -> None:
+    def disarm(self, wait: bool = True) -> None:
         req = ecs_lcm.bridge_request_t()
         req.utime, req.session_id, req.request, req.reason = self.clock.now_utime(), self.session_id, req.REQUEST_DISARM, "done"
         self.bus.publish(channels.BRIDGE_REQUEST, req.encode())
-        self.spin(0.05)
+        if wait:
+            self.spin(0.05)
 
     def send(self, T: np.ndarray) -> int:
         p, q = se3.pose_to_pq(T)

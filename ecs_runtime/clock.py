@@ -103,8 +103,9 @@ class TwinClock(WallClock):
     twin = True
 
     def __init__(self, bus, process: str, period_s: float, liveness_timeout_s: float, owner: bool = False,
-                 follow: tuple[str, ...] = (), hold: bool = True):
+                 follow: tuple[str, ...] = (), hold: bool = True, check=None):
         self.bus, self.process, self.pid = bus, process, os.getpid()
+        self.check = check  # runs while waiting: raises to say a process is gone before the watchdog would
         self.period_us = int(round(period_s * 1e6))
         self.liveness_timeout_s = liveness_timeout_s
         self.owner, self.follow, self.holding = owner, tuple(follow), hold
@@ -197,6 +198,8 @@ class TwinClock(WallClock):
         clocks_before = self.clocks_heard
         while not done():
             handle_pending(self.bus, POLL_S)
+            if self.check is not None:
+                self.check()
             progress_now = self._progress()
             if progress_now != progress:
                 progress = progress_now
@@ -228,9 +231,10 @@ class TwinClock(WallClock):
         return message
 
 
-def clock_for(config, bus, process: str, owner: bool = False, follow: tuple[str, ...] = ()) -> WallClock:
+def clock_for(config, bus, process: str, owner: bool = False, follow: tuple[str, ...] = (), check=None) -> WallClock:
     """The clock a process runs on: the twin's on the twin, the wall clock on hardware."""
     if config.target != "twin":
         return WallClock()
     sim = config.sim
-    return TwinClock(bus, process, 1.0 / sim.clock_rate_hz, sim.liveness_timeout_s, owner=owner, follow=follow)
+    return TwinClock(bus, process, 1.0 / sim.clock_rate_hz, sim.liveness_timeout_s, owner=owner, follow=follow,
+                     check=check)

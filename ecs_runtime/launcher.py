@@ -174,8 +174,8 @@ class Cell:
         try:
             self._wait_live(seen)
             self.bus.unsubscribe(sub)
-            self.clock = clock_for(self.config, self.bus, self.process, owner=True,
-                                   follow=tuple(f for f in self.follow if any(PROCESS_NAMES[k] == f for k in self.need)))
+            follow = tuple(f for f in self.follow if any(PROCESS_NAMES[k] == f for k in self.need))
+            self.clock = clock_for(self.config, self.bus, self.process, owner=True, follow=follow, check=self.check)
             self.clock.start(self.bus)
         except Exception:
             self.__exit__(None, None, None)

@@ -290,7 +290,7 @@ class Runtime:
             self.arm.arm()
         except ArmClientError as exc:
             return Stop(FAULT.FAULT_DEVICE_MISSING, str(exc), "bridge fault")
-        except ClockStalled as exc:
+        except (ClockStalled, CellError) as exc:
             return Stop(FAULT.FAULT_PROCESS_DIED, str(exc), "process died")
         except Stop as stop:
             return stop
@@ -326,7 +326,7 @@ class Runtime:
             return stop
         except ArmClientError as exc:  # the bridge stopped answering (no state, no arm): it holds the arm
             return Stop(FAULT.FAULT_COMMAND_REJECTED, str(exc), "bridge fault")
-        except ClockStalled as exc:  # a process the twin's time waits on is gone; the twin holds the arm
+        except (ClockStalled, CellError) as exc:  # a process of the stack is gone; the arm holds its last setpoint
             return Stop(FAULT.FAULT_PROCESS_DIED, str(exc), "process died")
 
     def plan_step(self, index: int, cloud_camera: np.ndarray, history: np.ndarray, T_world_ee: np.ndarray):
@@ -426,14 +426,16 @@ def main(argv: list[str] | None = None) -> int:
             signal.signal(signal.SIGINT, runtime.request_stop)
             signal.signal(signal.SIGTERM, runtime.request_stop)
             stop = runtime.run()
+            if stop.code != FAULT.FAULT_CLEARED:
+                log.warning("stopping: %s", stop.message)
             twin_end = cell.clock.now_s()
             if stop.code != FAULT.FAULT_CLEARED:
                 runtime.publish_fault(stop.code, stop.message)
             runtime.publish_status(len(record.plans), float("nan"), 0.0, np.zeros(6),
                                    ecs_lcm.planner_status_t.SAFETY_OK if stop.code == FAULT.FAULT_CLEARED
                                    else ecs_lcm.planner_status_t.SAFETY_FAULT, f"{stop.reason}: {stop.message}")
-            try:
-                runtime.arm.disarm()
+            try:  # with a process of the stack gone, time may not run: say it, do not wait for it
+                runtime.arm.disarm(wait=stop.reason != "process died")
             except Exception:  # the bridge may be gone; the hold at the last target is the bridge's job
                 pass
             # Let time run on without us, and give our own last messages (and what is queued) a moment to reach

@@ -103,12 +103,15 @@ def test_a_killed_process_ends_the_run_naming_it(tmp_path, name):
     run.wait_for_line("action 2:")
     os.kill(run.child(name), signal.SIGKILL)
     killed = time.monotonic()
+    run.wait_for_line("stopping:", timeout_s=30.0)
+    detected = time.monotonic() - killed
     assert run.finish() == 1
-    elapsed = time.monotonic() - killed
+    ended = time.monotonic() - killed
     line = run.result_line()
-    print(f"\n{name} killed: the run ended {elapsed:.2f} s later: {line[:160]}")
+    print(f"\n{name} killed: the runtime stopped {detected:.2f} s later and exited at {ended:.2f} s: {line[:140]}")
     assert name in line and "stopped" in line
-    assert elapsed < LIVENESS_S + 3.0  # the limit, plus the stop: disarm, summary, picture
+    assert detected < LIVENESS_S + 0.3  # the wall-time limit, plus a poll
+    assert ended < detected + 5.0  # then the summary and the picture
     summary, _ = run.summary()
     assert summary["exit_reason"] in ("process died", "cell")
 
