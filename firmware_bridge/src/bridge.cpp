@@ -242,9 +242,9 @@ void Bridge::Tick(double now_steady_s, int64_t now_wall_utime) {
                    "no target for expire_s; holding", now_wall_utime);
     }
   }
-  if (interpolator_ready_ && !link_lost_reported_) {
-    arm_.SendSetpoint(interpolator_.Step(std::max(0.0, std::min(dt, 0.01))), now_wall_utime);
-  }
+  const bool send = interpolator_ready_ && !link_lost_reported_;
+  Pose setpoint;
+  if (send) setpoint = interpolator_.Step(std::max(0.0, std::min(dt, 0.01)));
   // On a fixed schedule, not "period since the last one": ticks come a little late, and that must not lower the rate.
   if (now_steady_s >= next_state_publish_s_) {
     PublishState(now_wall_utime);
@@ -254,6 +254,9 @@ void Bridge::Tick(double now_steady_s, int64_t now_wall_utime) {
     PublishHeartbeat(now_wall_utime);
     last_heartbeat_s_ = now_steady_s;
   }
+  // The setpoint last: on the twin it is the answer that lets time go on, so everything this tick published must
+  // be out before it (the twin's clock follows the answer, and a holder of the clock relies on that order).
+  if (send) arm_.SendSetpoint(setpoint, now_wall_utime);
 }
 
 void Bridge::PublishState(int64_t now_wall_utime) {

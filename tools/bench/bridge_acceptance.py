@@ -24,7 +24,7 @@ sys.path.insert(0, str(REPO))
 
 from report import Report  # noqa: E402
 from bridge_harness import (Processes, Recorder, arm, free_udp_port, private_lcm_url, start_bridge,  # noqa: E402
-                            start_sim, target)
+                            start_sim, target, twin_utime)
 from ecs_runtime import channels, ecs_lcm  # noqa: E402
 
 
@@ -60,7 +60,7 @@ def timing(seconds=10.0):
             goal = home + [0.0, 0.002 * (seq % 2), 0.0]
             rec.clear(channels.TWIN_ARM_SETPOINT)
             sent = time.monotonic()
-            rec.publish(channels.EE_TARGET, target(99, seq, goal, q))
+            rec.publish(channels.EE_TARGET, target(99, seq, goal, q, twin_utime(rec)))
 
             def moved():
                 for t, m in rec.get(channels.TWIN_ARM_SETPOINT):

@@ -21,7 +21,6 @@ sys.path.insert(0, str(REPO / "tools" / "bench"))
 
 from ecs_runtime import se3  # noqa: E402
 from ecs_runtime.arm_client import ArmClient  # noqa: E402
-from ecs_runtime.bus import open_bus  # noqa: E402
 from ecs_runtime.calibration import procedure  # noqa: E402
 from ecs_runtime.calibration.camera import solve_camera, solve_linear  # noqa: E402
 from ecs_runtime.calibration.files import load_camera, load_ft, write_ft  # noqa: E402
@@ -71,11 +70,10 @@ def main() -> int:
     mass_truth = truth_twin.tool_mass_kg
     bias_truth = np.array(config.sim.ft.force_bias_n)
 
-    bus = open_bus(config.lcm.url)
     with tempfile.TemporaryDirectory() as tmp:
         print("ecs-calibrate ft on the twin (through firmware_bridge and LCM)")
         ft_file = Path(tmp) / "ft.toml"
-        procedure.run("ft", config, config_path, [], ft_file, bus, log=lambda *_: None)
+        procedure.run("ft", config, config_path, [], ft_file, log=lambda *_: None)
         ft = load_ft(ft_file)
         mass_err = abs(ft.tool_mass_kg - mass_truth) / mass_truth
         row("tool mass error", f"{mass_err * 100:.2f} %", "<= 2 %", mass_err <= 0.02)
@@ -86,8 +84,10 @@ def main() -> int:
 
         print("ecs-calibrate camera on the twin (sphere on the flange, through firmware_bridge and LCM)")
         g = config.bridge.guard
-        with Cell(config, config_path, [], bus, need=("sim", "bridge"), extra_overrides=["sim.tool=sphere"]):
-            client = ArmClient(bus, g.max_step_translation_m, g.max_step_rotation_rad)
+        with Cell(config, config_path, [], need=("sim", "bridge"), extra_overrides=["sim.tool=sphere"],
+                  process="calibration_acceptance") as cell:
+            client = ArmClient(cell.bus, g.max_step_translation_m, g.max_step_rotation_rad, clock=cell.clock,
+                               check=cell.check)
             client.arm()
             centers, poses, rejected = procedure.collect_camera(client, config, log=lambda *_: None)
             client.disarm()
