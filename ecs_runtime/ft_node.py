@@ -123,21 +123,22 @@ def run(node: FtNode, clock, bus, stopped) -> None:
             if next_beat is None:
                 clock.start(bus)
                 next_beat = clock.now_s()
+            if clock.now_s() >= next_beat:
+                seq += 1
+                node.heartbeat(seq)
+                next_beat = clock.now_s() + 1.0
             clock.step(bus)
         except ClockStalled as exc:
-            if str(exc) != stalled:
+            # Held at time 0 until the job starts is no stall worth a word.
+            if str(exc) != stalled and "start held" not in str(exc):
                 log.warning("waiting: %s", exc)
             stalled = str(exc)
             seq += 1
             node.heartbeat(seq)
             continue
-        if stalled is not None:
+        if stalled is not None and "start held" not in stalled:
             log.info("twin time runs again")
-            stalled = None
-        if clock.now_s() >= next_beat:
-            seq += 1
-            node.heartbeat(seq)
-            next_beat = clock.now_s() + 1.0
+        stalled = None
 
 
 if __name__ == "__main__":
