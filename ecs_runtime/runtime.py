@@ -209,7 +209,7 @@ class Runtime:
         return ready()
 
     def fresh_cloud(self, settled_at: float) -> np.ndarray:
-        clouds = self.arm.clouds  # (arrival monotonic s, point_cloud_t), newest last
+        clouds = self.arm.clouds  # (arrival on the clock, s; point_cloud_t), newest last
         if not self.spin_until(lambda: clouds and clouds[-1][0] > settled_at, self.rc.max_cloud_age_s):
             age = self.clock.now_s() - clouds[-1][0] if clouds else float("inf")
             raise Stop(FAULT.FAULT_STALE_INPUT, f"no camera cloud since the arm settled; the latest is {age:.2f} s "

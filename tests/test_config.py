@@ -36,6 +36,10 @@ def test_set_overrides_value():
     ("lcm.url=udpm://239.255.76.67:7667?ttl=1", "ttl=1"),
     ("lcm=3", "lcm: expected a section"),
     ("novalue", "expected key=value"),
+    ("sim.realtime_factor=-0.5", "sim.realtime_factor: must be >= 0"),
+    ("sim.clock_rate_hz=300", "sim.clock_rate_hz: must divide the 1 kHz control tick"),
+    ("sim.liveness_timeout_s=0", "sim.liveness_timeout_s: must be > 0"),
+    ("bridge.twin_link_timeout_s=0", "bridge.twin_link_timeout_s: must be > 0"),
 ])
 def test_bad_overrides_name_the_key(override, message):
     with pytest.raises(ConfigError, match=message.replace("?", r"\?")):

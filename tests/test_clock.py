@@ -1,0 +1,118 @@
+"""The injected clock: the twin's time held one period at a time, and who is named when it stops (memq:// bus)."""
+import pytest
+
+from ecs_runtime import channels, ecs_lcm
+from ecs_runtime.bus import open_bus
+from ecs_runtime.clock import ClockStalled, SilenceTimer, TwinClock, WallClock
+
+EPOCH = 1_800_000_000_000_000
+PERIOD_US = 5000
+
+
+def clock_msg(tick, waiting_for="", epoch=EPOCH):
+    msg = ecs_lcm.twin_clock_t()
+    msg.utime, msg.sim_time_s, msg.tick, msg.waiting_for = epoch + 1000 * tick, tick * 1e-3, tick, waiting_for
+    return msg.encode()
+
+
+def hold_msg(process, processed_tick, until_tick):
+    msg = ecs_lcm.twin_hold_t()
+    msg.utime, msg.process, msg.pid = EPOCH + 1000 * processed_tick, process, 1
+    msg.until_utime = EPOCH + 1000 * until_tick
+    return msg.encode()
+
+
+@pytest.fixture()
+def bus():
+    return open_bus("memq://")
+
+
+def holds_on(bus):
+    got = []
+    bus.subscribe(channels.TWIN_HOLD, lambda _c, d: got.append(ecs_lcm.twin_hold_t.decode(d)))
+    return got
+
+
+def make_clock(bus, check=None, follow=()):
+    return TwinClock(bus, "ecs-runtime", PERIOD_US * 1e-6, liveness_timeout_s=0.2, owner=True, follow=follow,
+                     check=check)
+
+
+def test_silence_counts_only_time_the_listener_was_running():
+    timer = SilenceTimer(max_counted_gap_s=0.1)
+    timer.heard(10.0)
+    assert timer.check(10.05) == pytest.approx(0.05)
+    assert timer.check(15.0) == pytest.approx(0.15)  # a 5 s gap: the listener was stopped too
+    timer.heard(15.0)
+    assert timer.check(15.01) == pytest.approx(0.01)
+
+
+def test_the_clock_lets_the_twin_run_one_period_at_a_time(bus):
+    holds = holds_on(bus)
+    clock = make_clock(bus, check=lambda: bus.publish(channels.TWIN_CLOCK, clock_msg(5)))
+    bus.publish(channels.TWIN_CLOCK, clock_msg(0))
+    clock.start()
+    assert clock.now_utime() == EPOCH
+    clock.step()
+    assert clock.now_utime() == EPOCH + PERIOD_US and clock.boundary_utime == EPOCH + PERIOD_US
+    ours = [(h.utime - EPOCH, h.until_utime - EPOCH) for h in holds if h.process == "ecs-runtime"]
+    assert ours[0] == (0, 0)  # at start: not one tick further
+    assert (0, PERIOD_US) in ours and all(h.owner for h in holds)
+    clock.release()
+    while bus.handle_timeout(0) > 0:
+        pass
+    assert holds[-1].until_utime == ecs_lcm.twin_hold_t.RELEASE
+
+
+def test_a_period_ends_only_when_a_followed_holder_is_through_it(bus):
+    published = []
+
+    def twin_and_ft():
+        if not published:
+            bus.publish(channels.TWIN_CLOCK, clock_msg(5))
+        elif len(published) == 3:
+            bus.publish(channels.TWIN_HOLD, hold_msg("ecs-ft", 5, 10))
+        published.append(1)
+    clock = make_clock(bus, check=twin_and_ft, follow=("ecs-ft",))
+    bus.publish(channels.TWIN_CLOCK, clock_msg(0))
+    bus.publish(channels.TWIN_HOLD, hold_msg("ecs-ft", 0, 5))
+    clock.start()
+    clock.step()
+    assert len(published) >= 4  # it waited for ecs-ft after the twin's clock had reached the period's end
+    assert clock.boundary_utime == EPOCH + PERIOD_US
+
+
+@pytest.mark.parametrize("case, named", [("silent", "ecs-sim"), ("waiting", "firmware_bridge"),
+                                         ("lagging", "ecs-ft")])
+def test_a_stopped_process_is_named(bus, case, named):
+
+    def fake():
+        if case == "waiting":  # a paused twin repeats its clock, naming what it waits for
+            bus.publish(channels.TWIN_CLOCK, clock_msg(0, waiting_for="firmware_bridge"))
+        elif case == "lagging":
+            bus.publish(channels.TWIN_CLOCK, clock_msg(5))
+    clock = make_clock(bus, check=fake, follow=("ecs-ft",))
+    bus.publish(channels.TWIN_CLOCK, clock_msg(0))
+    bus.publish(channels.TWIN_HOLD, hold_msg("ecs-ft", 0, 5))
+    clock.start()
+    with pytest.raises(ClockStalled) as stalled:
+        clock.step()
+    assert stalled.value.process == named and named in str(stalled.value)
+    assert "1.0 s" not in str(stalled.value) and "0.2 s of wall time" in str(stalled.value)
+
+
+def test_another_twins_clock_does_not_move_time(bus):
+    clock = make_clock(bus)
+    bus.publish(channels.TWIN_CLOCK, clock_msg(0))
+    clock.start()
+    bus.publish(channels.TWIN_CLOCK, clock_msg(50, epoch=EPOCH + 7_000_000))  # a log replayed onto the bus
+    with pytest.raises(ClockStalled):
+        clock.step()
+    assert clock.now_utime() == EPOCH
+
+
+def test_the_wall_clock_waits_on_the_wall():
+    clock = WallClock()
+    bus = open_bus("memq://")
+    assert clock.wait_until(bus, lambda: 7, 1.0) == 7
+    assert clock.wait_until(bus, lambda: False, 0.05) is None
