@@ -92,9 +92,6 @@ class WallClock:
                 return None
             self.step(bus)
 
-    def sleep(self, bus, seconds: float) -> None:
-        self.wait_until(bus, lambda: False, seconds)
-
 
 class TwinClock(WallClock):
     """The twin's time, held one clock period at a time. `follow` names processes that also hold the twin and whose
@@ -103,12 +100,12 @@ class TwinClock(WallClock):
     twin = True
 
     def __init__(self, bus, process: str, period_s: float, liveness_timeout_s: float, owner: bool = False,
-                 follow: tuple[str, ...] = (), hold: bool = True, check=None):
+                 follow: tuple[str, ...] = (), check=None):
         self.bus, self.process, self.pid = bus, process, os.getpid()
         self.check = check  # runs while waiting: raises to say a process is gone before the watchdog would
         self.period_us = int(round(period_s * 1e6))
         self.liveness_timeout_s = liveness_timeout_s
-        self.owner, self.follow, self.holding = owner, tuple(follow), hold
+        self.owner, self.follow, self.holding = owner, tuple(follow), True
         self.clock: ecs_lcm.twin_clock_t | None = None
         self.clocks_heard = 0
         self.followed: dict[str, int] = {}  # process -> twin utime it has handled everything up to
