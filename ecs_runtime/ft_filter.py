@@ -128,14 +128,20 @@ class FtPipeline:
         self.next_publish_us: int | None = None
         self.history = WrenchHistory(history_len)
 
-    def push(self, utime: int, raw: np.ndarray, R_base_ee: np.ndarray) -> np.ndarray | None:
-        """Feeds one raw reading; returns the compensated wrench when one is due (and records it), else None."""
+    def push(self, utime: int, raw: np.ndarray, R_base_ee: np.ndarray | None) -> np.ndarray | None:
+        """Feeds one raw reading; returns the compensated wrench when one is due (and records it), else None.
+
+        Without an EE orientation (R_base_ee None) the reading is still filtered and the output schedule still runs,
+        but nothing is put out: the filter's state and phase depend only on the raw stream, not on when the
+        orientation first came."""
         filtered = self.filter.update(raw)
         if self.next_publish_us is None:
             self.next_publish_us = utime
         if utime < self.next_publish_us:
             return None
         self.next_publish_us += self.period_us * max(1, (utime - self.next_publish_us) // self.period_us + 1)
+        if R_base_ee is None:
+            return None
         out = gravity_compensate(filtered, R_base_ee, self.calib, self.sensor_in_ee_m)
         self.history.append(utime, out)
         return out

@@ -66,10 +66,8 @@ class FtNode:
             return
         self.stale = self.R_base_ee is None or \
             (msg.utime - self.state_utime) * 1e-6 > self.cfg.robot_state_timeout_s
-        if self.stale:
-            return
         try:
-            out = self.pipeline.push(msg.utime, raw, self.R_base_ee)
+            out = self.pipeline.push(msg.utime, raw, None if self.stale else self.R_base_ee)
         except ValueError:  # NaN from the sensor: counted, never filtered in
             self.rejected += 1
             return

@@ -119,3 +119,30 @@ def test_shipped_twin_calibrations_load(repo):
     T = load_camera(resolve(default_config_path(), cfg.calibration.camera_file))
     assert ft.tool_mass_kg > 0 and T.shape == (4, 4)
     assert "ecs-calibrate ft on the twin" in (repo / "calib" / "twin_ft.toml").read_text()
+
+
+def test_ft_output_does_not_depend_on_when_the_orientation_first_came():
+    """The filter and its output schedule run from the first raw sample: a node that sees the EE orientation 5 ms
+    later puts out the same wrenches at the same stamps from then on (seeded twin runs rely on it)."""
+    cfg = load_config(EcsConfig).ft_node
+    outs = []
+    for first_state in (0, 5):
+        bus = open_bus("memq://")
+        FtNode(cfg, CALIB, bus)
+        out = []
+        bus.subscribe(channels.WRENCH_FILTERED, lambda c, d, out=out: out.append(ecs_lcm.wrench_t.decode(d)))
+        rng = np.random.default_rng(1)
+        for k in range(100):
+            if k >= first_state and k % 5 == 0:
+                state = ecs_lcm.robot_state_t()
+                state.utime, state.ee_quaternion_wxyz = 1_000_000 + 1000 * k, [1.0, 0.0, 0.0, 0.0]
+                bus.publish(channels.ROBOT_STATE, state.encode())
+            raw = ecs_lcm.wrench_t()
+            raw.utime, raw.rdt_sequence = 1_000_000 + 1000 * k, k
+            raw.force_n, raw.torque_nm = list(rng.normal(size=3)), [0.0, 0.0, 0.0]
+            bus.publish(channels.WRENCH_RAW, raw.encode())
+        pump(bus, 0.2)
+        outs.append({m.utime: list(m.force_n) for m in out})
+    early, late = outs
+    assert late and set(late) <= set(early)
+    assert all(late[t] == early[t] for t in late)

@@ -59,8 +59,14 @@ def fresh_clone_ci(rev: str, load: int) -> tuple[bool, float, str]:
         finally:
             for h in hogs:
                 h.kill()
-        tail = [line for line in (proc.stdout + proc.stderr).splitlines() if "passed" in line or "failed" in line]
-        return proc.returncode == 0, time.monotonic() - t0, "; ".join(tail[-2:])
+        out = (proc.stdout + proc.stderr).splitlines()
+        tail = [line for line in out if "passed" in line or "failed" in line]
+        failed = [line for line in out if line.startswith(("FAILED", "ERROR"))]
+        if proc.returncode != 0:
+            kept = Path(tempfile.mkdtemp(prefix="ecs-ci-failed-")) / "ci.log"
+            kept.write_text(proc.stdout + proc.stderr)
+            failed.append(f"log: {kept}")
+        return proc.returncode == 0, time.monotonic() - t0, "; ".join(tail[-2:] + failed)
 
 
 def run_goal(goal: str, seed: int | None, out_dir: Path, extra=()) -> dict:
