@@ -7,7 +7,7 @@
   ci      fresh clones of HEAD (`git clone`, `CI=true bash .ci/run`): --ci-runs idle and as many beside two busy
           processes, default scheduler, no root priorities; the suite's wall time (and --baseline REV's, idle, once)
   runs    the four paper goals x --runs-per-goal on the twin beside two busy processes, --parallel stacks at once:
-          every run's exit reason; timing faults (a stop for a dead process, a stale input or a bridge fault)
+          every run's exit reason; timing faults (any stop but the task's own: goal, max steps, contact lost)
   seed    3 runs of goals/tilt.json with one --seed (ee_target_t equal to 1e-9, IoU to 4 decimals), 3 with others
   faults  SIGKILL of ecs-sim, firmware_bridge, ecs-ft; SIGSTOP of the stack; SIGSTOP of ecs-sim (tests/test_twin_time.py)
   stacks  two ecs-runtime runs started together (tests/test_twin_time.py)
@@ -39,7 +39,8 @@ from ecs_runtime import channels, ecs_lcm  # noqa: E402
 
 PY = str(REPO / ".venv" / "bin" / "python")
 GOALS = ("straight", "v_shape", "tilt", "tilt_back")
-TIMING_REASONS = ("process died", "cell", "stale input", "bridge fault")
+# A run that ends for any other reason than these ended on a fault (a dead or silent process, a stale input...).
+TASK_REASONS = ("goal reached", "max steps", "contact lost", "model not finite")
 
 
 def busy(count: int):
@@ -145,7 +146,7 @@ def main() -> int:
         timing = 0
         for r in results:
             reason = r["summary"].get("exit_reason", "no summary")
-            timing += reason in TIMING_REASONS
+            timing += reason not in TASK_REASONS
             iou = r["summary"].get("iou")
             print(f"    {r['goal']:<10} {reason:<14} IoU {iou if iou is None else round(iou, 3)}  "
                   f"{r['wall_s']:.0f} s wall, {r['summary'].get('twin_time_s')} s twin")
