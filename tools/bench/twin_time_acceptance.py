@@ -27,15 +27,15 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-import lcm
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(REPO / "tools" / "bench"))
+sys.path.insert(0, str(REPO / "tests"))
 sys.path.insert(0, str(REPO))
 
 from report import Report  # noqa: E402
-from ecs_runtime import channels, ecs_lcm  # noqa: E402
+from test_twin_time import ee_targets  # noqa: E402
 
 PY = str(REPO / ".venv" / "bin" / "python")
 GOALS = ("straight", "v_shape", "tilt", "tilt_back")
@@ -82,15 +82,6 @@ def run_goal(goal: str, seed: int | None, out_dir: Path, extra=()) -> dict:
     summary = json.loads(Path(summary_path).read_text()) if summary_path and Path(summary_path).exists() else {}
     return {"goal": goal, "rc": proc.returncode, "line": line, "summary": summary, "wall_s": time.monotonic() - t0,
             "run_dir": Path(summary_path).parent if summary_path else None}
-
-
-def ee_targets(run_dir: Path) -> np.ndarray:
-    out = []
-    for ev in lcm.EventLog(str(run_dir / "run.lcmlog"), "r"):
-        if ev.channel == channels.EE_TARGET:
-            m = ecs_lcm.ee_target_t.decode(ev.data)
-            out.append(list(m.position_m) + list(m.quaternion_wxyz))
-    return np.array(out)
 
 
 def pytest_rows(report: Report, selection: str, targets: dict[str, str]) -> None:
