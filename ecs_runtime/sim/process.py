@@ -22,7 +22,6 @@ from __future__ import annotations
 import argparse
 import logging
 import os
-import select
 import signal
 import sys
 import time
@@ -31,7 +30,7 @@ import numpy as np
 
 from ecs_runtime import channels, ecs_lcm
 from ecs_runtime.bus import BusError, open_bus
-from ecs_runtime.clock import SilenceTimer
+from ecs_runtime.clock import SilenceTimer, handle_pending
 from ecs_runtime.config import EcsConfig, add_config_args, config_from_args
 from ecs_runtime.sim.netft import NetFtEmulator
 from ecs_runtime.spatula import SpatulaError
@@ -231,11 +230,6 @@ class SimProcess:
         self.bus.publish(channels.FAULT, msg.encode())
         (log.error if severity == msg.SEVERITY_ERROR else log.warning)("%s", message)
 
-    def _handle_pending(self, wait_s: float = 0.0) -> None:
-        while select.select([self.bus.fileno()], [], [], wait_s)[0]:
-            self.bus.handle_timeout(0)
-            wait_s = 0.0
-
     # -- waiting: the world pauses, nothing faults; a process that is gone is named
     def _wait(self, done, waiting_for, on_silence, until_wall: float | None = None) -> float:
         """Handles messages until done() (or until_wall), repeating this tick's state and clock meanwhile;
@@ -248,7 +242,7 @@ class SimProcess:
             if until_wall is not None and now >= until_wall:
                 break
             timeout = KEEPALIVE_S if until_wall is None else min(KEEPALIVE_S, until_wall - now)
-            self._handle_pending(max(0.0, min(timeout, 0.01)))
+            handle_pending(self.bus, max(0.0, min(timeout, 0.01)))
             now = self.wall()
             if now - last_keepalive >= KEEPALIVE_S:
                 last_keepalive = now
@@ -337,7 +331,7 @@ class SimProcess:
                 if self.bridge_coupled and self.answered_tick < self.tick:
                     break  # stopped or out of time while waiting
             else:
-                self._handle_pending()
+                handle_pending(self.bus, 0.0)
             # The clock comes after the bridge's answer: everything stamped up to it has been sent.
             if self.tick % self.clock_every == 0:
                 self._publish_clock()
