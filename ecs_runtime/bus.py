@@ -8,6 +8,8 @@ import lcm
 
 # LCM's default multicast group and port, with TTL 0: packets never leave this host.
 DEFAULT_URL = "udpm://239.255.76.67:7667?ttl=0"
+# Subscribed to (never published) only to make LCM bind its receiving socket at open.
+_PROBE_CHANNEL = "ECS_BUS_PROBE"
 
 
 class BusError(RuntimeError):
@@ -31,12 +33,20 @@ def check_url(url: str) -> None:
 
 
 def open_bus(url: str) -> lcm.LCM:
+    """The bus at url, able to send and receive: LCM opens its receiving socket on the first subscription, so one
+    is made here and a port LCM cannot bind is this error, not a None subscription later."""
     check_url(url)
+    hint = " (run `make setup` or tools/setup-lcm-loopback.sh as root)" if multicast_group(url) else ""
     try:
-        return lcm.LCM(url)
+        bus = lcm.LCM(url)
     except (RuntimeError, OSError) as exc:
-        hint = " (run `make setup` or tools/setup-lcm-loopback.sh as root)" if multicast_group(url) else ""
         raise BusError(f"cannot open LCM at {url!r}: {exc}{hint}") from None
+    probe = bus.subscribe(_PROBE_CHANNEL, lambda _channel, _data: None)
+    if probe is None:
+        raise BusError(f"cannot receive on LCM at {url!r}: its port is taken by a socket that does not share it "
+                       f"(see `ss -uanp | grep {urlsplit(url).port}`){hint}")
+    bus.unsubscribe(probe)
+    return bus
 
 
 def now_utime() -> int:

@@ -7,8 +7,9 @@
   whatever the host's load: a slow host slows the run, and the same inputs give the same run.
 
 A process that is gone must still be caught: a TwinClock that sees the twin (or a process it follows) make no
-progress for `liveness_timeout_s` of wall time raises ClockStalled naming who stopped. Only wall time this process
-was itself running counts (SilenceTimer), so a stall of the whole host is not a dead process.
+progress for `liveness_timeout_s` of wall time, while the process it waits for shows no sign of running, raises
+ClockStalled naming who stopped (ecs_runtime/liveness.py: one that runs on silent has `busy_timeout_s`). Only wall
+time this process was itself running counts (SilenceTimer), so a stall of the whole host is not a dead process.
 """
 from __future__ import annotations
 
@@ -17,6 +18,7 @@ import select
 import time
 
 from ecs_runtime import channels, ecs_lcm
+from ecs_runtime.liveness import ProcessWatch, watch_after
 
 # A gap between two checks longer than this means the checking process was not running either.
 MAX_COUNTED_CHECK_GAP_S = 0.1
@@ -100,18 +102,22 @@ class TwinClock(WallClock):
     twin = True
 
     def __init__(self, bus, process: str, period_s: float, liveness_timeout_s: float, owner: bool = False,
-                 follow: tuple[str, ...] = (), check=None):
+                 follow: tuple[str, ...] = (), check=None, busy_timeout_s: float | None = None):
         self.bus, self.process, self.pid = bus, process, os.getpid()
         self.check = check  # runs while waiting: raises to say a process is gone before the watchdog would
         self.period_us = int(round(period_s * 1e6))
         self.liveness_timeout_s = liveness_timeout_s
+        self.busy_timeout_s = max(liveness_timeout_s, busy_timeout_s or 0.0)
+        self.pids: dict[str, int] = {}  # process name -> pid, from heartbeats and holds: who to watch when silent
+        self.watches: dict[str, ProcessWatch] = {}
         self.owner, self.follow, self.holding = owner, tuple(follow), True
         self.clock: ecs_lcm.twin_clock_t | None = None
         self.clocks_heard = 0
         self.followed: dict[str, int] = {}  # process -> twin utime it has handled everything up to
         self.boundary_utime: int | None = None
         self._subs = [bus.subscribe(channels.TWIN_CLOCK, self._on_clock),
-                      bus.subscribe(channels.TWIN_HOLD, self._on_hold)]
+                      bus.subscribe(channels.TWIN_HOLD, self._on_hold),
+                      bus.subscribe(channels.HEARTBEAT, self._on_heartbeat)]
         for sub in self._subs:
             sub.set_queue_capacity(10000)
 
@@ -146,6 +152,20 @@ class TwinClock(WallClock):
             return
         if msg.process in self.follow and msg.until_utime != msg.RELEASE:
             self.followed[msg.process] = max(self.followed.get(msg.process, msg.utime), msg.utime)
+        if msg.pid != self.pid and self._of_this_twin(msg.utime):
+            self.pids[msg.process] = msg.pid
+
+    def _on_heartbeat(self, _channel, data) -> None:
+        try:
+            msg = ecs_lcm.heartbeat_t.decode(data)
+        except ValueError:
+            return
+        if msg.pid != self.pid and self._of_this_twin(msg.utime):
+            self.pids[msg.process] = msg.pid
+
+    def _of_this_twin(self, utime: int) -> bool:
+        # Stamped within a second of this twin's time: a replayed log's messages are not of it.
+        return self.clock is None or abs(utime - self.clock.utime) <= 1_000_000
 
     def _publish_hold(self, processed_utime: int, until_utime: int) -> None:
         msg = ecs_lcm.twin_hold_t()
@@ -188,7 +208,8 @@ class TwinClock(WallClock):
                 tuple(self.followed.get(p) for p in self.follow))
 
     def _wait(self, done, stall_message) -> None:
-        """Handles messages until done(); ClockStalled once nothing has progressed for liveness_timeout_s."""
+        """Handles messages until done(); ClockStalled once nothing has progressed for liveness_timeout_s and the
+        process waited for shows no sign of running (or for busy_timeout_s while it runs)."""
         timer = SilenceTimer()
         timer.heard(time.monotonic())
         progress = self._progress()
@@ -201,9 +222,20 @@ class TwinClock(WallClock):
             if progress_now != progress:
                 progress = progress_now
                 timer.heard(time.monotonic())
-            elif timer.check(time.monotonic()) > self.liveness_timeout_s:
-                message, who = stall_message(self.clocks_heard > clocks_before)
-                raise ClockStalled(message, who)
+                for watch in self.watches.values():
+                    watch.quiet()
+                continue
+            silent_s = timer.check(time.monotonic())
+            if silent_s <= watch_after(self.liveness_timeout_s):
+                continue
+            message, who = stall_message(self.clocks_heard > clocks_before)
+            watch = self.watches.setdefault(who, ProcessWatch(who))
+            if who in self.pids:
+                watch.set_pid(self.pids[who])
+            watch.sample(silent_s)  # on the silence's own time: only time this process ran counts
+            why = watch.verdict(silent_s, silent_s, self.liveness_timeout_s, self.busy_timeout_s)
+            if why is not None:
+                raise ClockStalled(message if why == "silent" else f"{message}: {why}", who)
 
     def _stall_message(self, target):
         def message(clock_heard: bool):
@@ -223,8 +255,9 @@ class TwinClock(WallClock):
                 if missing:
                     return f"{missing[0]} does not hold the twin clock (waited {limit})", missing[0]
             waiting = self.clock.waiting_for or "ecs-sim"
+            who = waiting.split(", ")[0]
             return (f"{waiting} stopped answering: twin time has stood at {self.clock.sim_time_s:.3f} s for "
-                    f"{limit} (ecs-sim waits for it)"), waiting
+                    f"{limit} (ecs-sim waits for it)"), who
         return message
 
 
@@ -234,4 +267,4 @@ def clock_for(config, bus, process: str, owner: bool = False, follow: tuple[str,
         return WallClock()
     sim = config.sim
     return TwinClock(bus, process, 1.0 / sim.clock_rate_hz, sim.liveness_timeout_s, owner=owner, follow=follow,
-                     check=check)
+                     check=check, busy_timeout_s=sim.busy_timeout_s)

@@ -179,7 +179,8 @@ class SimConfig:
     seed: int
     realtime_factor: float  # twin time runs at most this multiple of wall time; 0: as fast as the lockstep allows
     clock_rate_hz: float  # twin_clock_t per simulated second; holders step the twin one such period at a time
-    liveness_timeout_s: float  # wall time without progress from a process the twin waits on -> it is gone
+    liveness_timeout_s: float  # wall time a process the twin waits on is silent and not running -> it is gone
+    busy_timeout_s: float  # wall time such a process is silent while running -> it is hung
     start_held: bool  # time stands at 0 until the job's owner holds the clock (the launcher sets it: seeded runs)
     arm: ArmSimConfig
     ft: FtSimConfig
@@ -191,6 +192,9 @@ class SimConfig:
     def __post_init__(self):
         _positive("sim", self, "timestep_s", "contact_timeconst_s", "contact_tolerance_m", "clock_rate_hz",
                   "liveness_timeout_s")
+        if not self.busy_timeout_s >= self.liveness_timeout_s:
+            raise ConfigError(f"sim.busy_timeout_s: must be >= sim.liveness_timeout_s ({self.liveness_timeout_s}), "
+                              f"got {self.busy_timeout_s}")
         if not self.realtime_factor >= 0:
             raise ConfigError(f"sim.realtime_factor: must be >= 0 (0: as fast as the lockstep allows), got "
                               f"{self.realtime_factor}")
@@ -260,7 +264,8 @@ class BridgeConfig:
     control_rate_hz: float
     state_rate_hz: float
     heartbeat_rate_hz: float
-    twin_link_timeout_s: float  # twin backend: wall time without any arm state from ecs-sim -> the twin is gone
+    twin_link_timeout_s: float  # twin backend: wall time ecs-sim is silent and not running -> the twin is gone
+    twin_busy_timeout_s: float  # twin backend: wall time ecs-sim is silent while running -> it is hung
     wrench_decimation: int
     tare_samples: int
     realtime_priority: int  # franka backend: SCHED_FIFO priority of the control loop, 1-99; 0: default scheduler
@@ -270,6 +275,9 @@ class BridgeConfig:
     franka: FrankaConfig
 
     def __post_init__(self):
+        if not self.twin_busy_timeout_s >= self.twin_link_timeout_s:
+            raise ConfigError(f"bridge.twin_busy_timeout_s: must be >= bridge.twin_link_timeout_s "
+                              f"({self.twin_link_timeout_s}), got {self.twin_busy_timeout_s}")
         _positive("bridge", self, "control_rate_hz", "heartbeat_rate_hz", "twin_link_timeout_s",
                   "wrench_decimation", "tare_samples")
         if self.state_rate_hz < 100:

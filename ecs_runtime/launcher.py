@@ -15,7 +15,6 @@ import hashlib
 import os
 import select
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -27,6 +26,7 @@ from ecs_runtime import channels, ecs_lcm
 from ecs_runtime.bus import BusError, open_bus
 from ecs_runtime.clock import clock_for
 from ecs_runtime.config import EcsConfig
+from ecs_runtime.ports import PortError, PortReservation, reserve_udp_port
 
 REPO = Path(__file__).resolve().parents[1]
 PROCESS_NAMES = {"sim": "ecs-sim", "bridge": "firmware_bridge", "ft": "ecs-ft"}
@@ -73,12 +73,6 @@ def take_bus(url: str):
     return handle
 
 
-def free_udp_port(host: str = "") -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind((host, 0))
-        return s.getsockname()[1]
-
-
 def with_port(url: str, port: int) -> str:
     parts = urlsplit(url)
     return urlunsplit(parts._replace(netloc=f"{parts.hostname}:{port}"))
@@ -114,6 +108,7 @@ class Cell:
         self.bus = self.clock = self.lock = None
         self.url = config.lcm.url
         self.stack_overrides: list[str] = []
+        self.ports: list[PortReservation] = []
 
     def _args(self):
         out = ["--config", str(self.config_path)]
@@ -135,16 +130,24 @@ class Cell:
         if any(o.startswith("lcm.url=") for o in self.overrides):
             raise CellError(f"another job owns the LCM bus {self.url} (its lock is in {LOCK_DIR}); "
                             "leave lcm.url unset to run a stack of its own beside it")
-        for _ in range(20):
-            url = with_port(self.url, free_udp_port())
-            self.lock = take_bus(url)
-            if self.lock is not None:
-                break
-        else:
-            raise CellError("no free LCM port for a stack of its own")
-        netft_port = free_udp_port("127.0.0.1")
+        try:
+            for _ in range(20):
+                bus_port = reserve_udp_port()
+                url = with_port(self.url, bus_port.port)
+                self.lock = take_bus(url)
+                if self.lock is not None:
+                    self.ports.append(bus_port)
+                    break
+                bus_port.close()
+            else:
+                raise CellError("no free LCM port for a stack of its own")
+            netft = reserve_udp_port("127.0.0.1")
+        except PortError as exc:
+            self._unlock()
+            raise CellError(str(exc)) from None
+        self.ports.append(netft)
         self.url = url
-        self.stack_overrides = [f"lcm.url={url}", f"sim.ft.rdt_port={netft_port}", f"bridge.netft.port={netft_port}"]
+        self.stack_overrides = [f"lcm.url={url}", f"sim.ft.rdt_port={netft.port}", f"bridge.netft.port={netft.port}"]
         return True
 
     def __enter__(self):
@@ -205,6 +208,9 @@ class Cell:
         if self.lock is not None:
             self.lock.close()
             self.lock = None
+        for reservation in self.ports:
+            reservation.close()
+        self.ports.clear()
 
     def __exit__(self, *exc):
         if self.clock is not None:

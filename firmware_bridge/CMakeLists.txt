@@ -42,7 +42,7 @@ target_link_libraries(ecs_lcmtypes INTERFACE lcm)
 
 # Everything backend-independent, in a library the tests link.
 add_library(ecs_bridge_core STATIC src/pose.cpp src/guard.cpp src/interpolator.cpp src/netft.cpp src/config.cpp
-            src/twin_arm.cpp src/bridge.cpp)
+            src/twin_arm.cpp src/bridge.cpp src/process_watch.cpp)
 target_include_directories(ecs_bridge_core PUBLIC "${CMAKE_CURRENT_SOURCE_DIR}/include")
 target_link_libraries(ecs_bridge_core PUBLIC ecs_lcmtypes Eigen3::Eigen tomlplusplus::tomlplusplus)
 
@@ -59,7 +59,7 @@ endif()
 
 enable_testing()
 include(GoogleTest)
-foreach(test_name test_lcmtypes test_guard test_interpolator test_netft test_config test_silence_timer)
+foreach(test_name test_lcmtypes test_guard test_interpolator test_netft test_config test_silence_timer test_process_watch)
   add_executable(${test_name} test/${test_name}.cpp)
   target_link_libraries(${test_name} PRIVATE ecs_bridge_core GTest::gtest_main)
   target_compile_definitions(${test_name} PRIVATE ECS_SOURCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}/..")

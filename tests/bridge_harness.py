@@ -2,10 +2,8 @@
 from __future__ import annotations
 
 import os
-import random
 import select
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -17,6 +15,7 @@ from pathlib import Path
 import lcm
 
 from ecs_runtime import channels, doctor, ecs_lcm
+from ecs_runtime.ports import PortReservation, reserve_udp_port
 
 REPO = Path(__file__).resolve().parents[1]
 BRIDGE_BIN = REPO / "build" / "firmware_bridge" / "firmware_bridge"
@@ -24,17 +23,22 @@ CONFIG = REPO / "ecs_runtime" / "configs" / "twin.toml"
 GROUP = "239.255.76.67"
 
 
+# Held for the life of the test process: a stack started with one of these ports may bind it at any time.
+_RESERVED: list[PortReservation] = []
+
+
 def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+    """A NetFT port on 127.0.0.1 that no other socket or test on this host will take."""
+    _RESERVED.append(reserve_udp_port("127.0.0.1"))
+    return _RESERVED[-1].port
 
 
 def private_lcm_url() -> str:
     """LCM's group on a port of our own, TTL 0; refuses to hand one out unless the group routes to lo."""
     route = doctor.group_route(GROUP)
     assert route.ok, f"LCM group does not route to lo, refusing to send: {route.detail}"
-    return f"udpm://{GROUP}:{random.randint(20000, 60000)}?ttl=0&recv_buf_size=2097152"
+    _RESERVED.append(reserve_udp_port())
+    return f"udpm://{GROUP}:{_RESERVED[-1].port}?ttl=0&recv_buf_size=2097152"
 
 
 @dataclass

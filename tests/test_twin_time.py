@@ -40,10 +40,10 @@ class Run:
         args = [sys.executable, "-m", "ecs_runtime.runtime", "--goal", str(goal)]
         if seed is not None:
             args += ["--seed", str(seed)]
-        own = []
+        own, self.url = [], None
         if private:
-            port = free_udp_port()
-            own = [f"lcm.url={private_lcm_url()}", f"sim.ft.rdt_port={port}", f"bridge.netft.port={port}"]
+            port, self.url = free_udp_port(), private_lcm_url()
+            own = [f"lcm.url={self.url}", f"sim.ft.rdt_port={port}", f"bridge.netft.port={port}"]
         self.out_dir = tmp_path / "runs"
         for s in (*own, f'runtime.out_dir="{self.out_dir}"', "sim.realtime_factor=0", *sets):
             args += ["--set", s]
@@ -143,6 +143,40 @@ def test_a_stopped_twin_is_a_fault_naming_the_twin(tmp_path):
         except ProcessLookupError:
             pass
     assert "ecs-sim" in run.result_line()
+
+
+def run_under_full_scans(run: Run) -> int:
+    """Asks the run's twin for scans of the whole scene (no ROI), one at a time, until the run ends; its exit status."""
+    bus = lcm.LCM(run.url)
+    answered = set()
+    bus.subscribe(channels.SCANNER_CLOUD,
+                  lambda _c, data: answered.add(ecs_lcm.point_cloud_t.decode(data).seq))
+    request_id = 1_000_000  # far from the runtime's own request ids
+    while run.proc.poll() is None:
+        if any("action 1:" in line for line in run.lines) and (request_id in answered or request_id == 1_000_000):
+            request_id += 1
+            req = ecs_lcm.scan_request_t()
+            req.utime, req.request_id, req.use_roi = 0, request_id, False
+            bus.publish(channels.SCANNER_REQUEST, req.encode())
+        bus.handle_timeout(200)
+    return run.finish()
+
+
+def test_a_twin_silent_while_it_works_is_held_up_not_gone(tmp_path):
+    """A scan of the whole scene takes the twin ~0.25 s of CPU without a message: past limits of 0.1 s. Judged by
+    silence alone (the busy limit set to the liveness limit) that is a fault naming the twin; judged by whether it
+    runs, the run goes on to the goal."""
+    tight = ["sim.liveness_timeout_s=0.1", "bridge.twin_link_timeout_s=0.1"]
+    goal = goal_file(tmp_path, 4)
+    (tmp_path / "watched").mkdir()
+    run = Run(tmp_path / "watched", goal, *tight)
+    assert run_under_full_scans(run) == 0, "\n".join(run.lines[-20:])
+    summary, _ = run.summary()
+    assert summary["exit_reason"] == "goal reached"
+    (tmp_path / "silence").mkdir()
+    control = Run(tmp_path / "silence", goal, *tight, "sim.busy_timeout_s=0.1", "bridge.twin_busy_timeout_s=0.1")
+    assert run_under_full_scans(control) == 1, "the twin was never silent past the limit: this test shows nothing"
+    assert "ecs-sim" in control.result_line() and "hung" in control.result_line()
 
 
 def test_a_seeded_run_repeats_exactly_and_another_seed_differs(tmp_path):

@@ -4,7 +4,8 @@
     steps in 1 ms control ticks in lockstep with the bridge (each arm state is answered by one setpoint before the
     next tick, as libfranka's FCI), never past a holder's twin_hold_t, and at most sim.realtime_factor x wall time
     (0: as fast as that allows). twin_clock_t on ECS_TWIN_CLOCK every 1/sim.clock_rate_hz. A slow host pauses the
-    world; a bridge that stops answering for sim.liveness_timeout_s of wall time is named in a fault.
+    world; a bridge that stops answering and shows no sign of running for sim.liveness_timeout_s of wall time (or
+    runs silent for sim.busy_timeout_s: ecs_runtime/liveness.py) is named in a fault.
 
   - F/T: an emulated ATI NetFT box (RDT over UDP on 127.0.0.1, sim.ft.rdt_port), one record per sensor sample.
   - Camera: point_cloud_t on ECS_CAMERA_CLOUD at sim.camera.rate_hz, optical frame, capture time in utime.
@@ -31,6 +32,7 @@ import numpy as np
 from ecs_runtime import channels, ecs_lcm
 from ecs_runtime.bus import BusError, open_bus
 from ecs_runtime.clock import SilenceTimer, handle_pending
+from ecs_runtime.liveness import ProcessWatch, watch_after
 from ecs_runtime.config import EcsConfig, add_config_args, config_from_args
 from ecs_runtime.sim.netft import NetFtEmulator
 from ecs_runtime.spatula import SpatulaError
@@ -45,15 +47,22 @@ LINK_TIMEOUT_S = 0.1
 # While the world is paused, the tick's state, the clock and (each second) the heartbeat are repeated this often
 # (wall time), so the others can tell a paused twin from a gone one.
 KEEPALIVE_S = 0.05
-# A holder of the clock that says nothing for this long (wall) is gone: a planner computing is silent meanwhile.
+# A holder of the clock that says nothing for this long (wall) and shows no sign of running is gone: a planner
+# computing is silent meanwhile. One that runs on silent has sim.busy_timeout_s.
 HOLD_LAPSE_S = 10.0
 
 
 class Holder:
-    def __init__(self, name: str, until_utime: int, owner: bool, now_wall: float):
+    def __init__(self, name: str, pid: int, until_utime: int, owner: bool, now_wall: float):
         self.name, self.until_utime, self.owner = name, until_utime, owner
         self.silence = SilenceTimer()
         self.silence.heard(now_wall)
+        self.watch = ProcessWatch(name)
+        self.watch.set_pid(pid)
+
+    def heard(self, now_wall: float) -> None:
+        self.silence.heard(now_wall)
+        self.watch.quiet()
 
 
 class SimProcess:
@@ -89,6 +98,8 @@ class SimProcess:
         self.bus.subscribe(channels.TWIN_ARM_SETPOINT, self._on_setpoint)
         self.bus.subscribe(channels.SCANNER_REQUEST, self._on_scan_request)
         self.bus.subscribe(channels.TWIN_HOLD, self._on_hold).set_queue_capacity(1000)
+        self.bridge_watch = ProcessWatch("firmware_bridge")
+        self.bus.subscribe(channels.HEARTBEAT, self._on_heartbeat)
 
     def utime(self, tick: int | None = None) -> int:
         return self.epoch_utime + (self.tick if tick is None else tick) * CONTROL_PERIOD_US
@@ -134,6 +145,16 @@ class SimProcess:
         except ValueError as exc:
             self._reject(channel, str(exc))
 
+    def _on_heartbeat(self, channel: str, data: bytes) -> None:
+        try:
+            msg = ecs_lcm.heartbeat_t.decode(data)
+        except ValueError as exc:
+            self._reject(channel, str(exc))
+            return
+        # The bridge stamps its heartbeat in this twin's time; a replayed log's heartbeats are not of it.
+        if msg.process == "firmware_bridge" and abs(msg.utime - self.utime()) <= 1_000_000:
+            self.bridge_watch.set_pid(msg.pid)
+
     def _on_hold(self, channel: str, data: bytes) -> None:
         try:
             msg = ecs_lcm.twin_hold_t.decode(data)
@@ -153,10 +174,10 @@ class SimProcess:
             return
         holder = self.holders.get(key)
         if holder is None:
-            holder = self.holders[key] = Holder(msg.process, msg.until_utime, msg.owner, self.wall())
+            holder = self.holders[key] = Holder(msg.process, msg.pid, msg.until_utime, msg.owner, self.wall())
             log.info("%s (pid %d) holds the clock%s", msg.process, msg.pid, " (the job's owner)" if msg.owner else "")
         holder.until_utime = max(holder.until_utime, msg.until_utime)
-        holder.silence.heard(self.wall())
+        holder.heard(self.wall())
         if msg.owner and not self.claimed:
             self.claimed = True
             log.info("time starts: %s owns the run", msg.process)
@@ -257,16 +278,22 @@ class SimProcess:
     def _wait_for_bridge(self) -> None:
         silence = SilenceTimer()
         silence.heard(self.wall())
+        watch = self.bridge_watch
+        watch.quiet()
 
         def gone(now):
-            if silence.check(now) <= self.cfg.liveness_timeout_s:
+            silent_s = silence.check(now)
+            if silent_s > watch_after(self.cfg.liveness_timeout_s):
+                watch.sample(silent_s)  # on the silence's own time: only time this process ran counts
+            why = watch.verdict(silent_s, silent_s, self.cfg.liveness_timeout_s, self.cfg.busy_timeout_s)
+            if why is None:
                 return False
             self.bridge_coupled = False
             self.bridge_faults += 1
             self._publish_fault(ecs_lcm.fault_t.FAULT_PROCESS_DIED, ecs_lcm.fault_t.SEVERITY_ERROR,
                                 f"firmware_bridge stopped answering the arm link: no setpoint for tick {self.tick} "
-                                f"in {self.cfg.liveness_timeout_s:.1f} s of wall time; the arm holds its last "
-                                "setpoint and the twin runs on")
+                                f"in {silent_s:.1f} s of wall time ({why}); the arm holds its last setpoint and "
+                                "the twin runs on")
             return True
         self.waited_s["firmware_bridge"] += self._wait(lambda: self.answered_tick >= self.tick,
                                                        lambda: "firmware_bridge", gone)
@@ -284,12 +311,18 @@ class SimProcess:
 
         def lapse(now):
             for key, holder in list(self.holders.items()):
-                if holder.until_utime < next_utime and holder.silence.check(now) > HOLD_LAPSE_S:
+                if holder.until_utime >= next_utime:
+                    continue
+                silent_s = holder.silence.check(now)
+                if silent_s > watch_after(HOLD_LAPSE_S):
+                    holder.watch.sample(silent_s)
+                why = holder.watch.verdict(silent_s, silent_s, HOLD_LAPSE_S, max(HOLD_LAPSE_S, self.cfg.busy_timeout_s))
+                if why is not None:
                     del self.holders[key]
                     self.lapsed_holds += 1
                     self._publish_fault(ecs_lcm.fault_t.FAULT_PROCESS_DIED, ecs_lcm.fault_t.SEVERITY_WARNING,
                                         f"{holder.name} (pid {key[1]}) held the twin's clock and said nothing for "
-                                        f"{HOLD_LAPSE_S:.0f} s of wall time: its hold lapsed, time runs on")
+                                        f"{silent_s:.0f} s of wall time ({why}): its hold lapsed, time runs on")
             return False
         self.waited_s["holders"] += self._wait(lambda: self.held_until() >= next_utime, waiting_for, lapse)
 

@@ -9,6 +9,7 @@
 #include <sstream>
 
 #include "ecs_bridge/channels.hpp"
+#include "ecs_bridge/decode.hpp"
 #include "ecs_lcm/bridge_request_t.hpp"
 #include "ecs_lcm/ee_target_t.hpp"
 #include "ecs_lcm/fault_t.hpp"
@@ -44,7 +45,7 @@ GuardInputs Bridge::Inputs(double now_steady_s, int64_t now_wall_utime) const {
 void Bridge::OnTarget(const lcm::ReceiveBuffer* rbuf, const std::string& channel) {
   const double receipt = now_steady_s_;
   ecs_lcm::ee_target_t msg{};
-  if (msg.decode(rbuf->data, 0, static_cast<int>(rbuf->data_size)) < 0) {
+  if (!Decode(rbuf, msg)) {
     ++stats_.malformed_messages;
     PublishFault(fault_t::FAULT_BAD_MESSAGE, fault_t::SEVERITY_WARNING, false, "malformed message on " + channel,
                  now_wall_utime_);
@@ -82,7 +83,7 @@ void Bridge::OnTarget(const lcm::ReceiveBuffer* rbuf, const std::string& channel
 
 void Bridge::OnRequest(const lcm::ReceiveBuffer* rbuf, const std::string& channel) {
   ecs_lcm::bridge_request_t msg{};
-  if (msg.decode(rbuf->data, 0, static_cast<int>(rbuf->data_size)) < 0) {
+  if (!Decode(rbuf, msg)) {
     ++stats_.malformed_messages;
     PublishFault(fault_t::FAULT_BAD_MESSAGE, fault_t::SEVERITY_WARNING, false, "malformed message on " + channel,
                  now_wall_utime_);

@@ -167,6 +167,10 @@ BridgeConfig LoadBridgeConfig(const std::string& path, const std::vector<std::st
   if (c.state_rate_hz < 100.0) throw ConfigError("bad value for 'bridge.state_rate_hz': must be >= 100");
   c.heartbeat_rate_hz = b.Number("heartbeat_rate_hz");
   c.twin_link_timeout_s = b.Number("twin_link_timeout_s");
+  c.twin_busy_timeout_s = b.Number("twin_busy_timeout_s");
+  if (!(c.twin_busy_timeout_s >= c.twin_link_timeout_s)) {
+    throw ConfigError("bad value for 'bridge.twin_busy_timeout_s': must be >= bridge.twin_link_timeout_s");
+  }
   c.wrench_decimation = b.Integer("wrench_decimation");
   c.tare_samples = b.Integer("tare_samples");
   c.realtime_priority = b.IntegerIn("realtime_priority", 0, 99);

@@ -23,6 +23,7 @@
 #include "ecs_bridge/bridge.hpp"
 #include "ecs_bridge/channels.hpp"
 #include "ecs_bridge/config.hpp"
+#include "ecs_bridge/process_watch.hpp"
 #ifdef ECS_WITH_LIBFRANKA
 #include <franka/exception.h>
 
@@ -101,9 +102,11 @@ int RunFranka(const ecs_bridge::BridgeConfig& config, lcm::LCM& bus, ecs_bridge:
 
 // The twin backend: ecs-sim owns time. Each new arm state is one control tick (twin time), answered by one setpoint;
 // the twin steps on only when the answer has arrived. Whether the twin is still there is judged in wall time: no
-// state at all, new or repeated, for twin_link_timeout_s while this loop was running is a lost link.
+// state at all, new or repeated, for twin_link_timeout_s while this loop was running, and no sign that ecs-sim runs
+// (ProcessWatch), is a lost link.
 int RunTwin(const ecs_bridge::BridgeConfig& config, lcm::LCM& bus, ecs_bridge::netft::Client& netft) {
-  ecs_bridge::TwinArm arm(bus, ecs_bridge::channels::kTwinArmState, ecs_bridge::channels::kTwinArmSetpoint);
+  ecs_bridge::TwinArm arm(bus, ecs_bridge::channels::kTwinArmState, ecs_bridge::channels::kTwinArmSetpoint,
+                          ecs_bridge::channels::kHeartbeat);
   ecs_bridge::Bridge bridge(config, bus, arm, netft);
   bool streaming = false;
   arm.set_on_tick([&] {
@@ -118,6 +121,7 @@ int RunTwin(const ecs_bridge::BridgeConfig& config, lcm::LCM& bus, ecs_bridge::n
 
   // The loop checks at least every 10 ms; a longer gap means this process was held up itself.
   ecs_bridge::SilenceTimer twin_silence(0.05);
+  ecs_bridge::ProcessWatch twin_watch;
   twin_silence.Heard(SteadyNowS());
   double last_wall_heartbeat_s = SteadyNowS();
   pollfd fds[1] = {{bus.getFileno(), POLLIN, 0}};
@@ -129,14 +133,24 @@ int RunTwin(const ecs_bridge::BridgeConfig& config, lcm::LCM& bus, ecs_bridge::n
     const double wall = SteadyNowS();
     if (arm.TakeHeard()) {
       twin_silence.Heard(wall);
+      twin_watch.Quiet();
       continue;
     }
-    if (twin_silence.Check(wall) > config.twin_link_timeout_s && arm.state().valid && !bridge.arm_link_lost()) {
-      char why[160];
-      std::snprintf(why, sizeof(why), "no arm state from the twin for %.0f ms of wall time (ecs-sim stopped or gone)",
-                    twin_silence.silent_s() * 1e3);
-      bridge.SetArmLinkLost(true, why, arm.utime());
-      arm.AcceptNewTwin();
+    const double silent_s = twin_silence.Check(wall);
+    if (silent_s > ecs_bridge::WatchAfter(config.twin_link_timeout_s)) {
+      twin_watch.SetPid(arm.twin_pid());
+      twin_watch.Sample(silent_s);  // the watch runs on the silence's own time: only time this loop ran counts
+    }
+    if (arm.state().valid && !bridge.arm_link_lost()) {
+      const std::string gone =
+          twin_watch.Verdict(silent_s, silent_s, config.twin_link_timeout_s, config.twin_busy_timeout_s);
+      if (!gone.empty()) {
+        char why[256];
+        std::snprintf(why, sizeof(why), "no arm state from the twin for %.0f ms of wall time (ecs-sim %s)",
+                      silent_s * 1e3, gone.c_str());
+        bridge.SetArmLinkLost(true, why, arm.utime());
+        arm.AcceptNewTwin();
+      }
     }
     // Twin time stands still while the twin is silent: say we are alive on the wall clock.
     if (twin_silence.silent_s() > config.twin_link_timeout_s && wall - last_wall_heartbeat_s >= 1.0) {

@@ -1,18 +1,29 @@
 #include <cmath>
 
 #include "ecs_bridge/arm.hpp"
+#include "ecs_bridge/decode.hpp"
 
 namespace ecs_bridge {
 
-TwinArm::TwinArm(lcm::LCM& bus, const std::string& state_channel, const std::string& setpoint_channel)
+TwinArm::TwinArm(lcm::LCM& bus, const std::string& state_channel, const std::string& setpoint_channel,
+                 const std::string& heartbeat_channel)
     : bus_(bus), setpoint_channel_(setpoint_channel) {
   bus_.subscribe(state_channel, &TwinArm::OnState, this);
+  bus_.subscribe(heartbeat_channel, &TwinArm::OnHeartbeat, this);
+}
+
+void TwinArm::OnHeartbeat(const lcm::ReceiveBuffer* rbuf, const std::string&) {
+  ecs_lcm::heartbeat_t msg{};
+  if (!Decode(rbuf, msg) || msg.process != "ecs-sim") return;
+  // Only this twin's: stamped within a second of its current time (a replayed log's heartbeats are not).
+  if (tick_ < 0 || msg.utime < utime_ - 1000000 || msg.utime > utime_ + 1000000) return;
+  twin_pid_ = msg.pid;
 }
 
 void TwinArm::OnState(const lcm::ReceiveBuffer* rbuf, const std::string&) {
   ++received_;
   ecs_lcm::arm_state_t msg{};
-  if (msg.decode(rbuf->data, 0, static_cast<int>(rbuf->data_size)) < 0) {
+  if (!Decode(rbuf, msg)) {
     ++malformed_;
     return;
   }

@@ -12,6 +12,7 @@
 #include "ecs_bridge/pose.hpp"
 #include "ecs_lcm/arm_setpoint_t.hpp"
 #include "ecs_lcm/arm_state_t.hpp"
+#include "ecs_lcm/heartbeat_t.hpp"
 
 namespace ecs_bridge {
 
@@ -43,7 +44,8 @@ class ArmBackend {
 // Time on the twin is the twin's: the state's simulated time and twin utime.
 class TwinArm final : public ArmBackend {
  public:
-  TwinArm(lcm::LCM& bus, const std::string& state_channel, const std::string& setpoint_channel);
+  TwinArm(lcm::LCM& bus, const std::string& state_channel, const std::string& setpoint_channel,
+          const std::string& heartbeat_channel);
   const char* name() const override { return "twin"; }
   const ArmState& state() const override { return state_; }
   void SendSetpoint(const Pose& setpoint, int64_t utime) override;
@@ -60,9 +62,12 @@ class TwinArm final : public ArmBackend {
   int64_t tick() const { return tick_; }
   double sim_time_s() const { return sim_time_s_; }
   int64_t utime() const { return utime_; }
+  // ecs-sim's pid, from its heartbeat in this twin's time (-1 until heard): whether a silent twin is gone or busy.
+  int64_t twin_pid() const { return twin_pid_; }
 
  private:
   void OnState(const lcm::ReceiveBuffer* rbuf, const std::string& channel);
+  void OnHeartbeat(const lcm::ReceiveBuffer* rbuf, const std::string& channel);
 
   lcm::LCM& bus_;
   std::string setpoint_channel_;
@@ -77,6 +82,7 @@ class TwinArm final : public ArmBackend {
   bool heard_ = false;
   bool accept_new_twin_ = false;
   int64_t epoch_utime_ = 0;  // twin time at tick 0: utime = epoch + tick * 1 ms
+  int64_t twin_pid_ = -1;
   static constexpr int64_t kTickUs = 1000;
   bool have_answer_ = false;
   ecs_lcm::arm_setpoint_t last_answer_{};

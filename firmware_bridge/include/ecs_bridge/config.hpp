@@ -33,7 +33,8 @@ struct BridgeConfig {
   double control_rate_hz = 1000.0;
   double state_rate_hz = 200.0;     // robot_state_t publish rate
   double heartbeat_rate_hz = 1.0;
-  double twin_link_timeout_s = 1.0; // twin backend: wall time without any arm state -> the twin is gone
+  double twin_link_timeout_s = 1.0; // twin backend: wall time the twin is silent and not running -> gone
+  double twin_busy_timeout_s = 30.0; // twin backend: wall time the twin is silent while running -> hung
   int wrench_decimation = 1;        // publish every Nth F/T record
   int tare_samples = 50;            // F/T records averaged into the force tare at arming
   int realtime_priority = 0;        // franka backend: SCHED_FIFO priority, 1-99; 0 keeps the default scheduler
