@@ -104,6 +104,8 @@ def main() -> int:
     parser.add_argument("--parallel", type=int, default=2, help="ecs-runtime stacks at once in the 'runs' part")
     parser.add_argument("--bench-seconds", type=float, default=60.0)
     parser.add_argument("--skip", default="", help="comma-separated parts to skip")
+    parser.add_argument("--out", type=Path, default=None,
+                        help="folder for run folders and runs.jsonl; runs already in it are not run again (resume)")
     args = parser.parse_args()
     skip = set(filter(None, args.skip.split(",")))
     report = Report(name_width=52)
@@ -124,13 +126,35 @@ def main() -> int:
             ok, wall, tail = fresh_clone_ci(args.baseline, 0)
             report.row(f".ci/run wall time at {args.baseline[:10]} (before), idle", f"{wall:.0f} s", "-", None)
 
-    out_dir = Path(tempfile.mkdtemp(prefix="ecs-twin-time-"))
+    out_dir = args.out or Path(tempfile.mkdtemp(prefix="ecs-twin-time-"))
+    out_dir.mkdir(parents=True, exist_ok=True)
     if "runs" not in skip:
+        done_path = out_dir / "runs.jsonl"
+        results = [json.loads(line) for line in done_path.read_text().splitlines()] if done_path.exists() else []
         jobs = [g for g in GOALS for _ in range(args.runs_per_goal)]
+        for r in results:
+            if r["goal"] in jobs:
+                jobs.remove(r["goal"])
+        print(f"runs: {len(results)} already in {done_path}, {len(jobs)} to go, {args.parallel} at a time, "
+              "beside 2 busy processes", flush=True)
         hogs = busy(2)
+        started, already = time.monotonic(), len(results)
+
+        def one(goal):
+            r = run_goal(goal, None, out_dir)
+            r["run_dir"] = str(r["run_dir"]) if r["run_dir"] else None
+            with done_path.open("a") as f:
+                f.write(json.dumps(r) + "\n")
+            results.append(r)
+            total, new = len(GOALS) * args.runs_per_goal, len(results) - already
+            eta = (time.monotonic() - started) / new * (total - len(results))
+            print(f"    [{len(results)}/{total}] {goal:<10} "
+                  f"{r['summary'].get('exit_reason', 'no summary'):<14} {r['wall_s']:.0f} s; ETA {eta / 60:.0f} min",
+                  flush=True)
+            return r
         try:
             with ThreadPoolExecutor(max_workers=args.parallel) as pool:
-                results = list(pool.map(lambda g: run_goal(g, None, out_dir), jobs))
+                list(pool.map(one, jobs))
         finally:
             for h in hogs:
                 h.kill()
@@ -141,6 +165,8 @@ def main() -> int:
             iou = r["summary"].get("iou")
             print(f"    {r['goal']:<10} {reason:<14} IoU {iou if iou is None else round(iou, 3)}  "
                   f"{r['wall_s']:.0f} s wall, {r['summary'].get('twin_time_s')} s twin")
+            if reason not in TASK_REASONS:
+                print(f"        {r['line']}")
         report.row(f"runtime runs beside 2 busy processes ({len(results)})", f"{timing} timing faults", "0",
                    timing == 0)
 
