@@ -6,12 +6,15 @@ down and never times it out."""
 from __future__ import annotations
 
 import collections
+import logging
 import random
 
 import numpy as np
 
 from ecs_runtime import channels, ecs_lcm, se3
 from ecs_runtime.clock import WallClock
+
+log = logging.getLogger("ecs-arm-client")
 
 
 class ArmClientError(RuntimeError):
@@ -32,23 +35,23 @@ class ArmClient:
         self.faults: list[ecs_lcm.fault_t] = []
         self.wrenches: collections.deque = collections.deque(maxlen=5000)
         self.clouds: collections.deque = collections.deque(maxlen=4)
+        self.malformed = channels.MalformedReport(log)
         for channel, handler in ((channels.ROBOT_STATE, self._on_state), (channels.FAULT, self._on_fault),
                                  (channels.WRENCH_RAW, self._on_wrench), (channels.CAMERA_CLOUD, self._on_cloud)):
-            bus.subscribe(channel, handler).set_queue_capacity(5000)
+            channels.subscribe(bus, channel, handler, self.malformed, queue_capacity=5000)
 
-    def _on_state(self, _c, data):
-        self.state = ecs_lcm.robot_state_t.decode(data)
+    def _on_state(self, _c, msg):
+        self.state = msg
         self.state_time = self.clock.now_s()
 
-    def _on_fault(self, _c, data):
-        self.faults.append(ecs_lcm.fault_t.decode(data))
+    def _on_fault(self, _c, msg):
+        self.faults.append(msg)
 
-    def _on_wrench(self, _c, data):
-        m = ecs_lcm.wrench_t.decode(data)
-        self.wrenches.append((self.clock.now_s(), m))
+    def _on_wrench(self, _c, msg):
+        self.wrenches.append((self.clock.now_s(), msg))
 
-    def _on_cloud(self, _c, data):
-        self.clouds.append((self.clock.now_s(), ecs_lcm.point_cloud_t.decode(data)))
+    def _on_cloud(self, _c, msg):
+        self.clouds.append((self.clock.now_s(), msg))
 
     def spin(self, seconds: float) -> None:
         self.clock.wait_until(self.bus, lambda: False, seconds, check=self.check)

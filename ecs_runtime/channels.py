@@ -5,6 +5,7 @@ bridge's subset as its defaults; tests/test_channels.py checks the two agree.
 """
 from __future__ import annotations
 
+import time
 from types import MappingProxyType
 
 from ecs_runtime import ecs_lcm
@@ -74,7 +75,61 @@ def decode(channel: str, data: bytes):
         msg_type = MESSAGE_TYPES[channel]
     except KeyError:
         raise ValueError(f"unknown LCM channel {channel!r}") from None
+    return decode_as(msg_type, data, channel)
+
+
+def decode_as(msg_type, data: bytes, channel: str = "?"):
+    """msg_type.decode(data), or ValueError naming the type and channel: lcm-gen's decoders raise struct.error on a
+    truncated datagram, UnicodeDecodeError on a bad string, MemoryError on a huge length; none may end a process."""
     try:
         return msg_type.decode(data)
-    except ValueError as exc:
-        raise ValueError(f"malformed {msg_type.__name__} on {channel}: {exc}") from None
+    except Exception as exc:  # noqa: BLE001 - every decoder failure is one kind of bad input here
+        raise ValueError(f"malformed {msg_type.__name__} on {channel}: {type(exc).__name__}: {exc}") from None
+
+
+class MalformedReport:
+    """Counts dropped messages per channel; the first on a channel and then at most one per period_s are reported
+    (to publish_fault if given, which then logs too, else as a log line), so a flood cannot flood the log."""
+
+    def __init__(self, log, publish_fault=None, period_s: float = 1.0, wall=None):
+        self.log, self.publish_fault, self.period_s = log, publish_fault, period_s
+        self.wall = wall or time.monotonic
+        self.counts: dict[str, int] = {}
+        self._reported: dict[str, tuple[float, int]] = {}
+
+    def __call__(self, channel: str, error: Exception) -> None:
+        count = self.counts[channel] = self.counts.get(channel, 0) + 1
+        now = self.wall()
+        last = self._reported.get(channel)
+        if last is not None and now - last[0] < self.period_s:
+            return
+        since = count - (last[1] if last else 0)
+        self._reported[channel] = (now, count)
+        message = f"dropped {since} message(s) on {channel} ({count} in all): {error}"
+        if self.publish_fault is not None:
+            self.publish_fault(message)
+        else:
+            self.log.warning("%s", message)
+
+    @property
+    def total(self) -> int:
+        return sum(self.counts.values())
+
+
+def subscribe(bus, channel: str, handler, malformed=None, queue_capacity: int | None = None):
+    """bus.subscribe with the decode guarded: handler(channel, msg) gets only well-formed messages of the channel's
+    type; anything else goes to malformed(channel, error) and is dropped."""
+    msg_type = MESSAGE_TYPES[channel]
+
+    def on_message(ch, data):
+        try:
+            msg = decode_as(msg_type, data, ch)
+        except ValueError as exc:
+            if malformed is not None:
+                malformed(ch, exc)
+            return
+        handler(ch, msg)
+    sub = bus.subscribe(channel, on_message)
+    if queue_capacity is not None:
+        sub.set_queue_capacity(queue_capacity)
+    return sub

@@ -102,13 +102,15 @@ class TwinClock(WallClock):
     twin = True
 
     def __init__(self, bus, process: str, period_s: float, liveness_timeout_s: float, owner: bool = False,
-                 follow: tuple[str, ...] = (), check=None, busy_timeout_s: float | None = None):
+                 follow: tuple[str, ...] = (), check=None, busy_timeout_s: float | None = None,
+                 pids: dict[str, int] | None = None):
         self.bus, self.process, self.pid = bus, process, os.getpid()
         self.check = check  # runs while waiting: raises to say a process is gone before the watchdog would
         self.period_us = int(round(period_s * 1e6))
         self.liveness_timeout_s = liveness_timeout_s
         self.busy_timeout_s = max(liveness_timeout_s, busy_timeout_s or 0.0)
-        self.pids: dict[str, int] = {}  # process name -> pid, from heartbeats and holds: who to watch when silent
+        # process name -> pid (the launcher's children, then heartbeats and holds): who to watch when silent
+        self.pids: dict[str, int] = dict(pids or {})
         self.watches: dict[str, ProcessWatch] = {}
         self.owner, self.follow, self.holding = owner, tuple(follow), True
         self.clock: ecs_lcm.twin_clock_t | None = None
@@ -132,7 +134,7 @@ class TwinClock(WallClock):
     # -- messages
     def _on_clock(self, _channel, data) -> None:
         try:
-            msg = ecs_lcm.twin_clock_t.decode(data)
+            msg = channels.decode_as(ecs_lcm.twin_clock_t, data, _channel)
         except ValueError:
             return
         epoch = msg.utime - msg.tick * 1000
@@ -147,7 +149,7 @@ class TwinClock(WallClock):
 
     def _on_hold(self, _channel, data) -> None:
         try:
-            msg = ecs_lcm.twin_hold_t.decode(data)
+            msg = channels.decode_as(ecs_lcm.twin_hold_t, data, _channel)
         except ValueError:
             return
         if msg.process in self.follow and msg.until_utime != msg.RELEASE:
@@ -157,7 +159,7 @@ class TwinClock(WallClock):
 
     def _on_heartbeat(self, _channel, data) -> None:
         try:
-            msg = ecs_lcm.heartbeat_t.decode(data)
+            msg = channels.decode_as(ecs_lcm.heartbeat_t, data, _channel)
         except ValueError:
             return
         if msg.pid != self.pid and self._of_this_twin(msg.utime):
@@ -261,10 +263,11 @@ class TwinClock(WallClock):
         return message
 
 
-def clock_for(config, bus, process: str, owner: bool = False, follow: tuple[str, ...] = (), check=None) -> WallClock:
+def clock_for(config, bus, process: str, owner: bool = False, follow: tuple[str, ...] = (), check=None,
+              pids: dict[str, int] | None = None) -> WallClock:
     """The clock a process runs on: the twin's on the twin, the wall clock on hardware."""
     if config.target != "twin":
         return WallClock()
     sim = config.sim
     return TwinClock(bus, process, 1.0 / sim.clock_rate_hz, sim.liveness_timeout_s, owner=owner, follow=follow,
-                     check=check, busy_timeout_s=sim.busy_timeout_s)
+                     check=check, busy_timeout_s=sim.busy_timeout_s, pids=pids)

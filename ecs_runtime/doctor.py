@@ -53,7 +53,7 @@ def round_trip(url: str, timeout_s: float = 2.0) -> Check:
     except BusError as exc:
         return Check(name, False, str(exc))
     received = []
-    bus.subscribe(channels.HEARTBEAT, lambda _channel, data: received.append(ecs_lcm.heartbeat_t.decode(data)))
+    channels.subscribe(bus, channels.HEARTBEAT, lambda _channel, msg: received.append(msg))
     msg = ecs_lcm.heartbeat_t()
     msg.utime, msg.process, msg.pid, msg.seq = now_utime(), "ecs-doctor", os.getpid(), 1
     msg.state, msg.detail = ecs_lcm.heartbeat_t.STATE_RUNNING, "loopback self-test"

@@ -48,7 +48,7 @@ class FtNode:
 
     def _on_state(self, _c, data):
         try:
-            msg = ecs_lcm.robot_state_t.decode(data)
+            msg = channels.decode_as(ecs_lcm.robot_state_t, data, _c)
         except ValueError:
             self.rejected += 1
             return
@@ -57,7 +57,7 @@ class FtNode:
 
     def _on_raw(self, _c, data):
         try:
-            msg = ecs_lcm.wrench_t.decode(data)
+            msg = channels.decode_as(ecs_lcm.wrench_t, data, _c)
             raw = np.array(list(msg.force_n) + list(msg.torque_nm))
             if msg.sensor_status != ecs_lcm.wrench_t.SENSOR_OK:
                 raise ValueError("sensor status not OK")

@@ -22,7 +22,7 @@ import time
 from pathlib import Path
 from urllib.parse import urlsplit, urlunsplit
 
-from ecs_runtime import channels, ecs_lcm
+from ecs_runtime import channels
 from ecs_runtime.bus import BusError, open_bus
 from ecs_runtime.clock import clock_for
 from ecs_runtime.config import EcsConfig
@@ -48,7 +48,7 @@ def bridge_binary() -> Path:
 def live_processes(bus, window_s: float = 1.5) -> set[str]:
     """Names of the processes whose heartbeat arrives on the bus within window_s (wall time: nothing runs yet)."""
     seen: set[str] = set()
-    sub = bus.subscribe(channels.HEARTBEAT, lambda _c, data: seen.add(ecs_lcm.heartbeat_t.decode(data).process))
+    sub = channels.subscribe(bus, channels.HEARTBEAT, lambda _c, msg: seen.add(msg.process))
     deadline = time.monotonic() + window_s
     while time.monotonic() < deadline:
         if select.select([bus.fileno()], [], [], 0.05)[0]:
@@ -166,32 +166,35 @@ class Cell:
         if "sim" in missing:
             # Time stands at 0 until this job holds the clock: every run of a stack it starts begins alike.
             self.stack_overrides.append("sim.start_held=true")
-        seen: set[str] = set()
-        sub = self.bus.subscribe(channels.HEARTBEAT, lambda _c, data: seen.add(_heartbeat_process(data)))
-        for key in missing:
-            log = tempfile.NamedTemporaryFile("w", prefix=f"ecs-{key}-", suffix=".log", delete=False)
-            proc = subprocess.Popen(self._command(key), stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
-                                    preexec_fn=_die_with_parent)
-            proc.ecs_name, proc.log_path = PROCESS_NAMES[key], log.name
-            self.children.append(proc)
+        seen: dict[str, int] = {}  # process -> pid, from heartbeats
+        sub = channels.subscribe(self.bus, channels.HEARTBEAT, lambda _c, msg: seen.update({msg.process: msg.pid}))
         try:
+            for key in missing:  # a child that cannot start stops the ones started before it (the except below)
+                log = tempfile.NamedTemporaryFile("w", prefix=f"ecs-{key}-", suffix=".log", delete=False)
+                proc = subprocess.Popen(self._command(key), stdout=log, stderr=subprocess.STDOUT,
+                                        start_new_session=True, preexec_fn=_die_with_parent)
+                proc.ecs_name, proc.log_path = PROCESS_NAMES[key], log.name
+                self.children.append(proc)
             self._wait_live(seen)
             self.bus.unsubscribe(sub)
             follow = tuple(f for f in self.follow if any(PROCESS_NAMES[k] == f for k in self.need))
-            self.clock = clock_for(self.config, self.bus, self.process, owner=True, follow=follow, check=self.check)
+            # Who is who from the start: a silent peer is judged by its pid (liveness.py) before its next heartbeat.
+            pids = {**seen, **{proc.ecs_name: proc.pid for proc in self.children}}
+            self.clock = clock_for(self.config, self.bus, self.process, owner=True, follow=follow, check=self.check,
+                                   pids=pids)
             self.clock.start(self.bus)
         except Exception:
             self.__exit__(None, None, None)
             raise
         return self
 
-    def _wait_live(self, seen: set[str], timeout_s: float = 30.0):
+    def _wait_live(self, seen: dict[str, int], timeout_s: float = 30.0):
         wanted = {PROCESS_NAMES[k] for k in self.need}
         deadline = time.monotonic() + timeout_s
-        while not wanted <= seen:
+        while not wanted <= set(seen):
             self.check()
             if time.monotonic() > deadline:
-                raise CellError(f"no heartbeat from {', '.join(sorted(wanted - seen))} within {timeout_s:.0f} s")
+                raise CellError(f"no heartbeat from {', '.join(sorted(wanted - set(seen)))} within {timeout_s:.0f} s")
             if select.select([self.bus.fileno()], [], [], 0.05)[0]:
                 self.bus.handle_timeout(0)
 
@@ -227,10 +230,3 @@ class Cell:
         self.children.clear()
         self._unlock()
         return False
-
-
-def _heartbeat_process(data: bytes) -> str:
-    try:
-        return ecs_lcm.heartbeat_t.decode(data).process
-    except ValueError:
-        return ""

@@ -82,14 +82,14 @@ class Inputs:
         self.recorder.write(channel, data)
         try:
             if channel == channels.WRENCH_FILTERED:
-                m = ecs_lcm.wrench_t.decode(data)
+                m = channels.decode_as(ecs_lcm.wrench_t, data, channel)
                 self.wrenches.append(m.utime, np.concatenate([m.force_n, m.torque_nm]))
                 self.wrench_time = self.clock.now_s()
             elif channel == channels.SCANNER_CLOUD:
-                m = ecs_lcm.point_cloud_t.decode(data)
+                m = channels.decode_as(ecs_lcm.point_cloud_t, data, channel)
                 self.scans[m.seq] = m
             elif channel == channels.TWIN_SCENE:
-                self.scene = ecs_lcm.twin_scene_t.decode(data)
+                self.scene = channels.decode_as(ecs_lcm.twin_scene_t, data, channel)
         except ValueError as exc:
             log.warning("dropped a malformed message on %s: %s", channel, exc)
 

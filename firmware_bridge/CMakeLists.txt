@@ -30,7 +30,8 @@ endforeach()
 add_custom_command(
   OUTPUT ${ECS_GEN_HEADERS}
   COMMAND lcm-gen --cpp --cpp-std c++11 --cpp-hpath "${ECS_GEN_DIR}" ${ECS_LCM_FILES}
-  DEPENDS ${ECS_LCM_FILES}
+  COMMAND ${CMAKE_COMMAND} "-DGEN_DIR=${ECS_GEN_DIR}/ecs_lcm" -P "${CMAKE_CURRENT_SOURCE_DIR}/cmake/harden_lcmtypes.cmake"
+  DEPENDS ${ECS_LCM_FILES} "${CMAKE_CURRENT_SOURCE_DIR}/cmake/harden_lcmtypes.cmake"
   COMMENT "lcm-gen: C++ types from lcmtypes/")
 add_custom_target(ecs_lcmtypes_gen DEPENDS ${ECS_GEN_HEADERS})
 
@@ -59,7 +60,8 @@ endif()
 
 enable_testing()
 include(GoogleTest)
-foreach(test_name test_lcmtypes test_guard test_interpolator test_netft test_config test_silence_timer test_process_watch)
+foreach(test_name test_lcmtypes test_guard test_interpolator test_netft test_config test_silence_timer test_process_watch
+                  test_fuzz_handlers)
   add_executable(${test_name} test/${test_name}.cpp)
   target_link_libraries(${test_name} PRIVATE ecs_bridge_core GTest::gtest_main)
   target_compile_definitions(${test_name} PRIVATE ECS_SOURCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}/..")

@@ -1,7 +1,6 @@
 """Runs firmware_bridge and ecs-sim as real processes on a private LCM port on loopback, for integration tests."""
 from __future__ import annotations
 
-import os
 import select
 import signal
 import subprocess

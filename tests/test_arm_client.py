@@ -20,18 +20,35 @@ def faulted_state():
     return msg.encode()
 
 
+def deliver(bus, *messages):
+    for channel, data in messages:
+        bus.publish(channel, data)
+    while bus.handle_timeout(0) > 0:
+        pass
+
+
 def test_the_error_names_the_latched_fault_not_the_all_clear_after_it():
-    client = ArmClient(open_bus("memq://"), max_step_m=0.01, max_step_rad=0.05)
+    bus = open_bus("memq://")
+    client = ArmClient(bus, max_step_m=0.01, max_step_rad=0.05)
     F = ecs_lcm.fault_t
-    client._on_fault(channels.FAULT, fault(F.FAULT_ARM_LINK_LOST, True, "no arm state for 91 ms"))
-    client._on_fault(channels.FAULT, fault(F.FAULT_CLEARED, False, "arm link back; re-arm to move"))
-    client._on_state(channels.ROBOT_STATE, faulted_state())
+    deliver(bus, (channels.FAULT, fault(F.FAULT_ARM_LINK_LOST, True, "no arm state for 91 ms")),
+            (channels.FAULT, fault(F.FAULT_CLEARED, False, "arm link back; re-arm to move")),
+            (channels.ROBOT_STATE, faulted_state()))
     with pytest.raises(ArmClientError, match="bridge fault: no arm state for 91 ms"):
         client._check()
 
 
 def test_without_a_fault_message_the_error_says_so():
-    client = ArmClient(open_bus("memq://"), max_step_m=0.01, max_step_rad=0.05)
-    client._on_state(channels.ROBOT_STATE, faulted_state())
+    bus = open_bus("memq://")
+    client = ArmClient(bus, max_step_m=0.01, max_step_rad=0.05)
+    deliver(bus, (channels.ROBOT_STATE, faulted_state()))
     with pytest.raises(ArmClientError, match="no fault message received"):
         client._check()
+
+
+def test_a_malformed_message_is_dropped_and_counted():
+    bus = open_bus("memq://")
+    client = ArmClient(bus, max_step_m=0.01, max_step_rad=0.05)
+    deliver(bus, (channels.ROBOT_STATE, faulted_state()[:12]), (channels.FAULT, b"\x00" * 31))
+    assert client.state is None and client.faults == []
+    assert client.malformed.counts == {channels.ROBOT_STATE: 1, channels.FAULT: 1}

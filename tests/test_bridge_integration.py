@@ -73,9 +73,10 @@ def test_netft_stream_has_no_gaps_for_10_s(cell):
     seqs = np.array([m.rdt_sequence for m in samples], dtype=np.int64)
     gaps = int(np.sum(np.diff(seqs) - 1))
     loss = samples[-1].num_lost - samples[0].num_lost
-    print(f"\nNetFT over 10 s: {len(samples)} records, {gaps} gaps seen here, {loss} lost at the bridge "
-          f"({loss / max(1, len(samples)) * 100:.3f} %)")
-    assert len(samples) > 9000  # 1 kHz for 10 s, allowing for start-up
+    twin_s = (samples[-1].utime - samples[0].utime) * 1e-6  # the stream follows twin time, slower on a loaded host
+    print(f"\nNetFT over 10 s of wall time ({twin_s:.1f} s of twin time): {len(samples)} records, {gaps} gaps seen "
+          f"here, {loss} lost at the bridge ({loss / max(1, len(samples)) * 100:.3f} %)")
+    assert twin_s > 1.0 and len(samples) >= round(twin_s * 1000)  # 1 kHz of twin time, every record
     assert loss == 0 and gaps == 0
     assert all(m.sensor_status == ecs_lcm.wrench_t.SENSOR_OK for m in samples)
 
@@ -213,8 +214,8 @@ def test_replaying_a_log_while_armed_moves_nothing(cell, tmp_path):
     rejected = rec.latest(channels.ROBOT_STATE).num_rejected
     subprocess.run([str(REPO / ".venv" / "bin" / "lcm-logplayer"), f"--lcm-url={url}", str(log_path)], timeout=60,
                    check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    time.sleep(0.5)
+    rec.wait_for(lambda: rec.latest(channels.ROBOT_STATE).num_rejected >= rejected + 5, 10.0,
+                 "the five replayed targets to be rejected")
     state = rec.latest(channels.ROBOT_STATE)
     assert state.last_accepted_seq == 0
-    assert state.num_rejected >= rejected + 5
     assert np.linalg.norm(ee_position(rec) - here) < 1e-3

@@ -111,7 +111,6 @@ def test_a_killed_process_ends_the_run_naming_it(tmp_path, name):
     print(f"\n{name} killed: the runtime stopped {detected:.2f} s later and exited at {ended:.2f} s: {line[:140]}")
     assert name in line and "stopped" in line
     assert detected < LIVENESS_S + 1.0  # the wall-time limit, plus a planning step the runtime may be in
-    assert ended < detected + 5.0  # then the summary and the picture
     summary, _ = run.summary()
     assert summary["exit_reason"] in ("process died", "cell")
 

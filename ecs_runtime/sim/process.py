@@ -16,7 +16,8 @@
     ECS_TWIN_ARM_SETPOINT. Without setpoints the arm holds its last one.
   - Ground truth (evaluation only): contact_state_t on ECS_TWIN_CONTACT_TRUTH with each camera cloud.
 
-Malformed messages are counted, logged once per channel and dropped; the process keeps running.
+Malformed or foreign messages are dropped and counted; the first on a channel, then at most one a second, is a
+fault_t (FAULT_BAD_MESSAGE, warning) naming the channel. The process keeps running.
 """
 from __future__ import annotations
 
@@ -78,7 +79,9 @@ class SimProcess:
         self.epoch_utime = time.time_ns() // 1000
         self.tick = 0
         self.clock_every = int(round(1.0 / (self.cfg.clock_rate_hz * CONTROL_PERIOD_S)))
-        self.rejected: dict[str, int] = {}
+        self.malformed = channels.MalformedReport(log, lambda message: self._publish_fault(
+            ecs_lcm.fault_t.FAULT_BAD_MESSAGE, ecs_lcm.fault_t.SEVERITY_WARNING, message), wall=wall)
+        self.rejected = self.malformed.counts
         self.setpoint_seq = -1
         self.setpoint_gaps = 0
         self.answered_tick = -1
@@ -105,14 +108,11 @@ class SimProcess:
         return self.epoch_utime + (self.tick if tick is None else tick) * CONTROL_PERIOD_US
 
     def _reject(self, channel: str, why: str) -> None:
-        count = self.rejected.get(channel, 0) + 1
-        self.rejected[channel] = count
-        if count == 1:
-            log.warning("rejected a message on %s: %s (further rejections are counted, not logged)", channel, why)
+        self.malformed(channel, why)
 
     def _on_setpoint(self, channel: str, data: bytes) -> None:
         try:
-            msg = ecs_lcm.arm_setpoint_t.decode(data)
+            msg = channels.decode_as(ecs_lcm.arm_setpoint_t, data, channel)
             q = np.asarray(msg.quaternion_wxyz, float)
             p = np.asarray(msg.position_m, float)
             if not (np.all(np.isfinite(p)) and np.all(np.isfinite(q)) and abs(np.linalg.norm(q) - 1.0) < 1e-3):
@@ -141,13 +141,13 @@ class SimProcess:
 
     def _on_scan_request(self, channel: str, data: bytes) -> None:
         try:
-            self.scan_requests.append(ecs_lcm.scan_request_t.decode(data))
+            self.scan_requests.append(channels.decode_as(ecs_lcm.scan_request_t, data, channel))
         except ValueError as exc:
             self._reject(channel, str(exc))
 
     def _on_heartbeat(self, channel: str, data: bytes) -> None:
         try:
-            msg = ecs_lcm.heartbeat_t.decode(data)
+            msg = channels.decode_as(ecs_lcm.heartbeat_t, data, channel)
         except ValueError as exc:
             self._reject(channel, str(exc))
             return
@@ -157,7 +157,7 @@ class SimProcess:
 
     def _on_hold(self, channel: str, data: bytes) -> None:
         try:
-            msg = ecs_lcm.twin_hold_t.decode(data)
+            msg = channels.decode_as(ecs_lcm.twin_hold_t, data, channel)
         except ValueError as exc:
             self._reject(channel, str(exc))
             return

@@ -47,8 +47,7 @@ void Bridge::OnTarget(const lcm::ReceiveBuffer* rbuf, const std::string& channel
   ecs_lcm::ee_target_t msg{};
   if (!Decode(rbuf, msg)) {
     ++stats_.malformed_messages;
-    PublishFault(fault_t::FAULT_BAD_MESSAGE, fault_t::SEVERITY_WARNING, false, "malformed message on " + channel,
-                 now_wall_utime_);
+    ReportDropped("malformed " + channel, fault_t::FAULT_BAD_MESSAGE, "malformed message on " + channel);
     return;
   }
   ++stats_.targets_received;
@@ -85,15 +84,14 @@ void Bridge::OnRequest(const lcm::ReceiveBuffer* rbuf, const std::string& channe
   ecs_lcm::bridge_request_t msg{};
   if (!Decode(rbuf, msg)) {
     ++stats_.malformed_messages;
-    PublishFault(fault_t::FAULT_BAD_MESSAGE, fault_t::SEVERITY_WARNING, false, "malformed message on " + channel,
-                 now_wall_utime_);
+    ReportDropped("malformed " + channel, fault_t::FAULT_BAD_MESSAGE, "malformed message on " + channel);
     return;
   }
   // A replayed or delayed request must not arm anything.
   const double age_s = static_cast<double>(now_wall_utime_ - msg.utime) * 1e-6;
-  if (std::abs(age_s) > config_.guard.max_command_age_s) {
-    PublishFault(fault_t::FAULT_COMMAND_REJECTED, fault_t::SEVERITY_WARNING, false,
-                 "bridge request ignored: stamped " + std::to_string(age_s) + " s from now", now_wall_utime_);
+  if (!(std::abs(age_s) <= config_.guard.max_command_age_s)) {
+    ReportDropped("stale request", fault_t::FAULT_COMMAND_REJECTED,
+                  "bridge request ignored: stamped " + std::to_string(age_s) + " s from now");
     return;
   }
   if (msg.request == ecs_lcm::bridge_request_t::REQUEST_ARM) {
@@ -122,6 +120,19 @@ void Bridge::OnRequest(const lcm::ReceiveBuffer* rbuf, const std::string& channe
   } else {
     ++stats_.malformed_messages;
   }
+}
+
+void Bridge::ReportDropped(const std::string& kind, int32_t code, const std::string& why) {
+  DropReport& r = dropped_[kind];
+  ++r.count;
+  if (r.reported > 0 && now_steady_s_ - r.last_report_s < 1.0) return;
+  const int64_t since = r.count - r.reported;
+  r.reported = r.count;
+  r.last_report_s = now_steady_s_;
+  PublishFault(code, fault_t::SEVERITY_WARNING, false,
+               why + " (" + std::to_string(since) + " dropped since the last report, " + std::to_string(r.count) +
+                   " in all)",
+               now_wall_utime_);
 }
 
 void Bridge::HoldAtMeasured() {

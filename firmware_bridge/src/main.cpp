@@ -111,7 +111,11 @@ int RunTwin(const ecs_bridge::BridgeConfig& config, lcm::LCM& bus, ecs_bridge::n
   bool streaming = false;
   arm.set_on_tick([&] {
     // The box is the twin's: ask it to stream once it is there, so the request is not lost to a twin still starting.
-    if (!streaming) netft.StartStreaming(arm.sim_time_s());
+    if (!streaming) {
+      netft.StartStreaming(arm.sim_time_s());
+      // At once, in twin time: the twin judges a silent bridge by the pid this carries (liveness.py).
+      bridge.PublishHeartbeat(arm.utime());
+    }
     streaming = true;
     if (bridge.arm_link_lost()) bridge.SetArmLinkLost(false, "", arm.utime());
     bridge.Tick(arm.sim_time_s(), arm.utime());

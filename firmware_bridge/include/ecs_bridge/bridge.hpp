@@ -5,6 +5,7 @@
 
 #include <cstdint>
 #include <deque>
+#include <map>
 #include <string>
 
 #include <lcm/lcm-cpp.hpp>
@@ -49,6 +50,9 @@ class Bridge {
   void PublishState(int64_t now_wall_utime);
   void PublishFault(int32_t code, int8_t severity, bool latched, const std::string& message, int64_t utime);
   void HoldAtMeasured();
+  // A dropped message (malformed, stale): counted; reported as a fault the first time for its kind, then at most
+  // once a second with the count since, so a flood cannot flood the bus or the log.
+  void ReportDropped(const std::string& kind, int32_t code, const std::string& why);
   double ForceAboveTare() const;
   GuardInputs Inputs(double now_steady_s, int64_t now_wall_utime) const;
 
@@ -72,6 +76,12 @@ class Bridge {
   int8_t last_rejection_ = 0;
   int64_t num_rejected_ = 0;
   double last_rejection_report_s_ = -1e9;
+  struct DropReport {
+    int64_t count = 0;
+    int64_t reported = 0;
+    double last_report_s = -1e9;
+  };
+  std::map<std::string, DropReport> dropped_;
   int8_t last_reported_rejection_ = 0;
   double now_steady_s_ = 0;
   int64_t now_wall_utime_ = 0;
