@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any, Literal, Sequence, TypeVar
 
 from ecs_runtime.bus import BusError, check_url
+from ecs_runtime.files import InputFileError, read_text
 
 T = TypeVar("T")
 
@@ -71,6 +72,41 @@ def _positive(section: str, obj, *names: str) -> None:
             raise ConfigError(f"{section}.{name}: must be > 0, got {value}")
 
 
+# Physical bounds every limit must keep, whatever a config or --set says (firmware_bridge/src/config.cpp checks the
+# bridge's keys against the same numbers; tests/test_config.py holds both to it).
+MAX_CONTACT_FORCE_N = 200.0  # far above any contact the task needs, inside a 6-axis wrist sensor's range
+MAX_STEP_TRANSLATION_M = 0.05  # one target's step: a few cm
+MAX_STEP_ROTATION_RAD = 0.5
+PANDA_REACH_M = 0.855  # |x|, |y| of the flange from the base
+PANDA_Z_RANGE_M = (-0.36, 1.19)
+PANDA_MAX_SPEED_M_PER_S = 1.7  # Franka's Cartesian limits
+PANDA_MAX_ANGULAR_SPEED_RAD_PER_S = 2.5
+MAX_APPROACH_DEPTH_M = 0.02  # how far below the table a blade edge may be commanded ...
+MAX_APPROACH_HEIGHT_M = 0.05  # ... or above it (an approach that stops short)
+MAX_MPPI_SAMPLES = 65536  # K x T rollouts must fit in memory
+MAX_MPPI_HORIZON = 50
+MAX_TARE_SAMPLES = 10000
+MAX_WRENCH_DECIMATION = 1000
+INT32_MAX = 2**31 - 1  # every config integer fits the C++ bridge's int
+
+
+def _within(section: str, obj, name: str, low: float, high: float, why: str) -> None:
+    value = getattr(obj, name)
+    if not low <= value <= high:
+        raise ConfigError(f"{section}.{name}: must be within {low}..{high} ({why}), got {value}")
+
+
+def _in_reach(section: str, name: str, corner) -> None:
+    x, y, z = corner
+    if max(abs(x), abs(y)) > PANDA_REACH_M or not PANDA_Z_RANGE_M[0] <= z <= PANDA_Z_RANGE_M[1]:
+        raise ConfigError(f"{section}.{name}: {list(corner)} is outside the Panda's reach (|x|, |y| <= "
+                          f"{PANDA_REACH_M} m, z in {list(PANDA_Z_RANGE_M)} m)")
+
+
+def _port(section: str, obj, name: str) -> None:
+    _within(section, obj, name, 1, 65535, "a UDP port")
+
+
 def _priority(section: str, value: int) -> None:
     if not 0 <= value <= 99:
         raise ConfigError(f"{section}.realtime_priority: must be 0 (default scheduler) or a SCHED_FIFO priority "
@@ -114,6 +150,7 @@ class FtSimConfig:
 
     def __post_init__(self):
         _positive("sim.ft", self, "flange_to_tool_m", "counts_per_force", "counts_per_torque", "rdt_rate_hz")
+        _port("sim.ft", self, "rdt_port")
         if self.force_noise_n < 0 or self.torque_noise_nm < 0:
             raise ConfigError("sim.ft: noise must be >= 0")
 
@@ -215,6 +252,7 @@ class NetFtConfig:
 
     def __post_init__(self):
         _positive("bridge.netft", self, "port", "counts_per_force", "counts_per_torque", "silence_timeout_s")
+        _port("bridge.netft", self, "port")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -232,6 +270,11 @@ class GuardConfig:
                   "max_step_rotation_rad", "max_force_n")
         if any(lo >= hi for lo, hi in zip(self.workspace_min_m, self.workspace_max_m)):
             raise ConfigError("bridge.guard.workspace_min_m: must be below workspace_max_m")
+        _within("bridge.guard", self, "max_force_n", 0, MAX_CONTACT_FORCE_N, "N")
+        _within("bridge.guard", self, "max_step_translation_m", 0, MAX_STEP_TRANSLATION_M, "m per target")
+        _within("bridge.guard", self, "max_step_rotation_rad", 0, MAX_STEP_ROTATION_RAD, "rad per target")
+        _in_reach("bridge.guard", "workspace_min_m", self.workspace_min_m)
+        _in_reach("bridge.guard", "workspace_max_m", self.workspace_max_m)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -241,6 +284,9 @@ class MotionConfig:
 
     def __post_init__(self):
         _positive("bridge.motion", self, "max_speed_m_per_s", "max_angular_speed_rad_per_s")
+        _within("bridge.motion", self, "max_speed_m_per_s", 0, PANDA_MAX_SPEED_M_PER_S, "the Panda's limit")
+        _within("bridge.motion", self, "max_angular_speed_rad_per_s", 0, PANDA_MAX_ANGULAR_SPEED_RAD_PER_S,
+                "the Panda's limit")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -280,6 +326,8 @@ class BridgeConfig:
                               f"({self.twin_link_timeout_s}), got {self.twin_busy_timeout_s}")
         _positive("bridge", self, "control_rate_hz", "heartbeat_rate_hz", "twin_link_timeout_s",
                   "wrench_decimation", "tare_samples")
+        _within("bridge", self, "wrench_decimation", 1, MAX_WRENCH_DECIMATION, "records")
+        _within("bridge", self, "tare_samples", 1, MAX_TARE_SAMPLES, "records")
         if self.state_rate_hz < 100:
             raise ConfigError(f"bridge.state_rate_hz: must be >= 100, got {self.state_rate_hz}")
         _priority("bridge", self.realtime_priority)
@@ -442,6 +490,8 @@ class MppiConfig:
 
     def __post_init__(self):
         _positive("runtime.mppi", self, "num_samples", "horizon", "iterations", "temperature")
+        _within("runtime.mppi", self, "num_samples", 1, MAX_MPPI_SAMPLES, "samples must fit in memory")
+        _within("runtime.mppi", self, "horizon", 1, MAX_MPPI_HORIZON, "steps")
         if min(self.noise_sigma) <= 0 or min(self.action_max) <= 0:
             raise ConfigError("runtime.mppi: noise_sigma and action_max must be > 0")
 
@@ -492,6 +542,8 @@ class RuntimeConfig:
     def __post_init__(self):
         _positive("runtime", self, "max_steps", "max_steps_without_contact", "max_cloud_age_s", "max_wrench_age_s",
                   "max_state_age_s", "step_timeout_s", "settle_speed_m_per_s", "scanner_timeout_s")
+        _within("runtime", self, "approach_depth_m", -MAX_APPROACH_HEIGHT_M, MAX_APPROACH_DEPTH_M,
+                "m below the table; negative: above it")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -525,11 +577,13 @@ def read_toml(path: Path, _seen: tuple[Path, ...] = ()) -> dict:
     if path in _seen:
         raise ConfigError(f"config {path}: `extends` loops back to itself")
     try:
-        data = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise ConfigError(f"config file not found: {path}") from None
+        data = tomllib.loads(read_text(path, "config"))
+    except InputFileError as exc:
+        raise ConfigError(f"config file not found: {path}" if exc.not_found else str(exc)) from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"config {path}: not valid TOML: {exc}") from None
+    except RecursionError:
+        raise ConfigError(f"config {path}: not valid TOML: nested too deeply") from None
     base = data.pop("extends", None)
     if base is None:
         return data
@@ -642,6 +696,8 @@ def convert(tp: Any, value: Any, key: str) -> Any:
         raise ConfigError(f"bad value for '{key}': {value!r}, expected true or false")
     if tp is int:
         if isinstance(value, int) and not isinstance(value, bool):
+            if not -INT32_MAX - 1 <= value <= INT32_MAX:
+                raise ConfigError(f"bad value for '{key}': {value}, outside a 32-bit integer")
             return value
         raise ConfigError(f"bad value for '{key}': {value!r}, expected an integer")
     if tp is float:

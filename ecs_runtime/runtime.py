@@ -31,6 +31,7 @@ from ecs_runtime.calibration.files import CalibrationFileError, load_camera, loa
 from ecs_runtime.config import EcsConfig, add_config_args, config_from_args, default_config_path
 from ecs_runtime.dataset.cloud import EmptyCloudError, prepare_cloud
 from ecs_runtime.dataset.labeler import label_scan
+from ecs_runtime.files import slug
 from ecs_runtime.ft_filter import MODEL_WRENCH_HISTORY, WrenchHistory
 from ecs_runtime.launcher import Cell, CellError
 from ecs_runtime.model.base import ModelInput
@@ -94,16 +95,41 @@ class Inputs:
             log.warning("dropped a malformed message on %s: %s", channel, exc)
 
 
+def make_run_dir(out_dir: Path, goal_name: str, model_name: str) -> Path:
+    """runs/<stamp>-<goal>-<model>[-n], made exclusively (two runs started in the same second get folders of their
+    own); the names come from files, so they are reduced to safe slugs and the folder stays inside out_dir."""
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    base = f"{stamp}-{slug(goal_name)}-{slug(model_name)}"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    for n in range(1, 10000):
+        run_dir = out_dir / (base if n == 1 else f"{base}-{n}")
+        try:
+            run_dir.mkdir()
+            return run_dir
+        except FileExistsError:
+            continue
+    raise FileExistsError(f"{out_dir}: 9999 run folders named {base}")
+
+
 class Recorder:
-    """Every message on the bus, in arrival order, into one LCM log (lcm-logplayer replays it)."""
+    """Every message on the bus, in arrival order, into one LCM log (lcm-logplayer replays it). A write that fails
+    (a full disk) stops the log, not the run: `error` says why, and what was written stays."""
 
     def __init__(self, path: Path, clock=None):
         self.path, self.clock = path, clock
         self.log = lcm.EventLog(str(path), "w", overwrite=True)
         self.count = 0
+        self.error: str | None = None
 
     def write(self, channel: str, data: bytes) -> None:
-        self.log.write_event(self.clock.now_utime(), channel, data)
+        if self.error is not None:
+            return
+        try:
+            self.log.write_event(self.clock.now_utime(), channel, data)
+        except (OSError, IOError) as exc:
+            self.error = f"{self.path}: {getattr(exc, 'strerror', None) or exc}"
+            log.error("the run log stopped: %s", self.error)
+            return
         self.count += 1
 
     def close(self) -> None:
@@ -403,14 +429,10 @@ def main(argv: list[str] | None = None) -> int:
         load_ft(resolve(config_path, config.calibration.ft_file))  # ecs-ft uses it; a missing one is caught here
     except (GoalError, ModelMetadataError, CalibrationFileError, SpatulaError) as exc:
         return refuse(str(exc))
-    stamp = time.strftime("%Y%m%d-%H%M%S")
-    run_dir = Path(rc.out_dir) / f"{stamp}-{goal.name}-{model.name.replace(':', '-')}"
-    for n in range(2, 1000):  # two runs started in the same second get folders of their own
-        try:
-            run_dir.mkdir(parents=True)
-            break
-        except FileExistsError:
-            run_dir = Path(rc.out_dir) / f"{stamp}-{goal.name}-{model.name.replace(':', '-')}-{n}"
+    try:
+        run_dir = make_run_dir(Path(rc.out_dir), goal.name, model.name)
+    except OSError as exc:
+        return refuse(f"cannot make a run folder in {rc.out_dir}: {exc.strerror or exc}")
     record = RunRecord(goal=goal, model=model.name, config_path=str(config_path), overrides=list(args.overrides),
                        seed=rc.mppi.seed if args.seed is None else args.seed)
     recorder = Recorder(run_dir / "run.lcmlog")
@@ -450,15 +472,22 @@ def main(argv: list[str] | None = None) -> int:
         stop = Stop(FAULT.FAULT_PROCESS_DIED, str(exc), "process died")
     finally:
         recorder.close()
+    if recorder.error is not None and stop.reason == "goal reached":
+        stop = Stop(FAULT.FAULT_PROCESS_DIED, f"the run log could not be written: {recorder.error}", "disk")
     twin_s = None if twin_start is None or twin_end is None else twin_end - twin_start
-    summary_path, picture_path = write_report(record, run_dir, stop.reason, stop.message,
-                                              time.monotonic() - t0, recorder.count, twin_s)
+    try:
+        summary_path, picture_path = write_report(record, run_dir, stop.reason, stop.message,
+                                                  time.monotonic() - t0, recorder.count, twin_s)
+    except OSError as exc:
+        print(f"{PROCESS}: {goal.name}: {stop.reason}; cannot write the summary in {run_dir}: "
+              f"{exc.strerror or exc} (kept: what is already in {run_dir})", file=sys.stderr)
+        return 1
     summary = json.loads(summary_path.read_text())
     iou = summary.get("iou")
     iou_text = f"IoU {iou:.3f}" if iou is not None else "IoU n/a"
     ok = stop.reason == "goal reached"
     line = (f"{PROCESS}: {goal.name}: {'done' if ok else 'stopped: ' + stop.message}; {len(record.plans)} actions, "
-            f"{iou_text}; summary {summary_path}; picture {picture_path}")
+            f"{iou_text}; summary {summary_path}; picture {picture_path or 'not written'}")
     print(line, file=sys.stdout if ok else sys.stderr)
     return 0 if ok else 1
 

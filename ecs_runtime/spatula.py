@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from ecs_runtime import se3
+from ecs_runtime.files import InputFileError, read_text
 
 SPATULA_DIR = Path(__file__).resolve().parent / "spatulas"
 FAMILY_DIR = SPATULA_DIR / "family"  # generated training tools (tools/make_tool_family.py)
@@ -112,12 +113,16 @@ def load_spatula(source: str | Path) -> Spatula:
         if not path.exists() and (FAMILY_DIR / f"{source}.json").exists():
             path = FAMILY_DIR / f"{source}.json"
     try:
-        data = json.loads(path.read_text())
-    except FileNotFoundError:
+        data = json.loads(read_text(path, "spatula"))
+    except InputFileError as exc:
+        if not exc.not_found:
+            raise SpatulaError(str(exc)) from None
         shipped = ", ".join(shipped_spatulas())
         raise SpatulaError(f"spatula {source!r} not found (shipped: {shipped})") from None
     except json.JSONDecodeError as exc:
         raise SpatulaError(f"spatula {path.name}: not valid JSON: {exc}") from None
+    except RecursionError:
+        raise SpatulaError(f"spatula {path.name}: not valid JSON: nested too deeply") from None
     if not isinstance(data, dict):
         raise SpatulaError(f"spatula {path.name}: expected a JSON object")
     fields = {f.name: f.type for f in dataclasses.fields(Spatula)}

@@ -5,6 +5,7 @@ from typing import Literal, Optional
 
 import pytest
 
+from conftest import REPO
 from ecs_runtime.config import ConfigError, EcsConfig, build, default_config_path, load_config
 
 
@@ -114,3 +115,39 @@ def test_cli_prints_one_line_and_exits_2(override):
     assert len(lines) == 1, proc.stderr
     assert override.split("=")[0] in lines[0]
     assert "Traceback" not in proc.stderr
+
+
+# Limits without limits: each value was once accepted silently (or killed the bridge). Both loaders refuse each
+# with a line naming the key; the bridge's loader is asked only about the keys it reads.
+OUT_OF_BOUNDS = [
+    ("bridge.guard.max_force_n=1e9", True),
+    ("bridge.guard.max_step_translation_m=10.0", True),
+    ("bridge.guard.max_step_rotation_rad=3.0", True),
+    ("bridge.guard.workspace_min_m=[-100.0, -100.0, -100.0]", True),
+    ("bridge.guard.workspace_max_m=[100.0, 100.0, 100.0]", True),
+    ("bridge.guard.workspace_min_m=[nan, 0.0, 0.1]", True),
+    ("bridge.motion.max_speed_m_per_s=5.0", True),
+    ("bridge.wrench_decimation=4294967296", True),
+    ("bridge.tare_samples=2147483648", True),
+    ("bridge.netft.port=70000", True),
+    ("bridge.netft.port=-1", True),
+    ("sim.ft.rdt_port=-1", False),
+    ("runtime.approach_depth_m=0.5", False),
+    ("runtime.mppi.num_samples=100000000", False),
+    ("runtime.mppi.horizon=1000", False),
+]
+
+
+@pytest.mark.parametrize("override, bridge_reads", OUT_OF_BOUNDS)
+def test_a_limit_beyond_its_physical_bound_is_refused_by_both_loaders(override, bridge_reads):
+    key = override.split("=")[0]
+    with pytest.raises(ConfigError, match=key.replace("[", r"\[")):
+        load_config(EcsConfig, None, [override])
+    if not bridge_reads:
+        return
+    bridge = REPO / "build" / "firmware_bridge" / "firmware_bridge"
+    if not bridge.exists():
+        pytest.skip("firmware_bridge is not built")
+    proc = subprocess.run([str(bridge), "--config", str(default_config_path()), "--set", override],
+                          capture_output=True, text=True, timeout=10)
+    assert proc.returncode == 2 and key in proc.stderr, proc.stderr

@@ -13,6 +13,7 @@ import numpy as np
 from ecs_runtime import se3
 from ecs_runtime.calibration.camera import CameraSolution
 from ecs_runtime.calibration.ft import FtSolution
+from ecs_runtime.files import InputFileError, read_text
 from ecs_runtime.ft_filter import FtCalibration
 
 
@@ -72,9 +73,13 @@ condition_number = {sol.condition_number:.6g}
 
 def _read(path: Path, kind: str, command: str) -> dict:
     try:
-        data = tomllib.loads(Path(path).read_text())
-    except FileNotFoundError:
+        data = tomllib.loads(read_text(path, f"{kind} calibration"))
+    except InputFileError as exc:
+        if not exc.not_found:
+            raise CalibrationFileError(str(exc)) from None
         raise CalibrationFileError(f"no {kind} calibration at {path}: run `{command}` to make one") from None
+    except RecursionError:
+        raise CalibrationFileError(f"{path}: not valid TOML (nested too deeply); re-run `{command}`") from None
     except tomllib.TOMLDecodeError as exc:
         raise CalibrationFileError(f"{path}: not valid TOML ({exc}); re-run `{command}`") from None
     if data.get("kind") != kind:

@@ -12,6 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ecs_runtime.files import InputFileError, read_text
+
 FORMAT = "ecs-contact-model/1"
 WRENCH_HISTORY = 4  # the encoder's wrench input is the 4 most recent filtered wrenches (paper appendix A)
 
@@ -159,11 +161,13 @@ def _graph(data, where: str, inputs: tuple[str, ...], outputs: tuple[str, ...],
 def read_metadata(path: Path) -> ModelMetadata:
     path = Path(path)
     try:
-        data = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise ModelMetadataError(f"model metadata not found: {path}") from None
+        data = json.loads(read_text(path, "model metadata"))
+    except InputFileError as exc:
+        raise ModelMetadataError(f"model metadata not found: {path}" if exc.not_found else str(exc)) from None
     except json.JSONDecodeError as exc:
         raise ModelMetadataError(f"{path}: not valid JSON: {exc}") from None
+    except RecursionError:
+        raise ModelMetadataError(f"{path}: not valid JSON: nested too deeply") from None
     if not isinstance(data, dict):
         raise ModelMetadataError(f"{path}: expected a JSON object")
     if data.get("format") != FORMAT:

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from ecs_runtime.config import SCENES
+from ecs_runtime.files import InputFileError, read_text
 
 KEYS = {"name", "frame", "epsilon_m", "lines", "scene", "description"}
 
@@ -43,13 +44,13 @@ def load_goal(path: Path, limits: GoalLimits) -> Goal:
     path = Path(path)
     where = f"goal {path}"
     try:
-        data = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise GoalError(f"{where}: file not found") from None
+        data = json.loads(read_text(path, "goal"))
+    except InputFileError as exc:
+        raise GoalError(str(exc)) from None
     except json.JSONDecodeError as exc:
         raise GoalError(f"{where}: not valid JSON: {exc}") from None
-    except UnicodeDecodeError:
-        raise GoalError(f"{where}: not a text file") from None
+    except RecursionError:
+        raise GoalError(f"{where}: not valid JSON: nested too deeply") from None
     if not isinstance(data, dict):
         raise GoalError(f"{where}: expected a JSON object")
     unknown = sorted(set(data) - KEYS)

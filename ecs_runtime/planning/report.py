@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ecs_runtime.files import write_text_atomic
 from ecs_runtime.planning.goals import Goal
 from ecs_runtime.planning.iou import iou, swept_area
 
@@ -93,7 +94,7 @@ def picture(record: RunRecord, goal_area, realized, value, path: Path) -> None:
 
 
 def write_report(record: RunRecord, run_dir: Path, reason: str, message: str, wall_s: float,
-                 logged_events: int, twin_s: float | None = None) -> tuple[Path, Path]:
+                 logged_events: int, twin_s: float | None = None) -> tuple[Path, Path | None]:
     value, goal_area, realized = run_iou(record)
     summary = {
         "goal": record.goal.name, "goal_file": record.goal.path, "scene": record.goal.scene, "model": record.model,
@@ -112,7 +113,10 @@ def write_report(record: RunRecord, run_dir: Path, reason: str, message: str, wa
                                                           "obstacle_touched")}
     summary = json.loads(json.dumps(summary, default=float), parse_constant=lambda c: None)
     path = run_dir / "summary.json"
-    path.write_text(json.dumps(summary, indent=1, allow_nan=False) + "\n")
+    write_text_atomic(path, json.dumps(summary, indent=1, allow_nan=False) + "\n")
     pic = run_dir / "swept.png"
-    picture(record, goal_area, realized, value, pic)
+    try:
+        picture(record, goal_area, realized, value, pic)
+    except OSError:  # a full disk, say: the summary is what matters, and it is written
+        return path, None
     return path, pic

@@ -10,6 +10,18 @@
 namespace ecs_bridge {
 namespace {
 
+// Physical bounds every limit must keep, whatever a config or --set says: the same numbers as ecs_runtime/config.py
+// (tests/test_config.py holds both loaders to them).
+constexpr double kMaxContactForceN = 200.0;
+constexpr double kMaxStepTranslationM = 0.05;
+constexpr double kMaxStepRotationRad = 0.5;
+constexpr double kPandaReachM = 0.855;
+constexpr double kPandaZMinM = -0.36, kPandaZMaxM = 1.19;
+constexpr double kPandaMaxSpeedMPerS = 1.7;
+constexpr double kPandaMaxAngularSpeedRadPerS = 2.5;
+constexpr int kMaxTareSamples = 10000;
+constexpr int kMaxWrenchDecimation = 1000;
+
 class Section {
  public:
   Section(const toml::table* table, std::string name) : table_(table), name_(std::move(name)) {
@@ -39,10 +51,14 @@ class Section {
     }
     return v;
   }
-  int Integer(const std::string& key) {
-    auto v = Node(key).value_exact<int64_t>();
-    if (!v || *v <= 0) throw ConfigError("bad value for '" + Key(key) + "': expected an integer > 0");
-    return static_cast<int>(*v);
+  double NumberIn(const std::string& key, double low, double high) {
+    const double v = Number(key);
+    if (!(v >= low && v <= high)) {
+      std::ostringstream why;
+      why << "bad value for '" << Key(key) << "': must be within " << low << ".." << high << ", got " << v;
+      throw ConfigError(why.str());
+    }
+    return v;
   }
   int IntegerIn(const std::string& key, int low, int high) {
     auto v = Node(key).value_exact<int64_t>();
@@ -57,14 +73,22 @@ class Section {
     if (!v) throw ConfigError("bad value for '" + Key(key) + "': expected a string");
     return *v;
   }
+  Eigen::Vector3d InReach(const std::string& key) {
+    const Eigen::Vector3d v = Vector3(key);
+    if (std::abs(v.x()) > kPandaReachM || std::abs(v.y()) > kPandaReachM || v.z() < kPandaZMinM || v.z() > kPandaZMaxM) {
+      throw ConfigError("bad value for '" + Key(key) + "': outside the Panda's reach");
+    }
+    return v;
+  }
   Eigen::Vector3d Vector3(const std::string& key) {
     const auto* array = Node(key).as_array();
     if (!array || array->size() != 3) throw ConfigError("bad value for '" + Key(key) + "': expected 3 numbers");
     Eigen::Vector3d out;
     for (size_t i = 0; i < 3; ++i) {
       const auto& n = *array->get(i);
-      if (auto x = n.value<double>()) out[static_cast<int>(i)] = *x;
-      else throw ConfigError("bad value for '" + Key(key) + "': expected 3 numbers");
+      auto x = n.value<double>();
+      if (!x || !std::isfinite(*x)) throw ConfigError("bad value for '" + Key(key) + "': expected 3 finite numbers");
+      out[static_cast<int>(i)] = *x;
     }
     return out;
   }
@@ -171,13 +195,13 @@ BridgeConfig LoadBridgeConfig(const std::string& path, const std::vector<std::st
   if (!(c.twin_busy_timeout_s >= c.twin_link_timeout_s)) {
     throw ConfigError("bad value for 'bridge.twin_busy_timeout_s': must be >= bridge.twin_link_timeout_s");
   }
-  c.wrench_decimation = b.Integer("wrench_decimation");
-  c.tare_samples = b.Integer("tare_samples");
+  c.wrench_decimation = b.IntegerIn("wrench_decimation", 1, kMaxWrenchDecimation);
+  c.tare_samples = b.IntegerIn("tare_samples", 1, kMaxTareSamples);
   c.realtime_priority = b.IntegerIn("realtime_priority", 0, 99);
   {
     Section n(b.Table("netft"), "bridge.netft");
     c.netft.host = n.String("host");
-    c.netft.port = n.Integer("port");
+    c.netft.port = n.IntegerIn("port", 1, 65535);
     c.netft.counts_per_force = n.Number("counts_per_force");
     c.netft.counts_per_torque = n.Number("counts_per_torque");
     c.netft.silence_timeout_s = n.Number("silence_timeout_s");
@@ -187,20 +211,20 @@ BridgeConfig LoadBridgeConfig(const std::string& path, const std::vector<std::st
     Section g(b.Table("guard"), "bridge.guard");
     c.guard.max_command_age_s = g.Number("max_command_age_s");
     c.guard.expire_s = g.Number("expire_s");
-    c.guard.max_step_translation_m = g.Number("max_step_translation_m");
-    c.guard.max_step_rotation_rad = g.Number("max_step_rotation_rad");
-    c.guard.workspace_min_m = g.Vector3("workspace_min_m");
-    c.guard.workspace_max_m = g.Vector3("workspace_max_m");
+    c.guard.max_step_translation_m = g.NumberIn("max_step_translation_m", 0.0, kMaxStepTranslationM);
+    c.guard.max_step_rotation_rad = g.NumberIn("max_step_rotation_rad", 0.0, kMaxStepRotationRad);
+    c.guard.workspace_min_m = g.InReach("workspace_min_m");
+    c.guard.workspace_max_m = g.InReach("workspace_max_m");
     if ((c.guard.workspace_min_m.array() >= c.guard.workspace_max_m.array()).any()) {
       throw ConfigError("bad value for 'bridge.guard.workspace_min_m': must be below workspace_max_m");
     }
-    c.guard.max_force_n = g.Number("max_force_n");
+    c.guard.max_force_n = g.NumberIn("max_force_n", 0.0, kMaxContactForceN);
     g.Finish();
   }
   {
     Section m(b.Table("motion"), "bridge.motion");
-    c.motion.max_speed_m_per_s = m.Number("max_speed_m_per_s");
-    c.motion.max_angular_speed_rad_per_s = m.Number("max_angular_speed_rad_per_s");
+    c.motion.max_speed_m_per_s = m.NumberIn("max_speed_m_per_s", 0.0, kPandaMaxSpeedMPerS);
+    c.motion.max_angular_speed_rad_per_s = m.NumberIn("max_angular_speed_rad_per_s", 0.0, kPandaMaxAngularSpeedRadPerS);
     m.Finish();
   }
   {
