@@ -11,7 +11,7 @@ import random
 
 import numpy as np
 
-from ecs_runtime import channels, ecs_lcm, se3
+from ecs_runtime import auth, channels, ecs_lcm, se3
 from ecs_runtime.clock import WallClock
 
 log = logging.getLogger("ecs-arm-client")
@@ -23,8 +23,9 @@ class ArmClientError(RuntimeError):
 
 class ArmClient:
     def __init__(self, bus, max_step_m: float, max_step_rad: float, max_age_s: float = 0.3, clock=None,
-                 check=None):
+                 check=None, key: bytes | None = None):
         self.bus = bus
+        self.key = key  # the arm key (auth.py): the bridge drops targets and requests not signed with it
         self.clock = clock or WallClock()
         self.check = check  # runs between waits; raises to end them (a process of the cell died, say)
         self.max_step_m, self.max_step_rad, self.max_age_s = max_step_m, max_step_rad, max_age_s
@@ -72,14 +73,14 @@ class ArmClient:
         self.spin(0.3)  # fill the bridge's force tare
         req = ecs_lcm.bridge_request_t()
         req.utime, req.session_id, req.request, req.reason = self.clock.now_utime(), self.session_id, req.REQUEST_ARM, "ecs"
-        self.bus.publish(channels.BRIDGE_REQUEST, req.encode())
+        self.bus.publish(channels.BRIDGE_REQUEST, self._signed(req).encode())
         self.wait_for(lambda: self.state.session_id == self.session_id and
                       self.state.guard_state == ecs_lcm.robot_state_t.GUARD_ARMED, 5.0, "the bridge to arm")
 
     def disarm(self, wait: bool = True) -> None:
         req = ecs_lcm.bridge_request_t()
         req.utime, req.session_id, req.request, req.reason = self.clock.now_utime(), self.session_id, req.REQUEST_DISARM, "done"
-        self.bus.publish(channels.BRIDGE_REQUEST, req.encode())
+        self.bus.publish(channels.BRIDGE_REQUEST, self._signed(req).encode())
         if wait:
             self.spin(0.05)
 
@@ -89,8 +90,13 @@ class ArmClient:
         msg = ecs_lcm.ee_target_t()
         msg.utime, msg.session_id, msg.seq = self.clock.now_utime(), self.session_id, self.seq
         msg.position_m, msg.quaternion_wxyz, msg.max_age_s = list(p), list(q), self.max_age_s
-        self.bus.publish(channels.EE_TARGET, msg.encode())
+        self.bus.publish(channels.EE_TARGET, self._signed(msg).encode())
         return self.seq
+
+    def _signed(self, msg):
+        if self.key is None:
+            raise ArmClientError("no arm key: the bridge would drop an unsigned target or request (auth.py)")
+        return auth.sign(msg, self.key)
 
     def _check(self):
         s = self.state

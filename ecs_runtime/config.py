@@ -315,6 +315,7 @@ class BridgeConfig:
     wrench_decimation: int
     tare_samples: int
     realtime_priority: int  # franka backend: SCHED_FIFO priority of the control loop, 1-99; 0: default scheduler
+    auth_key_file: str  # key for the HMAC on targets and requests (auth.py); "": the launcher makes one per stack
     netft: NetFtConfig
     guard: GuardConfig
     motion: MotionConfig

@@ -14,6 +14,7 @@ import fcntl
 import hashlib
 import os
 import select
+import shutil
 import signal
 import subprocess
 import sys
@@ -22,7 +23,7 @@ import time
 from pathlib import Path
 from urllib.parse import urlsplit, urlunsplit
 
-from ecs_runtime import channels
+from ecs_runtime import auth, channels
 from ecs_runtime.bus import BusError, open_bus
 from ecs_runtime.clock import clock_for
 from ecs_runtime.config import EcsConfig
@@ -109,6 +110,8 @@ class Cell:
         self.url = config.lcm.url
         self.stack_overrides: list[str] = []
         self.ports: list[PortReservation] = []
+        self.auth_key: bytes | None = None  # the arm key of the stack's bridge (auth.py), for the job's ArmClient
+        self._key_dir: str | None = None
 
     def _args(self):
         out = ["--config", str(self.config_path)]
@@ -166,6 +169,22 @@ class Cell:
         if "sim" in missing:
             # Time stands at 0 until this job holds the clock: every run of a stack it starts begins alike.
             self.stack_overrides.append("sim.start_held=true")
+        key_file = self.config.bridge.auth_key_file
+        if "bridge" in missing and not key_file:
+            # A key of this stack's own, readable by this user only, gone with the job.
+            self._key_dir = tempfile.mkdtemp(prefix="ecs-stack-")
+            key_file = str(auth.write_key_file(Path(self._key_dir) / "arm.key"))
+            self.stack_overrides.append(f"bridge.auth_key_file={key_file}")
+        if "bridge" in self.need:
+            if not key_file:
+                self._unlock()
+                raise CellError("the running firmware_bridge was not started by this job and bridge.auth_key_file is "
+                                "not set: its arm key is unknown (set the file it was started with)")
+            try:
+                self.auth_key = auth.read_key(key_file)
+            except auth.AuthError as exc:
+                self._unlock()
+                raise CellError(str(exc)) from None
         seen: dict[str, int] = {}  # process -> pid, from heartbeats
         sub = channels.subscribe(self.bus, channels.HEARTBEAT, lambda _c, msg: seen.update({msg.process: msg.pid}))
         try:
@@ -208,6 +227,9 @@ class Cell:
         return {proc.ecs_name: proc.log_path for proc in self.children}
 
     def _unlock(self):
+        if self._key_dir is not None:
+            shutil.rmtree(self._key_dir, ignore_errors=True)
+            self._key_dir = None
         if self.lock is not None:
             self.lock.close()
             self.lock = None

@@ -147,7 +147,7 @@ class Runtime:
         self.inputs = Inputs(self.bus, recorder, self.clock)
         g = config.bridge.guard
         self.arm = ArmClient(self.bus, g.max_step_translation_m, g.max_step_rotation_rad, clock=self.clock,
-                             check=self.check_faults)
+                             check=self.check_faults, key=cell.auth_key)
         self.spatula = load_spatula(spatula_name)
         self.rigid = RigidContactModel(self.spatula, config.sim.ft.flange_to_tool_m, self.rc.model.table_height_m, 0.01)
         self.mppi = Mppi(self.rc.mppi)

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import lcm
 
-from ecs_runtime import channels, doctor, ecs_lcm
+from ecs_runtime import auth, channels, doctor, ecs_lcm
 from ecs_runtime.ports import PortReservation, reserve_udp_port
 
 REPO = Path(__file__).resolve().parents[1]
@@ -24,6 +24,10 @@ GROUP = "239.255.76.67"
 
 # Held for the life of the test process: a stack started with one of these ports may bind it at any time.
 _RESERVED: list[PortReservation] = []
+_KEY_DIR = tempfile.mkdtemp(prefix="ecs-test-key-")
+# The arm key of every bridge the harness starts; Recorder.publish signs targets and requests with it.
+KEY_FILE = auth.write_key_file(Path(_KEY_DIR) / "arm.key")
+KEY = auth.read_key(KEY_FILE)
 
 
 def free_udp_port() -> int:
@@ -92,7 +96,10 @@ class Recorder:
             time.sleep(0.005)
         raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
 
-    def publish(self, channel, msg):
+    def publish(self, channel, msg, key=KEY):
+        """Publishes msg; a target or request is signed with key first (None: sent as it is)."""
+        if key is not None and isinstance(msg, (ecs_lcm.ee_target_t, ecs_lcm.bridge_request_t)):
+            auth.sign(msg, key)
         self.bus.publish(channel, msg.encode())
 
     def close(self):
@@ -152,7 +159,8 @@ class Processes:
 
 
 def overrides(url: str, netft_port: int, extra=()) -> list[str]:
-    out = [f"lcm.url={url}", f"sim.ft.rdt_port={netft_port}", f"bridge.netft.port={netft_port}", *extra]
+    out = [f"lcm.url={url}", f"sim.ft.rdt_port={netft_port}", f"bridge.netft.port={netft_port}",
+           f"bridge.auth_key_file={KEY_FILE}", *extra]
     return [a for item in out for a in ("--set", item)]
 
 

@@ -92,8 +92,9 @@ def test_killing_the_twin_raises_a_fault_within_the_wall_limit(cell):
                  limit_s + 2.0, "an arm-link fault")
     when, fault = next((t, m) for t, m in rec.get(channels.FAULT) if m.code == ecs_lcm.fault_t.FAULT_ARM_LINK_LOST)
     print(f"\nfault {1e3 * (when - killed):.0f} ms after the kill (limit {limit_s * 1e3:.0f} ms of wall time)")
-    # Only time the bridge was running counts towards the limit: on a loaded host the fault may come later.
-    assert limit_s <= when - killed < limit_s + 2.0
+    # Only time the bridge was running counts towards the limit: on a loaded host the fault may come later. The
+    # silence starts at the last state heard, up to one keepalive (50 ms) before the kill.
+    assert limit_s - 0.05 <= when - killed < limit_s + 2.0
     assert fault.latched and "ecs-sim" in fault.message
     rec.wait_for(lambda: rec.latest(channels.ROBOT_STATE) is not None, 1.0, "robot state")
 
@@ -178,6 +179,41 @@ def test_bad_targets_are_rejected_and_nothing_moves(cell):
     time.sleep(0.3)
     assert np.linalg.norm(ee_position(rec) - here) < 1e-3
     assert any(m.code == ecs_lcm.fault_t.FAULT_COMMAND_REJECTED for _, m in rec.get(channels.FAULT))
+
+
+def test_only_the_holder_of_the_arm_key_commands_the_arm(cell):
+    """The session id is on the bus for all to read; without the key, nothing it sends counts."""
+    rec = cell["rec"]
+    arm(rec, SESSION)
+    q, start = ee_quaternion(rec), ee_position(rec)
+    R = ecs_lcm.robot_state_t
+    stranger = bytes(range(32))
+    intruders = [
+        ("unsigned in-step target", lambda: rec.publish(channels.EE_TARGET, target(
+            SESSION, 1, start + [0.005, 0, 0], q, twin_utime(rec)), key=None)),
+        ("target signed with another key", lambda: rec.publish(channels.EE_TARGET, target(
+            SESSION, 2, start + [0.005, 0, 0], q, twin_utime(rec)), key=stranger)),
+        ("seq = INT64_MAX, to lock the client out", lambda: rec.publish(channels.EE_TARGET, target(
+            SESSION, 2**63 - 1, start, q, twin_utime(rec)), key=None)),
+    ]
+    for name, send in intruders:
+        before = rec.latest(channels.ROBOT_STATE).num_rejected
+        send()
+        state = rec.wait_for(lambda: (s := rec.latest(channels.ROBOT_STATE)).num_rejected > before and s, 5.0, name)
+        assert state.last_rejection == R.REJECT_BAD_MAC and state.last_accepted_seq == 0, name
+    for request in (ecs_lcm.bridge_request_t.REQUEST_DISARM, ecs_lcm.bridge_request_t.REQUEST_ARM):
+        req = ecs_lcm.bridge_request_t()
+        req.utime, req.session_id, req.request, req.reason = twin_utime(rec), SESSION + 9, request, "intruder"
+        rec.publish(channels.BRIDGE_REQUEST, req, key=stranger)
+    rec.wait_for(lambda: any("not signed with the arm key" in m.message for _, m in rec.get(channels.FAULT)), 5.0,
+                 "the unsigned requests reported")
+    state = rec.latest(channels.ROBOT_STATE)
+    assert state.guard_state == R.GUARD_ARMED and state.session_id == SESSION
+    assert np.linalg.norm(ee_position(rec) - start) < 1e-3
+    # The key holder's own next target, seq 1, is accepted: nobody locked it out.
+    goal = start + [0.004, 0, 0]
+    rec.publish(channels.EE_TARGET, target(SESSION, 1, goal, q, twin_utime(rec)))
+    rec.wait_for(lambda: np.linalg.norm(ee_position(rec) - goal) < 1e-3, 5.0, "the key holder's target")
 
 
 def test_replaying_a_log_while_armed_moves_nothing(cell, tmp_path):

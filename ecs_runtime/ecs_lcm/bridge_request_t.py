@@ -10,11 +10,11 @@ import struct
 class bridge_request_t(object):
     """ An operator or runtime request to the bridge: arm for a session, disarm, or clear a latched fault. """
 
-    __slots__ = ["utime", "session_id", "request", "reason"]
+    __slots__ = ["utime", "session_id", "request", "reason", "mac"]
 
-    __typenames__ = ["int64_t", "int64_t", "int8_t", "string"]
+    __typenames__ = ["int64_t", "int64_t", "int8_t", "string", "int8_t"]
 
-    __dimensions__ = [None, None, None, None]
+    __dimensions__ = [None, None, None, None, [32]]
 
     REQUEST_ARM = 1
     REQUEST_DISARM = 2
@@ -45,6 +45,12 @@ class bridge_request_t(object):
         LCM Type: string
         """
 
+        self.mac = [ 0 for dim0 in range(32) ]
+        """
+        HMAC-SHA256 of this message's LCM encoding with `mac` all zero, under the key in bridge.auth_key_file
+        LCM Type: int8_t[32]
+        """
+
 
     def encode(self):
         buf = BytesIO()
@@ -58,6 +64,7 @@ class bridge_request_t(object):
         buf.write(struct.pack('>I', len(__reason_encoded)+1))
         buf.write(__reason_encoded)
         buf.write(b"\0")
+        buf.write(struct.pack('>32b', *self.mac[:32]))
 
     @staticmethod
     def decode(data: bytes):
@@ -75,12 +82,13 @@ class bridge_request_t(object):
         self.utime, self.session_id, self.request = struct.unpack(">qqb", buf.read(17))
         __reason_len = struct.unpack('>I', buf.read(4))[0]
         self.reason = buf.read(__reason_len)[:-1].decode('utf-8', 'replace')
+        self.mac = struct.unpack('>32b', buf.read(32))
         return self
 
     @staticmethod
     def _get_hash_recursive(parents):
         if bridge_request_t in parents: return 0
-        tmphash = (0x1fe9f3ad7d8c87fe) & 0xffffffffffffffff
+        tmphash = (0x4bdf681214047720) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None

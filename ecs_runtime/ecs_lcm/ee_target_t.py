@@ -13,11 +13,11 @@ class ee_target_t(object):
     `seq` above the last accepted one, fresh (see max_age_s), finite, a small step, in the workspace, at a safe force.
     """
 
-    __slots__ = ["utime", "session_id", "seq", "position_m", "quaternion_wxyz", "max_age_s"]
+    __slots__ = ["utime", "session_id", "seq", "position_m", "quaternion_wxyz", "max_age_s", "mac"]
 
-    __typenames__ = ["int64_t", "int64_t", "int64_t", "double", "double", "double"]
+    __typenames__ = ["int64_t", "int64_t", "int64_t", "double", "double", "double", "int8_t"]
 
-    __dimensions__ = [None, None, None, [3], [4], None]
+    __dimensions__ = [None, None, None, [3], [4], None, [32]]
 
     def __init__(self):
         self.utime = 0
@@ -57,6 +57,13 @@ class ee_target_t(object):
         LCM Type: double
         """
 
+        self.mac = [ 0 for dim0 in range(32) ]
+        """
+        HMAC-SHA256 of this message's LCM encoding with `mac` all zero, under the key in bridge.auth_key_file: only a
+        client that can read the key commands the arm (ecs_runtime/auth.py)
+        LCM Type: int8_t[32]
+        """
+
 
     def encode(self):
         buf = BytesIO()
@@ -69,6 +76,7 @@ class ee_target_t(object):
         buf.write(struct.pack('>3d', *self.position_m[:3]))
         buf.write(struct.pack('>4d', *self.quaternion_wxyz[:4]))
         buf.write(struct.pack(">d", self.max_age_s))
+        buf.write(struct.pack('>32b', *self.mac[:32]))
 
     @staticmethod
     def decode(data: bytes):
@@ -87,12 +95,13 @@ class ee_target_t(object):
         self.position_m = struct.unpack('>3d', buf.read(24))
         self.quaternion_wxyz = struct.unpack('>4d', buf.read(32))
         self.max_age_s = struct.unpack(">d", buf.read(8))[0]
+        self.mac = struct.unpack('>32b', buf.read(32))
         return self
 
     @staticmethod
     def _get_hash_recursive(parents):
         if ee_target_t in parents: return 0
-        tmphash = (0x7a56e702fec96c03) & 0xffffffffffffffff
+        tmphash = (0xd82ae94707aea23c) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None

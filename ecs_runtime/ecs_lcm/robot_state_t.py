@@ -40,6 +40,7 @@ class robot_state_t(object):
     REJECT_OUTSIDE_WORKSPACE = 7
     REJECT_FORCE_LIMIT = 8
     REJECT_FAULT_LATCHED = 9
+    REJECT_BAD_MAC = 10
 
     def __init__(self):
         self.utime = 0

@@ -9,6 +9,7 @@
 #include <sstream>
 
 #include "ecs_bridge/channels.hpp"
+#include "ecs_bridge/auth.hpp"
 #include "ecs_bridge/decode.hpp"
 #include "ecs_lcm/bridge_request_t.hpp"
 #include "ecs_lcm/ee_target_t.hpp"
@@ -21,8 +22,10 @@ namespace ecs_bridge {
 
 using ecs_lcm::fault_t;
 
-Bridge::Bridge(const BridgeConfig& config, lcm::LCM& bus, ArmBackend& arm, netft::Client& netft)
-    : config_(config), bus_(bus), arm_(arm), netft_(netft), guard_(config.guard), interpolator_(config.motion) {
+Bridge::Bridge(const BridgeConfig& config, lcm::LCM& bus, ArmBackend& arm, netft::Client& netft,
+               std::vector<uint8_t> auth_key)
+    : config_(config), auth_key_(std::move(auth_key)), bus_(bus), arm_(arm), netft_(netft), guard_(config.guard),
+      interpolator_(config.motion) {
   bus_.subscribe(channels::kEeTarget, &Bridge::OnTarget, this);
   bus_.subscribe(channels::kBridgeRequest, &Bridge::OnRequest, this);
 }
@@ -51,6 +54,15 @@ void Bridge::OnTarget(const lcm::ReceiveBuffer* rbuf, const std::string& channel
     return;
   }
   ++stats_.targets_received;
+  if (!VerifyMac(msg, auth_key_)) {
+    // Before the guard: an unsigned target must not even advance the session's sequence.
+    ++stats_.targets_rejected;
+    ++num_rejected_;
+    last_rejection_ = static_cast<int8_t>(Rejection::kBadMac);
+    ReportDropped("unsigned target", fault_t::FAULT_COMMAND_REJECTED,
+                  "target seq " + std::to_string(msg.seq) + " rejected: " + ToString(Rejection::kBadMac));
+    return;
+  }
   TargetCommand cmd;
   cmd.session_id = msg.session_id;
   cmd.seq = msg.seq;
@@ -85,6 +97,11 @@ void Bridge::OnRequest(const lcm::ReceiveBuffer* rbuf, const std::string& channe
   if (!Decode(rbuf, msg)) {
     ++stats_.malformed_messages;
     ReportDropped("malformed " + channel, fault_t::FAULT_BAD_MESSAGE, "malformed message on " + channel);
+    return;
+  }
+  if (!VerifyMac(msg, auth_key_)) {
+    ReportDropped("unsigned request", fault_t::FAULT_COMMAND_REJECTED,
+                  "bridge request ignored: not signed with the arm key");
     return;
   }
   // A replayed or delayed request must not arm anything.

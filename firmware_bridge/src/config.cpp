@@ -198,6 +198,7 @@ BridgeConfig LoadBridgeConfig(const std::string& path, const std::vector<std::st
   c.wrench_decimation = b.IntegerIn("wrench_decimation", 1, kMaxWrenchDecimation);
   c.tare_samples = b.IntegerIn("tare_samples", 1, kMaxTareSamples);
   c.realtime_priority = b.IntegerIn("realtime_priority", 0, 99);
+  c.auth_key_file = b.String("auth_key_file");
   {
     Section n(b.Table("netft"), "bridge.netft");
     c.netft.host = n.String("host");

@@ -17,6 +17,7 @@ const char* ToString(Rejection r) {
     case Rejection::kOutsideWorkspace: return "target outside the workspace box";
     case Rejection::kForceLimit: return "measured force over the limit";
     case Rejection::kFaultLatched: return "fault latched; re-arm to clear";
+    case Rejection::kBadMac: return "not signed with the arm key";
   }
   return "unknown";
 }

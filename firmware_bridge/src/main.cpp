@@ -20,6 +20,7 @@
 #include <vector>
 
 #include "ecs_bridge/arm.hpp"
+#include "ecs_bridge/auth.hpp"
 #include "ecs_bridge/bridge.hpp"
 #include "ecs_bridge/channels.hpp"
 #include "ecs_bridge/config.hpp"
@@ -73,7 +74,8 @@ inside the workspace, and the force is under the limit. Otherwise the arm holds 
 
 #ifdef ECS_WITH_LIBFRANKA
 // libfranka owns the 1 kHz loop: each of its control cycles handles LCM and runs the same Bridge::Tick.
-int RunFranka(const ecs_bridge::BridgeConfig& config, lcm::LCM& bus, ecs_bridge::netft::Client& netft) {
+int RunFranka(const ecs_bridge::BridgeConfig& config, lcm::LCM& bus, ecs_bridge::netft::Client& netft,
+              const std::vector<uint8_t>& auth_key) {
   ecs_bridge::FrankaOptions options;
   options.robot_ip = config.robot_ip;
   options.translational_stiffness_n_per_m = config.franka.translational_stiffness_n_per_m;
@@ -82,7 +84,7 @@ int RunFranka(const ecs_bridge::BridgeConfig& config, lcm::LCM& bus, ecs_bridge:
   options.collision_force_threshold_n = config.franka.collision_force_threshold_n;
   try {
     ecs_bridge::FrankaArm arm(options);
-    ecs_bridge::Bridge bridge(config, bus, arm, netft);
+    ecs_bridge::Bridge bridge(config, bus, arm, netft, auth_key);
     netft.StartStreaming(SteadyNowS());
     arm.Run([&] {
       while (bus.handleTimeout(0) > 0) {
@@ -104,10 +106,11 @@ int RunFranka(const ecs_bridge::BridgeConfig& config, lcm::LCM& bus, ecs_bridge:
 // the twin steps on only when the answer has arrived. Whether the twin is still there is judged in wall time: no
 // state at all, new or repeated, for twin_link_timeout_s while this loop was running, and no sign that ecs-sim runs
 // (ProcessWatch), is a lost link.
-int RunTwin(const ecs_bridge::BridgeConfig& config, lcm::LCM& bus, ecs_bridge::netft::Client& netft) {
+int RunTwin(const ecs_bridge::BridgeConfig& config, lcm::LCM& bus, ecs_bridge::netft::Client& netft,
+            const std::vector<uint8_t>& auth_key) {
   ecs_bridge::TwinArm arm(bus, ecs_bridge::channels::kTwinArmState, ecs_bridge::channels::kTwinArmSetpoint,
                           ecs_bridge::channels::kHeartbeat);
-  ecs_bridge::Bridge bridge(config, bus, arm, netft);
+  ecs_bridge::Bridge bridge(config, bus, arm, netft, auth_key);
   bool streaming = false;
   arm.set_on_tick([&] {
     // The box is the twin's: ask it to stream once it is there, so the request is not lost to a twin still starting.
@@ -197,8 +200,10 @@ int DoMain(int argc, char** argv) {
     std::fprintf(stderr, "firmware_bridge: config error: %s\n", e.what());
     return 2;
   }
+  std::vector<uint8_t> auth_key;
   try {
     ecs_bridge::CheckLcmUrl(config.lcm_url);
+    auth_key = ecs_bridge::ReadKeyFile(config.auth_key_file);
   } catch (const ecs_bridge::ConfigError& e) {
     std::fprintf(stderr, "firmware_bridge: config error: %s\n", e.what());
     return 2;
@@ -228,10 +233,10 @@ int DoMain(int argc, char** argv) {
 #ifdef ECS_WITH_LIBFRANKA
   if (config.backend == "franka") {
     UseRealtimePriority(config.realtime_priority);
-    return RunFranka(config, bus, *netft);
+    return RunFranka(config, bus, *netft, auth_key);
   }
 #endif
-  return RunTwin(config, bus, *netft);
+  return RunTwin(config, bus, *netft, auth_key);
 }
 }  // namespace
 

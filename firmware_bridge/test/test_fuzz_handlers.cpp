@@ -76,7 +76,7 @@ TEST(Fuzz, NoDatagramEscapesTheBridgesHandlers) {
   ASSERT_TRUE(bus.good());
   TwinArm arm(bus, channels::kTwinArmState, channels::kTwinArmSetpoint, channels::kHeartbeat);
   netft::Client netft(config.netft);  // connected to its port on 127.0.0.1; nothing is sent without a tick
-  Bridge bridge(config, bus, arm, netft);
+  Bridge bridge(config, bus, arm, netft, std::vector<uint8_t>(32, 7));
 
   ecs_lcm::ee_target_t target{};
   target.quaternion_wxyz[0] = 1.0;

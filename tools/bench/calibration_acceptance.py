@@ -87,7 +87,7 @@ def main() -> int:
         with Cell(config, config_path, [], need=("sim", "bridge"), extra_overrides=["sim.tool=sphere"],
                   process="calibration_acceptance") as cell:
             client = ArmClient(cell.bus, g.max_step_translation_m, g.max_step_rotation_rad, clock=cell.clock,
-                               check=cell.check)
+                               check=cell.check, key=cell.auth_key)
             client.arm()
             centers, poses, rejected = procedure.collect_camera(client, config, log=lambda *_: None)
             client.disarm()

@@ -28,7 +28,9 @@ struct BridgeStats {
 
 class Bridge {
  public:
-  Bridge(const BridgeConfig& config, lcm::LCM& bus, ArmBackend& arm, netft::Client& netft);
+  // auth_key: what every target and request must carry an HMAC under (auth.hpp).
+  Bridge(const BridgeConfig& config, lcm::LCM& bus, ArmBackend& arm, netft::Client& netft,
+         std::vector<uint8_t> auth_key);
 
   // One control tick: call at control_rate_hz after handling pending LCM messages.
   void Tick(double now_steady_s, int64_t now_wall_utime);
@@ -57,6 +59,7 @@ class Bridge {
   GuardInputs Inputs(double now_steady_s, int64_t now_wall_utime) const;
 
   BridgeConfig config_;
+  std::vector<uint8_t> auth_key_;
   lcm::LCM& bus_;
   ArmBackend& arm_;
   netft::Client& netft_;

@@ -38,6 +38,7 @@ struct BridgeConfig {
   int wrench_decimation = 1;        // publish every Nth F/T record
   int tare_samples = 50;            // F/T records averaged into the force tare at arming
   int realtime_priority = 0;        // franka backend: SCHED_FIFO priority, 1-99; 0 keeps the default scheduler
+  std::string auth_key_file;        // the key a client's targets and requests must carry an HMAC under (auth.hpp)
   netft::ClientOptions netft;
   GuardLimits guard;
   MotionLimits motion;

@@ -33,6 +33,7 @@ enum class Rejection : int8_t {
   kOutsideWorkspace = 7,
   kForceLimit = 8,
   kFaultLatched = 9,
+  kBadMac = 10,  // not signed with the arm key (auth.hpp): checked by the bridge before the guard sees it
 };
 
 // Values match ecs_lcm::robot_state_t::GUARD_*.
