@@ -104,6 +104,8 @@ def main() -> int:
     parser.add_argument("--parallel", type=int, default=2, help="ecs-runtime stacks at once in the 'runs' part")
     parser.add_argument("--bench-seconds", type=float, default=60.0)
     parser.add_argument("--skip", default="", help="comma-separated parts to skip")
+    parser.add_argument("--busy", type=int, default=2,
+                        help="busy processes the 'runs' part starts beside the stacks (0: the host is loaded already)")
     parser.add_argument("--out", type=Path, default=None,
                         help="folder for run folders and runs.jsonl; runs already in it are not run again (resume)")
     args = parser.parse_args()
@@ -112,11 +114,14 @@ def main() -> int:
     head = subprocess.run(["git", "-C", str(REPO), "rev-parse", "HEAD"], capture_output=True, text=True).stdout.strip()
 
     if "ci" not in skip:
-        print(f"fresh clone of {head[:10]}, CI=true bash .ci/run")
+        print(f"fresh clone of {head[:10]}, CI=true bash .ci/run", flush=True)
         for load in (0, 2):
-            results = [fresh_clone_ci(head, load) for _ in range(args.ci_runs)]
-            for ok, wall, tail in results:
-                print(f"    {load} busy: {'pass' if ok else 'FAIL'} in {wall:.0f} s ({tail})")
+            results = []
+            for k in range(args.ci_runs):
+                results.append(fresh_clone_ci(head, load))
+                ok, wall, tail = results[-1]
+                print(f"    [{k + 1}/{args.ci_runs}] {load} busy: {'pass' if ok else 'FAIL'} in {wall:.0f} s ({tail})",
+                      flush=True)
             passed = sum(ok for ok, _, _ in results)
             report.row(f".ci/run passes, {load} busy processes", f"{passed} of {len(results)}",
                        f"{len(results)} of {len(results)}", passed == len(results))
@@ -136,8 +141,8 @@ def main() -> int:
             if r["goal"] in jobs:
                 jobs.remove(r["goal"])
         print(f"runs: {len(results)} already in {done_path}, {len(jobs)} to go, {args.parallel} at a time, "
-              "beside 2 busy processes", flush=True)
-        hogs = busy(2)
+              f"beside {args.busy} busy processes of its own", flush=True)
+        hogs = busy(args.busy)
         started, already = time.monotonic(), len(results)
 
         def one(goal):
@@ -167,8 +172,8 @@ def main() -> int:
                   f"{r['wall_s']:.0f} s wall, {r['summary'].get('twin_time_s')} s twin")
             if reason not in TASK_REASONS:
                 print(f"        {r['line']}")
-        report.row(f"runtime runs beside 2 busy processes ({len(results)})", f"{timing} timing faults", "0",
-                   timing == 0)
+        report.row(f"runtime runs beside {args.busy} busy processes of its own ({len(results)})",
+                   f"{timing} timing faults", "0", timing == 0)
 
     if "seed" not in skip:
         same = [run_goal("tilt", 1, out_dir) for _ in range(3)]
