@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import hashlib
 import math
 import sys
 import tomllib
@@ -621,6 +622,47 @@ def apply_override(data: dict, path: list[str], value: Any) -> None:
             raise ConfigError(f"{'.'.join(path)}: {part!r} is a value, not a section")
         node = child
     node[path[-1]] = value
+
+
+# Overrides that differ between stacks of one config (their bus, ports and key, and the start rule the launcher sets):
+# not part of what a stack is configured to do.
+STACK_KEYS = ("lcm.url", "sim.ft.rdt_port", "bridge.netft.port", "bridge.auth_key_file", "sim.start_held")
+# Sections only a job reads (the runtime, a calibration, collection): not what the stack's processes do.
+JOB_SECTIONS = ("runtime.", "calibrate.", "collect.", "dataset.")
+
+
+def config_chain(path: Path) -> list[Path]:
+    """The file and every file it `extends`, top first."""
+    out, path = [], Path(path).resolve()
+    while path not in out:
+        out.append(path)
+        try:
+            base = tomllib.loads(read_text(path, "config")).get("extends")
+        except (InputFileError, tomllib.TOMLDecodeError, RecursionError):
+            break
+        if not isinstance(base, str):
+            break
+        path = (path.parent / base).resolve()
+    return out
+
+
+def config_fingerprint(path: Path | None, overrides: Sequence[str] = ()) -> str:
+    """SHA-256 (hex) of what a process is configured to do: every file of the config's `extends` chain (top first,
+    each followed by a NUL) and each override but the stack's own (STACK_KEYS) and the job's (JOB_SECTIONS), one
+    per line. firmware_bridge
+    computes the same (ConfigFingerprint); a job attaching to a stack compares them in the heartbeats."""
+    digest = hashlib.sha256()
+    for file in config_chain(path or default_config_path()):
+        try:
+            digest.update(file.read_bytes())
+        except OSError:
+            pass
+        digest.update(b"\0")
+    for text in overrides:
+        key = text.split("=", 1)[0].strip()
+        if key not in STACK_KEYS and not key.startswith(JOB_SECTIONS):
+            digest.update(text.encode() + b"\n")
+    return digest.hexdigest()
 
 
 def load_config(cls: type[T], path: Path | None = None, overrides: Sequence[str] = ()) -> T:

@@ -18,7 +18,8 @@ from ecs_runtime import channels, ecs_lcm, se3
 from ecs_runtime.bus import BusError, open_bus
 from ecs_runtime.clock import ClockStalled, WallClock, clock_for
 from ecs_runtime.calibration.files import CalibrationFileError, load_ft, resolve
-from ecs_runtime.config import EcsConfig, FtNodeConfig, add_config_args, config_from_args, default_config_path
+from ecs_runtime.config import (EcsConfig, FtNodeConfig, add_config_args, config_fingerprint, config_from_args,
+                                default_config_path)
 from ecs_runtime.ft_filter import FtCalibration, FtPipeline, WrenchFilter
 
 
@@ -34,7 +35,8 @@ log = logging.getLogger("ecs-ft")
 
 
 class FtNode:
-    def __init__(self, cfg: FtNodeConfig, calib: FtCalibration, bus, clock=None):
+    def __init__(self, cfg: FtNodeConfig, calib: FtCalibration, bus, clock=None, fingerprint: str = ""):
+        self.fingerprint = fingerprint  # config_fingerprint of what it was started with, in its heartbeat
         self.cfg, self.bus = cfg, bus
         self.clock = clock or WallClock()
         self.pipeline = make_pipeline(cfg, calib)
@@ -85,6 +87,7 @@ class FtNode:
         msg = ecs_lcm.heartbeat_t()
         msg.utime, msg.process, msg.pid, msg.seq = self.clock.now_utime(), "ecs-ft", os.getpid(), seq
         msg.state = msg.STATE_DEGRADED if self.stale else msg.STATE_RUNNING
+        msg.config_sha256 = self.fingerprint
         msg.detail = (f"published {self.published}, rejected {self.rejected}, spikes {self.pipeline.filter.rejected}"
                       + ("; no fresh EE orientation" if self.stale else ""))
         self.bus.publish(channels.HEARTBEAT, msg.encode())
@@ -103,7 +106,7 @@ def main(argv=None) -> int:
         return 2
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     clock = clock_for(config, bus, "ecs-ft")
-    node = FtNode(config.ft_node, calib, bus, clock)
+    node = FtNode(config.ft_node, calib, bus, clock, config_fingerprint(args.config, args.overrides))
     stop = []
     signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
     signal.signal(signal.SIGINT, lambda *_: stop.append(1))

@@ -12,6 +12,7 @@ from __future__ import annotations
 import ctypes
 import fcntl
 import hashlib
+import logging
 import os
 import select
 import shutil
@@ -26,9 +27,10 @@ from urllib.parse import urlsplit, urlunsplit
 from ecs_runtime import auth, channels
 from ecs_runtime.bus import BusError, open_bus
 from ecs_runtime.clock import clock_for
-from ecs_runtime.config import EcsConfig
+from ecs_runtime.config import EcsConfig, config_fingerprint
 from ecs_runtime.ports import PortError, PortReservation, reserve_udp_port
 
+log = logging.getLogger("ecs-launcher")
 REPO = Path(__file__).resolve().parents[1]
 PROCESS_NAMES = {"sim": "ecs-sim", "bridge": "firmware_bridge", "ft": "ecs-ft"}
 LOCK_DIR = Path(tempfile.gettempdir())
@@ -46,12 +48,16 @@ def bridge_binary() -> Path:
     return path
 
 
-def live_processes(bus, window_s: float = 1.5) -> set[str]:
-    """Names of the processes whose heartbeat arrives on the bus within window_s (wall time: nothing runs yet)."""
-    seen: set[str] = set()
-    sub = channels.subscribe(bus, channels.HEARTBEAT, lambda _c, msg: seen.add(msg.process))
+def live_processes(bus, window_s: float = 1.5, more_s: float = 2.5) -> dict:
+    """The latest heartbeat of each process heard on the bus within window_s (wall time: nothing runs yet), or, once
+    one is heard, within more_s after it: the others beat at 1 Hz of their own (twin) time, slower on a busy host."""
+    seen: dict = {}
+    sub = channels.subscribe(bus, channels.HEARTBEAT, lambda _c, msg: seen.update({msg.process: msg}))
     deadline = time.monotonic() + window_s
+    extended = False
     while time.monotonic() < deadline:
+        if seen and not extended:
+            deadline, extended = time.monotonic() + more_s, True
         if select.select([bus.fileno()], [], [], 0.05)[0]:
             bus.handle_timeout(0)
     bus.unsubscribe(sub)
@@ -100,11 +106,16 @@ class Cell:
     """Context manager: the processes in `need` are live inside the block, on `bus`, with the job's `clock`."""
 
     def __init__(self, config: EcsConfig, config_path: Path, overrides: list[str], need=("sim", "bridge"),
-                 extra_overrides: list[str] = (), process: str = "ecs-job", follow: tuple[str, ...] = ()):
+                 extra_overrides: list[str] = (), process: str = "ecs-job", follow: tuple[str, ...] = (),
+                 attach: bool = False):
         self.config, self.config_path = config, Path(config_path)
         # The job's own overrides first, so that what the user set on the command line wins.
         self.overrides = list(extra_overrides) + list(overrides)
-        self.need, self.process, self.follow = need, process, follow
+        # On hardware the twin is not there; everything else must be running already (attached, never started).
+        self.need = tuple(k for k in need if k != "sim") if config.target == "hardware" else tuple(need)
+        self.process, self.follow = process, follow
+        self.attach = attach or config.target == "hardware"
+        self.fingerprint = config_fingerprint(config_path, self.overrides)
         self.children: list[subprocess.Popen] = []
         self.bus = self.clock = self.lock = None
         self.url = config.lcm.url
@@ -133,6 +144,9 @@ class Cell:
         if any(o.startswith("lcm.url=") for o in self.overrides):
             raise CellError(f"another job owns the LCM bus {self.url} (its lock is in {LOCK_DIR}); "
                             "leave lcm.url unset to run a stack of its own beside it")
+        return self._take_private_bus()
+
+    def _take_private_bus(self) -> bool:
         try:
             for _ in range(20):
                 bus_port = reserve_udp_port()
@@ -161,7 +175,30 @@ class Cell:
         except BusError as exc:
             self._unlock()
             raise CellError(str(exc)) from None
-        live = set() if fresh else live_processes(self.bus)
+        live = {} if fresh else live_processes(self.bus)
+        if live and not self.attach:
+            if any(o.startswith("lcm.url=") for o in self.overrides):
+                self._unlock()
+                raise CellError(f"processes this job did not start are live on {self.url} "
+                                f"({', '.join(sorted(live))}): pass --attach to use them, or leave lcm.url unset")
+            # Never adopt what someone else started (it may run other limits, another scene): a stack of our own.
+            log.warning("processes this job did not start are live on %s (%s): running a stack of its own "
+                        "(--attach uses them)", self.url, ", ".join(sorted(live)))
+            self._unlock()
+            fresh = self._take_private_bus()
+            try:
+                self.bus = open_bus(self.url)
+            except BusError as exc:
+                self._unlock()
+                raise CellError(str(exc)) from None
+            live = {}
+        for key in self.need:
+            if PROCESS_NAMES[key] in live:
+                try:
+                    self._check_fingerprint(live[PROCESS_NAMES[key]])
+                except CellError:
+                    self._unlock()
+                    raise
         missing = [k for k in self.need if PROCESS_NAMES[k] not in live]
         if missing and hardware:
             raise CellError("not running: " + ", ".join(PROCESS_NAMES[k] for k in missing) +
@@ -185,20 +222,26 @@ class Cell:
             except auth.AuthError as exc:
                 self._unlock()
                 raise CellError(str(exc)) from None
-        seen: dict[str, int] = {}  # process -> pid, from heartbeats
-        sub = channels.subscribe(self.bus, channels.HEARTBEAT, lambda _c, msg: seen.update({msg.process: msg.pid}))
+        seen: dict = {}  # process -> its latest heartbeat
+        sub = channels.subscribe(self.bus, channels.HEARTBEAT, lambda _c, msg: seen.update({msg.process: msg}))
         try:
             for key in missing:  # a child that cannot start stops the ones started before it (the except below)
-                log = tempfile.NamedTemporaryFile("w", prefix=f"ecs-{key}-", suffix=".log", delete=False)
-                proc = subprocess.Popen(self._command(key), stdout=log, stderr=subprocess.STDOUT,
+                log_file = tempfile.NamedTemporaryFile("w", prefix=f"ecs-{key}-", suffix=".log", delete=False)
+                proc = subprocess.Popen(self._command(key), stdout=log_file, stderr=subprocess.STDOUT,
                                         start_new_session=True, preexec_fn=_die_with_parent)
-                proc.ecs_name, proc.log_path = PROCESS_NAMES[key], log.name
+                proc.ecs_name, proc.log_path = PROCESS_NAMES[key], log_file.name
                 self.children.append(proc)
             self._wait_live(seen)
             self.bus.unsubscribe(sub)
+            children = {proc.ecs_name for proc in self.children}
+            for key in self.need:  # one heard only now is not ours either: it must run our config
+                msg = seen[PROCESS_NAMES[key]]
+                if msg.process not in children:
+                    self._check_fingerprint(msg)
             follow = tuple(f for f in self.follow if any(PROCESS_NAMES[k] == f for k in self.need))
             # Who is who from the start: a silent peer is judged by its pid (liveness.py) before its next heartbeat.
-            pids = {**seen, **{proc.ecs_name: proc.pid for proc in self.children}}
+            pids = {**{name: msg.pid for name, msg in seen.items()},
+                    **{proc.ecs_name: proc.pid for proc in self.children}}
             self.clock = clock_for(self.config, self.bus, self.process, owner=True, follow=follow, check=self.check,
                                    pids=pids)
             self.clock.start(self.bus)
@@ -207,7 +250,13 @@ class Cell:
             raise
         return self
 
-    def _wait_live(self, seen: dict[str, int], timeout_s: float = 30.0):
+    def _check_fingerprint(self, msg) -> None:
+        if msg.config_sha256 != self.fingerprint:
+            raise CellError(f"{msg.process} (pid {msg.pid}) runs another config than this job's (fingerprint "
+                            f"{msg.config_sha256[:12] or 'none'} vs {self.fingerprint[:12]}): start it with the same "
+                            "--config and --set, or let this job start its own")
+
+    def _wait_live(self, seen: dict, timeout_s: float = 30.0):
         wanted = {PROCESS_NAMES[k] for k in self.need}
         deadline = time.monotonic() + timeout_s
         while not wanted <= set(seen):

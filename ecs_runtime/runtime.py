@@ -405,6 +405,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=None,
                         help="seed of MPPI's sampling and of the twin's noise (runtime.mppi.seed, sim.seed); on a "
                              "twin this run starts, the same goal, config and seed give the same actions")
+    parser.add_argument("--attach", action="store_true",
+                        help="use the ecs-sim / firmware_bridge / ecs-ft already running on the bus (they must run "
+                             "this job's config: the fingerprint in their heartbeats is checked); without it a job "
+                             "never adopts processes it did not start, it starts a stack of its own")
     add_config_args(parser)
     args = parser.parse_args(argv)
     if args.seed is not None:
@@ -441,7 +445,9 @@ def main(argv: list[str] | None = None) -> int:
     twin_start = twin_end = None
     try:
         with Cell(config, config_path, args.overrides, need=("sim", "bridge", "ft"),
-                  extra_overrides=[f"sim.scene={goal.scene}"], process=PROCESS, follow=("ecs-ft",)) as cell:
+                  extra_overrides=[f"sim.scene={goal.scene}"] if goal.scene != config.sim.scene else [],
+                  process=PROCESS, follow=("ecs-ft",),
+                  attach=args.attach) as cell:
             log.info("LCM bus %s; run folder %s", cell.url, run_dir)
             twin_start = cell.clock.now_s()
             runtime = Runtime(config, goal, model, cell, camera_T, spatula_name, record, recorder)

@@ -12,11 +12,11 @@ import pytest
 
 pytest.importorskip("mujoco")
 
-from bridge_harness import (REPO, Processes, Recorder, arm, free_udp_port, output, private_lcm_url,  # noqa: E402
+from bridge_harness import (CONFIG, REPO, Processes, Recorder, arm, free_udp_port, output, private_lcm_url,  # noqa: E402
                             start_bridge, start_sim, target, twin_utime)
 from ecs_runtime import channels, ecs_lcm  # noqa: E402
 from ecs_runtime.bus import now_utime  # noqa: E402
-from ecs_runtime.config import EcsConfig, load_config  # noqa: E402
+from ecs_runtime.config import EcsConfig, config_fingerprint, load_config  # noqa: E402
 
 SESSION = 7001
 
@@ -255,3 +255,17 @@ def test_replaying_a_log_while_armed_moves_nothing(cell, tmp_path):
     state = rec.latest(channels.ROBOT_STATE)
     assert state.last_accepted_seq == 0
     assert np.linalg.norm(ee_position(rec) - here) < 1e-3
+
+
+@pytest.mark.parametrize("cell", [(), (LOW_CEILING,)], indirect=True)
+def test_every_process_reports_the_fingerprint_of_its_config(cell, request):
+    """The bridge (C++) and ecs-sim (Python) compute one fingerprint for one config; a stack's own bus, ports and
+    key do not change it, anything else does."""
+    rec = cell["rec"]
+    rec.wait_for(lambda: {m.process for _, m in rec.get(channels.HEARTBEAT)} >= {"ecs-sim", "firmware_bridge"}, 10.0,
+                 "heartbeats of both")
+    reported = {m.process: m.config_sha256 for _, m in rec.get(channels.HEARTBEAT)}
+    bridge_overrides = list(request.node.callspec.params["cell"])
+    assert reported["ecs-sim"] == config_fingerprint(None, [])
+    assert reported["firmware_bridge"] == config_fingerprint(CONFIG, bridge_overrides)
+    assert (reported["firmware_bridge"] == reported["ecs-sim"]) == (not bridge_overrides)

@@ -75,11 +75,12 @@ def collect_camera(client: ArmClient, config: EcsConfig, log=print):
     return np.array(centers), np.array(poses), rejected
 
 
-def run(kind: str, config: EcsConfig, config_path: Path, overrides: list[str], out: Path, log=print) -> Path:
+def run(kind: str, config: EcsConfig, config_path: Path, overrides: list[str], out: Path, log=print,
+        attach: bool = False) -> Path:
     extra = ["sim.tool=sphere"] if kind == "camera" and config.target == "twin" else []
     g = config.bridge.guard
     with Cell(config, config_path, overrides, need=("sim", "bridge"), extra_overrides=extra,
-              process="ecs-calibrate") as cell:
+              process="ecs-calibrate", attach=attach) as cell:
         client = ArmClient(cell.bus, g.max_step_translation_m, g.max_step_rotation_rad, clock=cell.clock,
                            check=cell.check, key=cell.auth_key)
         client.arm()
@@ -111,6 +112,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("kind", choices=["ft", "camera"])
     add_config_args(parser)
     parser.add_argument("--out", type=Path, default=None, help="calibration file to write (default: the config's)")
+    parser.add_argument("--attach", action="store_true",
+                        help="use the ecs-sim / firmware_bridge already running on the bus (same config, checked)")
     args = parser.parse_args(argv)
     config = config_from_args(args, EcsConfig, "ecs-calibrate")
     config_path = args.config or default_config_path()
@@ -118,7 +121,7 @@ def main(argv: list[str] | None = None) -> int:
     out = args.out or resolve(config_path, rel)
     try:
         print(f"ecs-calibrate {args.kind}: writing {out}")
-        run(args.kind, config, config_path, args.overrides, out)
+        run(args.kind, config, config_path, args.overrides, out, attach=args.attach)
     except (CalibrationError, ArmClientError, CellError, BusError, ClockStalled) as exc:
         print(f"ecs-calibrate {args.kind}: {exc}; no calibration written", file=sys.stderr)
         return 1

@@ -10,11 +10,11 @@ import struct
 class heartbeat_t(object):
     """ Every long-running ecs process publishes one of these at >= 1 Hz, so a supervisor can tell who is alive. """
 
-    __slots__ = ["utime", "process", "pid", "seq", "state", "detail"]
+    __slots__ = ["utime", "process", "pid", "seq", "state", "detail", "config_sha256"]
 
-    __typenames__ = ["int64_t", "string", "int64_t", "int64_t", "int8_t", "string"]
+    __typenames__ = ["int64_t", "string", "int64_t", "int64_t", "int8_t", "string", "string"]
 
-    __dimensions__ = [None, None, None, None, None, None]
+    __dimensions__ = [None, None, None, None, None, None, None]
 
     STATE_STARTING = 0
     STATE_RUNNING = 1
@@ -59,6 +59,13 @@ class heartbeat_t(object):
         LCM Type: string
         """
 
+        self.config_sha256 = ""
+        """
+        SHA-256 (hex) of the config the process runs (its files and overrides, but the stack's own bus, ports and key:
+        ecs_runtime.config.config_fingerprint); "" when it has none. A job attaching to a stack compares it with its own.
+        LCM Type: string
+        """
+
 
     def encode(self):
         buf = BytesIO()
@@ -76,6 +83,10 @@ class heartbeat_t(object):
         __detail_encoded = self.detail.encode('utf-8')
         buf.write(struct.pack('>I', len(__detail_encoded)+1))
         buf.write(__detail_encoded)
+        buf.write(b"\0")
+        __config_sha256_encoded = self.config_sha256.encode('utf-8')
+        buf.write(struct.pack('>I', len(__config_sha256_encoded)+1))
+        buf.write(__config_sha256_encoded)
         buf.write(b"\0")
 
     @staticmethod
@@ -97,12 +108,14 @@ class heartbeat_t(object):
         self.pid, self.seq, self.state = struct.unpack(">qqb", buf.read(17))
         __detail_len = struct.unpack('>I', buf.read(4))[0]
         self.detail = buf.read(__detail_len)[:-1].decode('utf-8', 'replace')
+        __config_sha256_len = struct.unpack('>I', buf.read(4))[0]
+        self.config_sha256 = buf.read(__config_sha256_len)[:-1].decode('utf-8', 'replace')
         return self
 
     @staticmethod
     def _get_hash_recursive(parents):
         if heartbeat_t in parents: return 0
-        tmphash = (0xfb3514ac8931a73a) & 0xffffffffffffffff
+        tmphash = (0x9ab6b29f36168457) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None

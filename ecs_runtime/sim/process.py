@@ -34,7 +34,7 @@ from ecs_runtime import channels, ecs_lcm
 from ecs_runtime.bus import BusError, open_bus
 from ecs_runtime.clock import SilenceTimer, handle_pending
 from ecs_runtime.liveness import ProcessWatch, watch_after
-from ecs_runtime.config import EcsConfig, add_config_args, config_from_args
+from ecs_runtime.config import EcsConfig, add_config_args, config_fingerprint, config_from_args
 from ecs_runtime.sim.netft import NetFtEmulator
 from ecs_runtime.spatula import SpatulaError
 from ecs_runtime.sim.twin import Twin, TwinError
@@ -69,8 +69,10 @@ class Holder:
 class SimProcess:
     """The twin on the bus. Twin time is the simulated time from `epoch_utime` (the wall clock at start) on."""
 
-    def __init__(self, config: EcsConfig, bus, netft_port: int | None = None, wall=time.monotonic):
+    def __init__(self, config: EcsConfig, bus, netft_port: int | None = None, wall=time.monotonic,
+                 fingerprint: str = ""):
         self.cfg = config.sim
+        self.fingerprint = fingerprint  # config_fingerprint of what it was started with, in its heartbeat
         self.bus = bus
         self.wall = wall
         self.twin = Twin(self.cfg)
@@ -239,7 +241,7 @@ class SimProcess:
         self.last_heartbeat_wall = self.wall()
         msg = ecs_lcm.heartbeat_t()
         msg.utime, msg.process, msg.pid, msg.seq = self.utime(), "ecs-sim", os.getpid(), self.heartbeat_seq
-        msg.state = msg.STATE_RUNNING
+        msg.state, msg.config_sha256 = msg.STATE_RUNNING, self.fingerprint
         msg.detail = (f"twin time {self.tick * CONTROL_PERIOD_S:.1f} s; rejected {sum(self.rejected.values())}; "
                       f"holders {', '.join(sorted(h.name for h in self.holders.values())) or 'none'}")
         self.bus.publish(channels.HEARTBEAT, msg.encode())
@@ -410,7 +412,7 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     try:
         bus = open_bus(config.lcm.url)
-        sim = SimProcess(config, bus)
+        sim = SimProcess(config, bus, fingerprint=config_fingerprint(args.config, args.overrides))
     except (BusError, SpatulaError, TwinError, OSError) as exc:
         print(f"ecs-sim: {exc}", file=sys.stderr)
         return 2

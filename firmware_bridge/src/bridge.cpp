@@ -330,6 +330,7 @@ void Bridge::PublishHeartbeat(int64_t now_wall_utime) {
          << st.bad_status << "; targets " << stats_.targets_accepted << " accepted, " << stats_.targets_rejected
          << " rejected";
   msg.detail = detail.str();
+  msg.config_sha256 = config_.fingerprint;
   bus_.publish(channels::kHeartbeat, &msg);
 }
 

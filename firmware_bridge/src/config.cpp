@@ -1,7 +1,12 @@
 #include "ecs_bridge/config.hpp"
 
+#include <openssl/sha.h>
+
+#include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <filesystem>
+#include <fstream>
 #include <set>
 #include <sstream>
 
@@ -170,6 +175,48 @@ void ApplyOverride(toml::table& root, const std::string& text) {
 
 }  // namespace
 
+std::string ConfigFingerprint(const std::string& path, const std::vector<std::string>& overrides) {
+  // The same keys as ecs_runtime.config.STACK_KEYS: a stack's own bus, ports, key and start rule.
+  static const std::set<std::string> kStackKeys = {"lcm.url", "sim.ft.rdt_port", "bridge.netft.port",
+                                                   "bridge.auth_key_file", "sim.start_held"};
+  std::string data;
+  std::vector<std::filesystem::path> seen;
+  std::error_code ec;
+  for (auto file = std::filesystem::weakly_canonical(path, ec);;) {
+    if (std::find(seen.begin(), seen.end(), file) != seen.end()) break;
+    seen.push_back(file);
+    std::ifstream in(file, std::ios::binary);
+    std::stringstream bytes;
+    bytes << in.rdbuf();
+    data += bytes.str();
+    data.push_back('\0');
+    toml::table root;
+    try {
+      root = toml::parse(bytes.str());
+    } catch (const toml::parse_error&) {
+      break;
+    }
+    const auto base = root["extends"].value<std::string>();
+    if (!base) break;
+    file = std::filesystem::weakly_canonical(file.parent_path() / *base, ec);
+  }
+  for (const auto& o : overrides) {
+    std::string key = o.substr(0, o.find('='));
+    key.erase(0, key.find_first_not_of(" \t"));
+    key.erase(key.find_last_not_of(" \t") + 1);
+    bool job_section = false;  // ecs_runtime.config.JOB_SECTIONS: read by a job only, not by the stack
+    for (const char* prefix : {"runtime.", "calibrate.", "collect.", "dataset."}) {
+      job_section = job_section || key.rfind(prefix, 0) == 0;
+    }
+    if (!kStackKeys.count(key) && !job_section) data += o + "\n";
+  }
+  unsigned char digest[SHA256_DIGEST_LENGTH];
+  SHA256(reinterpret_cast<const unsigned char*>(data.data()), data.size(), digest);
+  char hex[2 * SHA256_DIGEST_LENGTH + 1];
+  for (int i = 0; i < SHA256_DIGEST_LENGTH; ++i) std::snprintf(hex + 2 * i, 3, "%02x", digest[i]);
+  return hex;
+}
+
 BridgeConfig LoadBridgeConfig(const std::string& path, const std::vector<std::string>& overrides) {
   toml::table root = ReadToml(path);
   for (const auto& o : overrides) ApplyOverride(root, o);
@@ -238,6 +285,7 @@ BridgeConfig LoadBridgeConfig(const std::string& path, const std::vector<std::st
     f.Finish();
   }
   b.Finish();
+  c.fingerprint = ConfigFingerprint(path, overrides);
   return c;
 }
 

@@ -39,6 +39,7 @@ struct BridgeConfig {
   int tare_samples = 50;            // F/T records averaged into the force tare at arming
   int realtime_priority = 0;        // franka backend: SCHED_FIFO priority, 1-99; 0 keeps the default scheduler
   std::string auth_key_file;        // the key a client's targets and requests must carry an HMAC under (auth.hpp)
+  std::string fingerprint;          // ConfigFingerprint of the file and overrides it was loaded from
   netft::ClientOptions netft;
   GuardLimits guard;
   MotionLimits motion;
@@ -48,6 +49,10 @@ struct BridgeConfig {
 // Throws ConfigError (one line, naming the key) for a missing file, bad TOML, unknown, missing or mistyped keys.
 // overrides are "section.key=value" with a TOML value, applied after the file.
 BridgeConfig LoadBridgeConfig(const std::string& path, const std::vector<std::string>& overrides);
+
+// SHA-256 (hex) of what a process is configured to do, as ecs_runtime.config.config_fingerprint: every file of the
+// `extends` chain (top first, each followed by a NUL), then each override but the stack's own keys, one per line.
+std::string ConfigFingerprint(const std::string& path, const std::vector<std::string>& overrides);
 
 // Throws ConfigError unless a udpm:// URL's TTL is exactly 0 (parsed from the query; absent is LCM's default, 0):
 // ecs traffic must never leave this host. Other providers (memq://, file://) pass.

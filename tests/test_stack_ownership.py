@@ -1,0 +1,63 @@
+"""A job never adopts a stack it did not start unless told to (--attach), and then only one that runs its config;
+a child that cannot start stops the ones started before it."""
+import json
+import subprocess
+import sys
+
+import pytest
+
+pytest.importorskip("mujoco")
+
+from bridge_harness import (KEY_FILE, Processes, Recorder, free_udp_port, overrides, private_lcm_url,  # noqa: E402
+                            start_bridge, start_sim)
+from ecs_runtime import channels  # noqa: E402
+from test_runtime import short_goal  # noqa: E402
+
+
+@pytest.fixture()
+def hand_started(request):
+    """ecs-sim, firmware_bridge and ecs-ft started by hand on a bus of their own, as a user would; extra overrides
+    for all of them from the test's parameter."""
+    extra = tuple(getattr(request, "param", ()))
+    url, port = private_lcm_url(), free_udp_port()
+    procs = Processes()
+    rec = Recorder(url)
+    start_sim(procs, url, port, extra)
+    start_bridge(procs, url, port, extra)
+    procs.start([sys.executable, "-m", "ecs_runtime.ft_node", *overrides(url, port, extra)], "ecs-ft")
+    try:
+        rec.wait_for(lambda: {m.process for _, m in rec.get(channels.HEARTBEAT)} >=
+                     {"ecs-sim", "firmware_bridge", "ecs-ft"}, 30.0, "the hand-started stack")
+        yield {"url": url, "port": port, "rec": rec}
+    finally:
+        procs.stop_all()
+        rec.close()
+
+
+def runtime(tmp_path, stack, *args):
+    cmd = [sys.executable, "-m", "ecs_runtime.runtime", "--goal", str(short_goal(tmp_path, lines=2)), *args]
+    for s in (f"lcm.url={stack['url']}", f"sim.ft.rdt_port={stack['port']}", f"bridge.netft.port={stack['port']}",
+              f"bridge.auth_key_file={KEY_FILE}", f'runtime.out_dir="{tmp_path / "runs"}"'):
+        cmd += ["--set", s]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=240, cwd=tmp_path)
+    runs = sorted((tmp_path / "runs").glob("*"))
+    return proc, (json.loads((runs[-1] / "summary.json").read_text()) if runs else None)
+
+
+def test_a_stack_someone_else_started_is_not_adopted_without_attach(tmp_path, hand_started):
+    proc, summary = runtime(tmp_path, hand_started)
+    assert proc.returncode == 1 and "--attach" in proc.stderr and "did not start" in proc.stderr, proc.stderr
+    assert summary["exit_reason"] == "cell" and summary["steps"] == 0
+
+
+@pytest.mark.parametrize("hand_started", [("bridge.guard.max_force_n=25.0",)], indirect=True)
+def test_attach_refuses_a_stack_that_runs_another_config(tmp_path, hand_started):
+    proc, summary = runtime(tmp_path, hand_started, "--attach")
+    assert proc.returncode == 1 and "runs another config than this job's" in proc.stderr, proc.stderr
+    assert summary["steps"] == 0
+
+
+def test_attach_uses_a_stack_that_runs_the_same_config(tmp_path, hand_started):
+    proc, summary = runtime(tmp_path, hand_started, "--attach")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert summary["exit_reason"] == "goal reached"
