@@ -1,8 +1,9 @@
 """Held up or gone: how a process on the twin tells a peer that is slow from one that is not there.
 
 Silence alone cannot tell them apart on a loaded host: a twin rendering a camera frame beside three other stacks is
-silent as long as a dead one. The kernel can: a process that is alive and working either used CPU time or was
-waiting for a CPU (state R) or for the disk (D). So a silent peer is judged gone only once it has also shown no
+silent as long as a dead one. The kernel can: a process that is alive and working either used CPU time, was
+waiting for a CPU (state R) or for the disk (D), or woke up (its main thread's context switches: a loop that polls
+every 10 ms uses too little CPU for the 10 ms accounting ticks, but wakes 100 times a second). So a silent peer is judged gone only once it has also shown no
 such sign for the liveness limit: it died, it was stopped (SIGSTOP), or it blocks forever. One that keeps running
 but stays silent (a busy loop) is judged hung after a longer limit. All peers of a twin stack share this host (TTL
 0), so their /proc entries are readable; a pid the bus never told us gets the plain silence rule.
@@ -27,6 +28,7 @@ class ProcSample:
     state: str  # the kernel's one-letter state: R running, S/I sleeping, D disk, T/t stopped, Z/X dead
     cpu_ticks: int  # user + system time of all its threads
     start_ticks: int  # when it started: a pid reused by a new process reads differently
+    switches: int = 0  # context switches of its main thread, voluntary and not
 
 
 def read_proc(pid: int, proc: Path = PROC) -> ProcSample | None:
@@ -37,8 +39,15 @@ def read_proc(pid: int, proc: Path = PROC) -> ProcSample | None:
         return None
     # The command name is in parentheses and may itself hold spaces or parentheses.
     fields = text[text.rfind(")") + 2:].split()
+    switches = 0
     try:
-        return ProcSample(fields[0], int(fields[11]) + int(fields[12]), int(fields[19]))
+        for line in (proc / str(pid) / "status").read_text().splitlines():
+            if "ctxt_switches:" in line:
+                switches += int(line.split(":")[1])
+    except (OSError, ValueError):
+        pass
+    try:
+        return ProcSample(fields[0], int(fields[11]) + int(fields[12]), int(fields[19]), switches)
     except (IndexError, ValueError):
         return None
 
@@ -51,12 +60,14 @@ class ProcessWatch:
         self.pid: int | None = None
         self._first: ProcSample | None = None
         self._cpu_ticks: int | None = None
+        self._switches: int | None = None
         self.last_sign_s: float | None = None
         self.exited = False
 
     def set_pid(self, pid: int) -> None:
         if pid > 0 and pid != self.pid:
             self.pid, self._first, self._cpu_ticks, self.last_sign_s, self.exited = pid, None, None, None, False
+            self._switches = None
 
     def quiet(self) -> None:
         """The peer spoke: the next silence starts afresh."""
@@ -73,9 +84,10 @@ class ProcessWatch:
             self._first = got
         if self.last_sign_s is None:
             self.last_sign_s = now_s  # the silence began with the benefit of the doubt
-        if got.state in "RD" or (self._cpu_ticks is not None and got.cpu_ticks != self._cpu_ticks):
+        if got.state in "RD" or (self._cpu_ticks is not None and got.cpu_ticks != self._cpu_ticks) or \
+                (self._switches is not None and got.switches != self._switches):
             self.last_sign_s = now_s
-        self._cpu_ticks = got.cpu_ticks
+        self._cpu_ticks, self._switches = got.cpu_ticks, got.switches
 
     def verdict(self, silent_s: float, now_s: float, limit_s: float, busy_limit_s: float) -> str | None:
         """None while the silence may be load; else why the peer counts as gone. Call sample() before."""

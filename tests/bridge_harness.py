@@ -63,7 +63,10 @@ class Recorder:
         self.thread.start()
 
     def _on(self, channel, data):
-        msg = channels.decode(channel, data)
+        try:
+            msg = channels.decode(channel, data)
+        except ValueError:
+            return  # a hostile test's garbage on a channel recorded here
         with self.lock:
             self.messages.setdefault(channel, []).append((time.monotonic(), msg))
 

@@ -110,3 +110,33 @@ def test_read_proc_sees_a_real_child_run_stop_and_die():
         child.kill()
         child.wait()
     assert read_proc(child.pid) is None
+
+
+def test_waking_up_is_a_sign_of_life_and_sleeping_forever_is_not():
+    proc = FakeProc()
+    watch = ProcessWatch("firmware_bridge", read=proc)
+    watch.set_pid(42)
+    for i in range(1, 30):  # a loop that polls every 10 ms: too little CPU for a tick, but it wakes
+        proc.now = ProcSample("S", 100, 7, switches=i * 10)
+        watch.sample(i * 0.1)
+    assert watch.verdict(2.9, 2.9, LIMIT, BUSY) is None
+
+
+def test_a_real_poller_is_alive_and_a_real_sleeper_is_not():
+    poller = subprocess.Popen([sys.executable, "-c", "import time\nwhile True: time.sleep(0.01)"])
+    sleeper = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(1000)"])
+    try:
+        time.sleep(0.5)  # both past their start-up
+        watches = {p.pid: ProcessWatch("child") for p in (poller, sleeper)}
+        for pid, watch in watches.items():
+            watch.set_pid(pid)
+        for i in range(1, 13):
+            for watch in watches.values():
+                watch.sample(i * 0.1)
+            time.sleep(0.1)
+        assert watches[poller.pid].verdict(1.2, 1.2, 0.5, BUSY) is None
+        assert watches[sleeper.pid].verdict(1.2, 1.2, 0.5, BUSY) == f"pid {sleeper.pid} is not running"
+    finally:
+        for p in (poller, sleeper):
+            p.kill()
+            p.wait()

@@ -1,6 +1,7 @@
 #include "ecs_bridge/process_watch.hpp"
 
 #include <cstdio>
+#include <cstdlib>
 #include <fstream>
 #include <sstream>
 
@@ -26,6 +27,13 @@ std::optional<ProcSample> ReadProc(int64_t pid) {
   fields >> s.start_ticks;
   if (!fields) return std::nullopt;
   s.cpu_ticks = utime + stime;
+  std::ifstream status("/proc/" + std::to_string(pid) + "/status");
+  for (std::string row; std::getline(status, row);) {
+    const auto colon = row.find(':');
+    if (colon != std::string::npos && row.find("ctxt_switches") != std::string::npos) {
+      s.switches += std::atoll(row.c_str() + colon + 1);
+    }
+  }
   return s;
 }
 
@@ -50,9 +58,13 @@ void ProcessWatch::Sample(double now_s) {
     have_sign_ = true;
     last_sign_s_ = now_s;
   }
-  if (got->state == 'R' || got->state == 'D' || (have_cpu_ && got->cpu_ticks != cpu_ticks_)) last_sign_s_ = now_s;
+  if (got->state == 'R' || got->state == 'D' ||
+      (have_cpu_ && (got->cpu_ticks != cpu_ticks_ || got->switches != switches_))) {
+    last_sign_s_ = now_s;
+  }
   have_cpu_ = true;
   cpu_ticks_ = got->cpu_ticks;
+  switches_ = got->switches;
 }
 
 std::string ProcessWatch::Verdict(double silent_s, double now_s, double limit_s, double busy_limit_s) const {

@@ -47,6 +47,17 @@ TEST(ProcessWatch, WaitingForACpuIsASignOfLife) {
   EXPECT_EQ(watch.Verdict(5.0, 5.0, kLimit, kBusy), "");
 }
 
+TEST(ProcessWatch, WakingUpIsASignOfLife) {
+  FakeProc proc;  // a loop that polls every 10 ms: too little CPU for a tick, but it wakes
+  ProcessWatch watch(proc.reader());
+  watch.SetPid(42);
+  for (int i = 1; i < 30; ++i) {
+    proc.now->switches = 10 * i;
+    watch.Sample(0.1 * i);
+  }
+  EXPECT_EQ(watch.Verdict(2.9, 2.9, kLimit, kBusy), "");
+}
+
 TEST(ProcessWatch, AStoppedOrBlockedPeerIsGoneAfterTheLimit) {
   FakeProc proc;
   proc.now->state = 'T';

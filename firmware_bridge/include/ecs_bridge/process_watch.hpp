@@ -10,13 +10,14 @@ namespace ecs_bridge {
 // Held up or gone: the bridge's half of ecs_runtime/liveness.py (the same rule, so both sides of the lockstep agree).
 //
 // Silence alone cannot tell a twin that is slow on a loaded host (rendering a frame beside other stacks) from one that
-// is not there. The kernel can: a live, working process used CPU time or was waiting for a CPU (state R) or the disk
-// (D). A silent peer is gone once it has also shown no such sign for the limit (dead, SIGSTOPped, blocked forever);
+// is not there. The kernel can: a live, working process used CPU time, was waiting for a CPU (state R) or the disk
+// (D), or woke up (its main thread's context switches). A silent peer is gone once it has also shown no such sign for the limit (dead, SIGSTOPped, blocked forever);
 // one that keeps running but stays silent is hung after busy_limit_s. A pid never heard gets the plain silence rule.
 struct ProcSample {
   char state = '?';          // the kernel's one-letter state
   int64_t cpu_ticks = 0;     // user + system time of all its threads
   int64_t start_ticks = 0;   // a pid reused by a new process reads differently
+  int64_t switches = 0;      // context switches of its main thread: a loop that polls wakes, if it uses little CPU
 };
 
 // /proc/<pid>/stat, or nothing when there is no such process.
@@ -43,6 +44,7 @@ class ProcessWatch {
   int64_t start_ticks_ = 0;
   bool have_cpu_ = false;
   int64_t cpu_ticks_ = 0;
+  int64_t switches_ = 0;
   bool have_sign_ = false;
   double last_sign_s_ = 0.0;
 };
