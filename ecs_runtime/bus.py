@@ -44,7 +44,7 @@ def open_bus(url: str) -> lcm.LCM:
     probe = bus.subscribe(_PROBE_CHANNEL, lambda _channel, _data: None)
     if probe is None:
         raise BusError(f"cannot receive on LCM at {url!r}: its port is taken by a socket that does not share it "
-                       f"(see `ss -uanp | grep {urlsplit(url).port}`){hint}")
+                       f"(see `ss -uanp | grep {urlsplit(url).port}`)")
     bus.unsubscribe(probe)
     return bus
 

@@ -61,3 +61,14 @@ def test_attach_uses_a_stack_that_runs_the_same_config(tmp_path, hand_started):
     proc, summary = runtime(tmp_path, hand_started, "--attach")
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert summary["exit_reason"] == "goal reached"
+
+
+def test_on_hardware_the_job_starts_nothing_and_asks_for_no_twin():
+    from ecs_runtime.config import EcsConfig, default_config_path, load_config
+    from ecs_runtime.launcher import Cell, CellError
+    path = default_config_path().parent / "hardware.toml"
+    config = load_config(EcsConfig, path, ["lcm.url=memq://"])
+    with pytest.raises(CellError, match="not running: firmware_bridge, ecs-ft") as error:
+        with Cell(config, path, ["lcm.url=memq://"], need=("sim", "bridge", "ft")):
+            pass
+    assert "ecs-sim" not in str(error.value)

@@ -280,6 +280,21 @@ def process_cases(report: Report, tmp: Path) -> None:
     left = subprocess.run(["pgrep", "-f", str(out_dir)], capture_output=True, text=True).stdout.split()
     report.row("missing bridge binary", f"exit {p.returncode}, {len(left)} ecs-sim left", "exit 1, named, 0 left",
                p.returncode == 1 and "firmware_bridge not found" in p.stderr and not left)
+    # A bus LCM cannot receive on (its port taken by a socket that does not share it): one line, and a summary.
+    import socket
+    from ecs_runtime.ports import reserve_udp_port
+    with reserve_udp_port() as reservation:
+        squatter = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        squatter.bind(("", reservation.port))
+        out_dir = tmp / "runs-no-bus"
+        p = subprocess.run(RUNTIME + ["--goal", str(goal), "--set", f"lcm.url=udpm://239.255.76.67:{reservation.port}"
+                                      "?ttl=0", "--set", f'runtime.out_dir="{out_dir}"'],
+                           capture_output=True, text=True, timeout=120, cwd=tmp)
+        squatter.close()
+    summaries = list(out_dir.glob("*/summary.json"))
+    report.row("LCM that cannot open", f"exit {p.returncode}, {len(summaries)} summary",
+               "exit 1, named, 1 summary", p.returncode == 1 and "cannot receive on LCM" in p.stderr
+               and len(summaries) == 1 and "Traceback" not in p.stderr)
     tests = {
         "tests/test_twin_time.py": "killed process named, stopped stack pauses, stopped twin named, two stacks",
         "tests/test_stack_ownership.py": "no adoption without --attach, config checked",
