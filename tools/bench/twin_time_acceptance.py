@@ -104,6 +104,8 @@ def main() -> int:
     parser.add_argument("--parallel", type=int, default=2, help="ecs-runtime stacks at once in the 'runs' part")
     parser.add_argument("--bench-seconds", type=float, default=60.0)
     parser.add_argument("--skip", default="", help="comma-separated parts to skip")
+    parser.add_argument("--ci-loads", default="0,2", help="busy processes beside each batch of fresh-clone runs")
+    parser.add_argument("--rev", default="HEAD", help="the revision the fresh clones check out")
     parser.add_argument("--busy", type=int, default=2,
                         help="busy processes the 'runs' part starts beside the stacks (0: the host is loaded already)")
     parser.add_argument("--out", type=Path, default=None,
@@ -111,11 +113,12 @@ def main() -> int:
     args = parser.parse_args()
     skip = set(filter(None, args.skip.split(",")))
     report = Report(name_width=52)
-    head = subprocess.run(["git", "-C", str(REPO), "rev-parse", "HEAD"], capture_output=True, text=True).stdout.strip()
+    head = subprocess.run(["git", "-C", str(REPO), "rev-parse", args.rev], capture_output=True,
+                          text=True).stdout.strip()
 
     if "ci" not in skip:
         print(f"fresh clone of {head[:10]}, CI=true bash .ci/run", flush=True)
-        for load in (0, 2):
+        for load in (int(v) for v in args.ci_loads.split(",")):
             results = []
             for k in range(args.ci_runs):
                 results.append(fresh_clone_ci(head, load))
