@@ -231,6 +231,14 @@ class TwinClock(WallClock):
             if silent_s <= watch_after(self.liveness_timeout_s):
                 continue
             message, who = stall_message(self.clocks_heard > clocks_before)
+            if who == self.process:
+                # The twin waits for this very process: our hold has not reached it (a lost datagram). Say it again;
+                # whether the twin is still there to hear it is what counts now.
+                if self.holding and self.boundary_utime is not None:
+                    self._publish_hold(self.boundary_utime, self._until)
+                who = "ecs-sim"
+                message = (f"ecs-sim stopped: twin time has stood at {self.clock.sim_time_s:.3f} s for "
+                           f"{self.liveness_timeout_s:.1f} s of wall time (it waited for {self.process}'s hold)")
             watch = self.watches.setdefault(who, ProcessWatch(who))
             if who in self.pids:
                 watch.set_pid(self.pids[who])

@@ -11,6 +11,7 @@ import logging
 import os
 import signal
 import sys
+import time
 
 import numpy as np
 
@@ -118,16 +119,17 @@ def main(argv=None) -> int:
 def run(node: FtNode, clock, bus, stopped) -> None:
     """Filters until stopped(); one heartbeat per second of the clock. A stalled twin is waited out, not a fault of
     ours: the twin and the job name who stopped."""
-    seq, next_beat, stalled = 0, None, None
+    seq, next_beat, stalled, last_wall = 0, None, None, time.monotonic()
     while not stopped():
         try:
             if next_beat is None:
                 clock.start(bus)
                 next_beat = clock.now_s()
-            if clock.now_s() >= next_beat:
+            # Each second of the clock, and each second of wall time when twin time runs slower: ">= 1 Hz".
+            if clock.now_s() >= next_beat or time.monotonic() - last_wall >= 1.0:
                 seq += 1
                 node.heartbeat(seq)
-                next_beat = clock.now_s() + 1.0
+                next_beat, last_wall = clock.now_s() + 1.0, time.monotonic()
             clock.step(bus)
         except ClockStalled as exc:
             # Held at time 0 until the job starts is no stall worth a word.

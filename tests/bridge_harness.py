@@ -182,12 +182,21 @@ def twin_utime(rec: Recorder) -> int:
     return rec.latest(channels.ROBOT_STATE).utime
 
 
-def arm(rec: Recorder, session_id: int):
-    req = ecs_lcm.bridge_request_t()
-    req.utime, req.session_id, req.request, req.reason = twin_utime(rec), session_id, req.REQUEST_ARM, "test"
-    rec.publish(channels.BRIDGE_REQUEST, req)
-    rec.wait_for(lambda: (s := rec.latest(channels.ROBOT_STATE)) is not None and s.session_id == session_id
-                 and s.guard_state == ecs_lcm.robot_state_t.GUARD_ARMED, 5.0, "the bridge to arm")
+def arm(rec: Recorder, session_id: int, timeout_s: float = 20.0):
+    """Arms the bridge for session_id, asking again every 0.5 s: on a loaded host the recorder's latest state (the
+    request's stamp) can be older than the bridge's command age by the time the request arrives."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        req = ecs_lcm.bridge_request_t()
+        req.utime, req.session_id, req.request, req.reason = twin_utime(rec), session_id, req.REQUEST_ARM, "test"
+        rec.publish(channels.BRIDGE_REQUEST, req)
+        try:
+            rec.wait_for(lambda: (s := rec.latest(channels.ROBOT_STATE)) is not None and s.session_id == session_id
+                         and s.guard_state == ecs_lcm.robot_state_t.GUARD_ARMED, 0.5, "the bridge to arm")
+            return
+        except AssertionError:
+            if time.monotonic() > deadline:
+                raise AssertionError(f"the bridge did not arm within {timeout_s} s") from None
 
 
 def target(session_id: int, seq: int, position, quaternion, utime, max_age_s=0.5):

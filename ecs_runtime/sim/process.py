@@ -359,7 +359,8 @@ class SimProcess:
                 self.bus.publish(channels.SCANNER_CLOUD, cloud_message(
                     tw.scan(box), request.request_id, ecs_lcm.point_cloud_t.SOURCE_SCANNER, "base",
                     self.utime()).encode())
-            if self.tick % hb_every == 0:
+            # Each second of twin time, and each second of wall time when twin time runs slower: ">= 1 Hz".
+            if self.tick % hb_every == 0 or self.wall() - self.last_heartbeat_wall >= 1.0:
                 self._publish_heartbeat()
             if self.bridge_coupled:
                 self._wait_for_bridge()

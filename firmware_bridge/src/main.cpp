@@ -159,8 +159,8 @@ int RunTwin(const ecs_bridge::BridgeConfig& config, lcm::LCM& bus, ecs_bridge::n
         arm.AcceptNewTwin();
       }
     }
-    // Twin time stands still while the twin is silent: say we are alive on the wall clock.
-    if (twin_silence.silent_s() > config.twin_link_timeout_s && wall - last_wall_heartbeat_s >= 1.0) {
+    // At least once a second of wall time, also while twin time runs slow or stands still (heartbeat_t: >= 1 Hz).
+    if (wall - last_wall_heartbeat_s >= 1.0) {
       bridge.PublishHeartbeat(arm.utime());
       last_wall_heartbeat_s = wall;
     }
