@@ -1,7 +1,6 @@
 """ecs-ft and ecs-camera as I/O shells over the pure pieces; calibration files."""
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
@@ -19,10 +18,11 @@ from ecs_runtime.ft_node import FtNode
 CALIB = FtCalibration(np.array([0.8, -0.5, 1.2]), np.array([0.02, 0.03, -0.01]), 0.2, np.array([0.0, 0.0, 0.09]))
 
 
-def pump(bus, seconds=0.05):
-    deadline = time.monotonic() + seconds
-    while time.monotonic() < deadline:
-        bus.handle_timeout(5)
+def pump(bus):
+    """Handles every message published so far (memq:// delivers in order): no wall-time window that a loaded host
+    could let pass before the messages are handled."""
+    while bus.handle_timeout(0) > 0:
+        pass
 
 
 def test_ft_node_filters_and_compensates_over_lcm():
@@ -49,11 +49,11 @@ def test_ft_node_filters_and_compensates_over_lcm():
         if k == 200:
             raw.force_n = [float("nan"), 0.0, 0.0]  # counted and dropped
         bus.publish(channels.WRENCH_RAW, raw.encode())
-        pump(bus, 0.0)
+        pump(bus)
         if k % 50 == 0:
             state.utime = raw.utime  # the bridge stamps both on one clock
             bus.publish(channels.ROBOT_STATE, state.encode())
-    pump(bus, 0.2)
+    pump(bus)
     assert 35 <= len(out) <= 41  # 100 Hz over 0.4 s of samples
     last = out[-1]
     assert last.kind == ecs_lcm.wrench_t.KIND_FILTERED and last.frame == "ee"
@@ -70,7 +70,7 @@ def test_ft_node_publishes_nothing_without_a_fresh_ee_orientation():
     for k in range(30):
         raw.utime = 1000 * k
         bus.publish(channels.WRENCH_RAW, raw.encode())
-    pump(bus, 0.1)
+    pump(bus)
     assert out == [] and node.stale
 
 
@@ -141,7 +141,7 @@ def test_ft_output_does_not_depend_on_when_the_orientation_first_came():
             raw.utime, raw.rdt_sequence = 1_000_000 + 1000 * k, k
             raw.force_n, raw.torque_nm = list(rng.normal(size=3)), [0.0, 0.0, 0.0]
             bus.publish(channels.WRENCH_RAW, raw.encode())
-        pump(bus, 0.2)
+        pump(bus)
         outs.append({m.utime: list(m.force_n) for m in out})
     early, late = outs
     assert late and set(late) <= set(early)
