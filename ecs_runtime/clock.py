@@ -242,8 +242,7 @@ class TwinClock(WallClock):
             watch = self.watches.setdefault(who, ProcessWatch(who))
             if who in self.pids:
                 watch.set_pid(self.pids[who])
-            watch.sample(silent_s)  # on the silence's own time: only time this process ran counts
-            why = watch.verdict(silent_s, silent_s, self.liveness_timeout_s, self.busy_timeout_s)
+            why = watch.judge(silent_s, self.liveness_timeout_s, self.busy_timeout_s)
             if why is not None:
                 raise ClockStalled(message if why == "silent" else f"{message}: {why}", who)
 

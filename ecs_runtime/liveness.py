@@ -89,6 +89,13 @@ class ProcessWatch:
             self.last_sign_s = now_s
         self._cpu_ticks, self._switches = got.cpu_ticks, got.switches
 
+    def judge(self, silent_s: float, limit_s: float, busy_limit_s: float) -> str | None:
+        """Samples /proc once the silence is past watch_after(limit_s), on the silence's own time (only time the
+        watcher ran counts), and returns the verdict: None while the silence may be load, else why it is gone."""
+        if silent_s > watch_after(limit_s):
+            self.sample(silent_s)
+        return self.verdict(silent_s, silent_s, limit_s, busy_limit_s)
+
     def verdict(self, silent_s: float, now_s: float, limit_s: float, busy_limit_s: float) -> str | None:
         """None while the silence may be load; else why the peer counts as gone. Call sample() before."""
         if silent_s <= limit_s:

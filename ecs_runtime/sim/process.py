@@ -33,7 +33,7 @@ import numpy as np
 from ecs_runtime import channels, ecs_lcm
 from ecs_runtime.bus import BusError, open_bus
 from ecs_runtime.clock import SilenceTimer, handle_pending
-from ecs_runtime.liveness import ProcessWatch, watch_after
+from ecs_runtime.liveness import ProcessWatch
 from ecs_runtime.config import EcsConfig, add_config_args, config_fingerprint, config_from_args
 from ecs_runtime.sim.netft import NetFtEmulator
 from ecs_runtime.spatula import SpatulaError
@@ -285,9 +285,7 @@ class SimProcess:
 
         def gone(now):
             silent_s = silence.check(now)
-            if silent_s > watch_after(self.cfg.liveness_timeout_s):
-                watch.sample(silent_s)  # on the silence's own time: only time this process ran counts
-            why = watch.verdict(silent_s, silent_s, self.cfg.liveness_timeout_s, self.cfg.busy_timeout_s)
+            why = watch.judge(silent_s, self.cfg.liveness_timeout_s, self.cfg.busy_timeout_s)
             if why is None:
                 return False
             self.bridge_coupled = False
@@ -316,9 +314,7 @@ class SimProcess:
                 if holder.until_utime >= next_utime:
                     continue
                 silent_s = holder.silence.check(now)
-                if silent_s > watch_after(HOLD_LAPSE_S):
-                    holder.watch.sample(silent_s)
-                why = holder.watch.verdict(silent_s, silent_s, HOLD_LAPSE_S, max(HOLD_LAPSE_S, self.cfg.busy_timeout_s))
+                why = holder.watch.judge(silent_s, HOLD_LAPSE_S, max(HOLD_LAPSE_S, self.cfg.busy_timeout_s))
                 if why is not None:
                     del self.holders[key]
                     self.lapsed_holds += 1

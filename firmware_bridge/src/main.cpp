@@ -144,13 +144,9 @@ int RunTwin(const ecs_bridge::BridgeConfig& config, lcm::LCM& bus, ecs_bridge::n
       continue;
     }
     const double silent_s = twin_silence.Check(wall);
-    if (silent_s > ecs_bridge::WatchAfter(config.twin_link_timeout_s)) {
-      twin_watch.SetPid(arm.twin_pid());
-      twin_watch.Sample(silent_s);  // the watch runs on the silence's own time: only time this loop ran counts
-    }
+    twin_watch.SetPid(arm.twin_pid());
+    const std::string gone = twin_watch.Judge(silent_s, config.twin_link_timeout_s, config.twin_busy_timeout_s);
     if (arm.state().valid && !bridge.arm_link_lost()) {
-      const std::string gone =
-          twin_watch.Verdict(silent_s, silent_s, config.twin_link_timeout_s, config.twin_busy_timeout_s);
       if (!gone.empty()) {
         char why[256];
         std::snprintf(why, sizeof(why), "no arm state from the twin for %.0f ms of wall time (ecs-sim %s)",

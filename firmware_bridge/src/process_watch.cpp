@@ -67,6 +67,11 @@ void ProcessWatch::Sample(double now_s) {
   switches_ = got->switches;
 }
 
+std::string ProcessWatch::Judge(double silent_s, double limit_s, double busy_limit_s) {
+  if (silent_s > WatchAfter(limit_s)) Sample(silent_s);
+  return Verdict(silent_s, silent_s, limit_s, busy_limit_s);
+}
+
 std::string ProcessWatch::Verdict(double silent_s, double now_s, double limit_s, double busy_limit_s) const {
   if (silent_s <= limit_s) return "";
   char why[128];

@@ -33,6 +33,9 @@ class ProcessWatch {
   // The peer spoke: the next silence starts afresh.
   void Quiet() { have_sign_ = false; }
   void Sample(double now_s);
+  // Samples /proc once the silence is past WatchAfter(limit_s), on the silence's own time (only time the watcher ran
+  // counts), and returns Verdict: empty while the silence may be load, else why the peer counts as gone.
+  std::string Judge(double silent_s, double limit_s, double busy_limit_s);
   // Empty while the silence may be load; else why the peer counts as gone. Sample() first.
   std::string Verdict(double silent_s, double now_s, double limit_s, double busy_limit_s) const;
 
