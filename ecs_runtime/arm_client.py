@@ -12,7 +12,7 @@ import random
 import numpy as np
 
 from ecs_runtime import auth, channels, ecs_lcm, se3
-from ecs_runtime.clock import WallClock
+from ecs_runtime.clock import StampGate, WallClock
 
 log = logging.getLogger("ecs-arm-client")
 
@@ -31,28 +31,40 @@ class ArmClient:
         self.max_step_m, self.max_step_rad, self.max_age_s = max_step_m, max_step_rad, max_age_s
         self.session_id = random.randint(1, 2**62)
         self.seq = 0
+        self.armed_before = False
         self.state: ecs_lcm.robot_state_t | None = None
         self.state_time: float | None = None  # clock s when the latest state arrived
         self.faults: list[ecs_lcm.fault_t] = []
         self.wrenches: collections.deque = collections.deque(maxlen=5000)
         self.clouds: collections.deque = collections.deque(maxlen=4)
         self.malformed = channels.MalformedReport(log)
+        # Only what is stamped in this clock's present is the arm, its faults, its F/T and its camera: a log
+        # replayed onto the bus is not.
+        self.gates = {channel: StampGate(self.clock) for channel in
+                      (channels.ROBOT_STATE, channels.FAULT, channels.WRENCH_RAW, channels.CAMERA_CLOUD)}
         for channel, handler in ((channels.ROBOT_STATE, self._on_state), (channels.FAULT, self._on_fault),
                                  (channels.WRENCH_RAW, self._on_wrench), (channels.CAMERA_CLOUD, self._on_cloud)):
             channels.subscribe(bus, channel, handler, self.malformed, queue_capacity=5000)
 
-    def _on_state(self, _c, msg):
-        self.state = msg
-        self.state_time = self.clock.now_s()
+    def _on_state(self, c, msg):
+        if self.gates[c].accept(msg.utime):
+            self.state = msg
+            self.state_time = self.clock.now_s()
 
-    def _on_fault(self, _c, msg):
-        self.faults.append(msg)
+    def _on_fault(self, c, msg):
+        # Faults come from several processes, so only the present counts, not the order.
+        if self.gates[c].of_now(msg.utime):
+            self.faults.append(msg)
+        else:
+            self.gates[c].dropped += 1
 
-    def _on_wrench(self, _c, msg):
-        self.wrenches.append((self.clock.now_s(), msg))
+    def _on_wrench(self, c, msg):
+        if self.gates[c].accept(msg.utime):
+            self.wrenches.append((self.clock.now_s(), msg))
 
-    def _on_cloud(self, _c, msg):
-        self.clouds.append((self.clock.now_s(), msg))
+    def _on_cloud(self, c, msg):
+        if self.gates[c].accept(msg.utime):
+            self.clouds.append((self.clock.now_s(), msg))
 
     def spin(self, seconds: float) -> None:
         self.clock.wait_until(self.bus, lambda: False, seconds, check=self.check)
@@ -71,6 +83,9 @@ class ArmClient:
     def arm(self) -> None:
         self.wait_for(lambda: self.state is not None, 10.0, "robot state from firmware_bridge")
         self.spin(0.3)  # fill the bridge's force tare
+        if self.armed_before:
+            self.session_id, self.seq = random.randint(1, 2**62), 0  # the bridge arms a session once
+        self.armed_before = True
         req = ecs_lcm.bridge_request_t()
         req.utime, req.session_id, req.request, req.reason = self.clock.now_utime(), self.session_id, req.REQUEST_ARM, "ecs"
         self.bus.publish(channels.BRIDGE_REQUEST, self._signed(req).encode())
@@ -92,6 +107,21 @@ class ArmClient:
         msg.position_m, msg.quaternion_wxyz, msg.max_age_s = list(p), list(q), self.max_age_s
         self.bus.publish(channels.EE_TARGET, self._signed(msg).encode())
         return self.seq
+
+    def answered(self, seq: int) -> bool:
+        """The bridge has accepted or rejected our target seq (not merely someone's target: unsigned and replayed
+        ones are rejected too)."""
+        s = self.state
+        return s.session_id == self.session_id and (s.last_accepted_seq >= seq or s.last_rejected_seq >= seq)
+
+    def send_and_confirm(self, T: np.ndarray, timeout_s: float = 2.0) -> int:
+        """Sends one target; its seq once the guard has accepted it, ArmClientError if it rejected it."""
+        seq = self.send(T)
+        self.wait_for(lambda: self.answered(seq), timeout_s, f"the bridge to answer target {seq}")
+        if self.state.last_accepted_seq < seq:
+            raise ArmClientError(f"bridge rejected target {seq} (robot_state_t reject code "
+                                 f"{self.state.last_rejection})")
+        return seq
 
     def _signed(self, msg):
         if self.key is None:
@@ -125,13 +155,7 @@ class ArmClient:
             step = T.copy()
             step[:3, 3] = T[:3, 3] + scale * (T_goal[:3, 3] - T[:3, 3])
             step[:3, :3] = T[:3, :3] @ se3.rotvec_to_matrix(scale * delta[3:])
-            rejected_before = self.state.num_rejected
-            seq = self.send(step if scale < 1.0 else T_goal)
-            self.wait_for(lambda: self.state.last_accepted_seq >= seq or self.state.num_rejected > rejected_before,
-                          2.0, "the bridge to answer the target")
-            if self.state.last_accepted_seq < seq:
-                raise ArmClientError(f"bridge rejected target {seq} (robot_state_t reject code "
-                                     f"{self.state.last_rejection})")
+            self.send_and_confirm(step if scale < 1.0 else T_goal)
             self.wait_for(lambda: self.state.setpoint_at_target, 10.0, "the setpoint to reach the target")
             self.spin(0.05)
             if self.clock.now_s() > deadline:

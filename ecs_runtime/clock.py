@@ -66,6 +66,9 @@ class WallClock:
 
     twin = False
 
+    def knows_time(self) -> bool:
+        return True
+
     def now_s(self) -> float:
         return time.monotonic()
 
@@ -124,6 +127,9 @@ class TwinClock(WallClock):
             sub.set_queue_capacity(10000)
 
     # -- time
+    def knows_time(self) -> bool:
+        return self.clock is not None
+
     def now_s(self) -> float:
         return self.now_utime() * 1e-6
 
@@ -152,7 +158,7 @@ class TwinClock(WallClock):
             msg = channels.decode_as(ecs_lcm.twin_hold_t, data, _channel)
         except ValueError:
             return
-        if msg.process in self.follow and msg.until_utime != msg.RELEASE:
+        if msg.process in self.follow and msg.until_utime != msg.RELEASE and self._of_this_twin(msg.utime):
             self.followed[msg.process] = max(self.followed.get(msg.process, msg.utime), msg.utime)
         if msg.pid != self.pid and self._of_this_twin(msg.utime):
             self.pids[msg.process] = msg.pid
@@ -268,6 +274,27 @@ class TwinClock(WallClock):
             return (f"{waiting} stopped answering: twin time has stood at {self.clock.sim_time_s:.3f} s for "
                     f"{limit} (ecs-sim waits for it)"), who
         return message
+
+
+class StampGate:
+    """One input stream's filter against a log replayed onto the bus (or a stray duplicate): a message is taken only
+    if it is stamped in this clock's present (within window_s of now: twin time on the twin, so another twin's
+    stamps are not) and not before the last one taken. Until a TwinClock has heard its twin, only the order counts."""
+
+    def __init__(self, clock, window_s: float = 1.0):
+        self.clock, self.window_us = clock, int(window_s * 1e6)
+        self.last_utime: int | None = None
+        self.dropped = 0
+
+    def of_now(self, utime: int) -> bool:
+        return not self.clock.knows_time() or abs(utime - self.clock.now_utime()) <= self.window_us
+
+    def accept(self, utime: int) -> bool:
+        if not self.of_now(utime) or (self.last_utime is not None and utime < self.last_utime):
+            self.dropped += 1
+            return False
+        self.last_utime = utime
+        return True
 
 
 def clock_for(config, bus, process: str, owner: bool = False, follow: tuple[str, ...] = (), check=None,

@@ -17,7 +17,7 @@ import numpy as np
 
 from ecs_runtime import channels, ecs_lcm, se3
 from ecs_runtime.bus import BusError, open_bus
-from ecs_runtime.clock import ClockStalled, WallClock, clock_for
+from ecs_runtime.clock import ClockStalled, StampGate, WallClock, clock_for
 from ecs_runtime.calibration.files import CalibrationFileError, load_ft, resolve
 from ecs_runtime.config import (EcsConfig, FtNodeConfig, add_config_args, config_fingerprint, config_from_args,
                                 default_config_path)
@@ -46,6 +46,9 @@ class FtNode:
         self.rejected = 0
         self.published = 0
         self.stale = False
+        # The bridge's readings and states of this clock's present only: a replayed log's raw wrenches would run
+        # through the filter and come out as this arm's.
+        self.raw_gate, self.state_gate = StampGate(self.clock), StampGate(self.clock)
         bus.subscribe(channels.WRENCH_RAW, self._on_raw).set_queue_capacity(2000)
         bus.subscribe(channels.ROBOT_STATE, self._on_state)
 
@@ -53,6 +56,9 @@ class FtNode:
         try:
             msg = channels.decode_as(ecs_lcm.robot_state_t, data, _c)
         except ValueError:
+            self.rejected += 1
+            return
+        if not self.state_gate.accept(msg.utime):
             self.rejected += 1
             return
         self.R_base_ee = se3.quat_to_matrix(msg.ee_quaternion_wxyz)
@@ -65,6 +71,9 @@ class FtNode:
             if msg.sensor_status != ecs_lcm.wrench_t.SENSOR_OK:
                 raise ValueError("sensor status not OK")
         except ValueError:
+            self.rejected += 1
+            return
+        if not self.raw_gate.accept(msg.utime):
             self.rejected += 1
             return
         self.stale = self.R_base_ee is None or \

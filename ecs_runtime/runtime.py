@@ -16,6 +16,8 @@ import argparse
 import dataclasses
 import json
 import logging
+import os
+import random
 import signal
 import sys
 import time
@@ -26,7 +28,7 @@ import numpy as np
 
 from ecs_runtime import channels, ecs_lcm, se3
 from ecs_runtime.arm_client import ArmClient, ArmClientError
-from ecs_runtime.clock import ClockStalled, handle_pending
+from ecs_runtime.clock import ClockStalled, StampGate, handle_pending
 from ecs_runtime.calibration.files import CalibrationFileError, load_camera, load_ft, resolve
 from ecs_runtime.config import EcsConfig, add_config_args, config_from_args, default_config_path
 from ecs_runtime.dataset.cloud import EmptyCloudError, prepare_cloud
@@ -77,6 +79,9 @@ class Inputs:
         self.wrench_time: float | None = None
         self.scans: dict[int, ecs_lcm.point_cloud_t] = {}
         self.scene: ecs_lcm.twin_scene_t | None = None
+        # Everything is logged; only what is stamped in this clock's present is used (a replayed log is not).
+        self.gates = {c: StampGate(clock) for c in (channels.WRENCH_FILTERED, channels.SCANNER_CLOUD,
+                                                     channels.TWIN_SCENE)}
         bus.subscribe(".*", self._on_any).set_queue_capacity(20000)
 
     def _on_any(self, channel, data):
@@ -84,15 +89,38 @@ class Inputs:
         try:
             if channel == channels.WRENCH_FILTERED:
                 m = channels.decode_as(ecs_lcm.wrench_t, data, channel)
-                self.wrenches.append(m.utime, np.concatenate([m.force_n, m.torque_nm]))
-                self.wrench_time = self.clock.now_s()
+                if self.gates[channel].accept(m.utime):
+                    self.wrenches.append(m.utime, np.concatenate([m.force_n, m.torque_nm]))
+                    self.wrench_time = self.clock.now_s()
             elif channel == channels.SCANNER_CLOUD:
                 m = channels.decode_as(ecs_lcm.point_cloud_t, data, channel)
-                self.scans[m.seq] = m
+                if self.gates[channel].of_now(m.utime):
+                    self.scans[m.seq] = m
             elif channel == channels.TWIN_SCENE:
-                self.scene = channels.decode_as(ecs_lcm.twin_scene_t, data, channel)
+                m = channels.decode_as(ecs_lcm.twin_scene_t, data, channel)
+                if self.gates[channel].accept(m.utime):
+                    self.scene = m
         except ValueError as exc:
             log.warning("dropped a malformed message on %s: %s", channel, exc)
+
+
+# Room kept in every run folder while the run lasts, given back for the summary if the log fills the disk.
+SUMMARY_RESERVE_BYTES = 1 << 20
+
+
+def reserve_room(run_dir: Path) -> Path | None:
+    """A file holding SUMMARY_RESERVE_BYTES of real blocks (not a sparse file), or None if the disk has no room."""
+    path = run_dir / ".summary-reserve"
+    try:
+        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+        try:
+            os.posix_fallocate(fd, 0, SUMMARY_RESERVE_BYTES)
+        finally:
+            os.close(fd)
+        return path
+    except OSError:
+        path.unlink(missing_ok=True)
+        return None
 
 
 def make_run_dir(out_dir: Path, goal_name: str, model_name: str) -> Path:
@@ -155,7 +183,7 @@ class Runtime:
         self.workspace = (np.asarray(g.workspace_min_m) + 0.005, np.asarray(g.workspace_max_m) - 0.005)
         self.goal_index = 1  # g_0 is where the approach puts the blade; the planner tracks g_1 first
         self.without_contact = 0
-        self.scan_id = 0
+        self.scan_id = random.randint(1, 2**62)  # scan ids of this run, not the first ones of an earlier run
         self._stop_requested = False
 
     # ---------------------------------------------------------------------------------------------------------
@@ -189,11 +217,8 @@ class Runtime:
 
     def execute(self, T_target: np.ndarray, what: str) -> float:
         """Sends one target, waits until it is reached and the arm has settled; returns the move-end utime."""
-        rejected_before = self.arm.state.num_rejected
         seq = self.arm.send(T_target)
-        answered = self.spin_until(lambda: self.arm.state.last_accepted_seq >= seq or
-                                   self.arm.state.num_rejected > rejected_before, 2.0)
-        if not answered:
+        if not self.spin_until(lambda: self.arm.answered(seq), 2.0):
             raise Stop(FAULT.FAULT_COMMAND_REJECTED, f"{what}: the bridge did not answer target {seq}", "bridge fault")
         if self.arm.state.last_accepted_seq < seq:
             raise Stop(FAULT.FAULT_COMMAND_REJECTED, f"{what}: the bridge rejected target {seq} (reject code "
@@ -234,10 +259,11 @@ class Runtime:
                        f"{self.rc.max_wrench_age_s * MODEL_WRENCH_HISTORY:.2f} s of the move's end", "stale input")
         return ready()
 
-    def fresh_cloud(self, settled_at: float) -> np.ndarray:
+    def fresh_cloud(self, settled_utime: int) -> np.ndarray:
+        """The first camera cloud captured (by its own stamp) after the arm settled."""
         clouds = self.arm.clouds  # (arrival on the clock, s; point_cloud_t), newest last
-        if not self.spin_until(lambda: clouds and clouds[-1][0] > settled_at, self.rc.max_cloud_age_s):
-            age = self.clock.now_s() - clouds[-1][0] if clouds else float("inf")
+        if not self.spin_until(lambda: clouds and clouds[-1][1].utime > settled_utime, self.rc.max_cloud_age_s):
+            age = (self.clock.now_utime() - clouds[-1][1].utime) * 1e-6 if clouds else float("inf")
             raise Stop(FAULT.FAULT_STALE_INPUT, f"no camera cloud since the arm settled; the latest is {age:.2f} s "
                        f"old (max_cloud_age_s = {self.rc.max_cloud_age_s})", "stale input")
         return np.frombuffer(clouds[-1][1].data, "<f4").reshape(-1, 3).astype(float)
@@ -254,11 +280,15 @@ class Runtime:
         self.scan_id += 1
         req = ecs_lcm.scan_request_t()
         req.utime, req.request_id, req.use_roi = self.clock.now_utime(), self.scan_id, True
+        requested_utime = req.utime
         req.roi_min_m = [blade[:, 0].min() - margin, blade[:, 1].min() - margin, self.rc.model.table_height_m + 1e-4]
         req.roi_max_m = [blade[:, 0].max() + margin, blade[:, 1].max() + margin, self.rc.model.table_height_m + 0.02]
         self.bus.publish(channels.SCANNER_REQUEST, req.encode())
         sid = self.scan_id
-        if not self.spin_until(lambda: sid in self.inputs.scans, self.rc.scanner_timeout_s):
+        # The answer to this request: its id (this run's, not counted from 1 as an earlier run's were) and taken
+        # after it was asked for.
+        answer = lambda: (scan := self.inputs.scans.get(sid)) is not None and scan.utime >= requested_utime
+        if not self.spin_until(answer, self.rc.scanner_timeout_s):
             raise Stop(FAULT.FAULT_STALE_INPUT, f"no scan within {self.rc.scanner_timeout_s} s", "stale input")
         scan = self.inputs.scans.pop(sid)
         points = np.frombuffer(scan.data, "<f4").reshape(-1, 3).astype(float)
@@ -323,8 +353,7 @@ class Runtime:
         try:
             move_end = self.approach()
             for index in range(rc.max_steps + 1):
-                settled_at = self.clock.now_s()
-                cloud_camera = self.fresh_cloud(settled_at)
+                cloud_camera = self.fresh_cloud(self.clock.now_utime())
                 self.stale_check()
                 T_world_ee = self.arm.pose()
                 history = self.wrench_history(move_end)
@@ -439,6 +468,7 @@ def main(argv: list[str] | None = None) -> int:
         return refuse(f"cannot make a run folder in {rc.out_dir}: {exc.strerror or exc}")
     record = RunRecord(goal=goal, model=model.name, config_path=str(config_path), overrides=list(args.overrides),
                        seed=rc.mppi.seed if args.seed is None else args.seed)
+    reserve = reserve_room(run_dir)
     recorder = Recorder(run_dir / "run.lcmlog")
     stop: Stop
     t0 = time.monotonic()
@@ -478,9 +508,13 @@ def main(argv: list[str] | None = None) -> int:
         stop = Stop(FAULT.FAULT_PROCESS_DIED, str(exc), "process died")
     finally:
         recorder.close()
-    if recorder.error is not None and stop.reason == "goal reached":
-        stop = Stop(FAULT.FAULT_PROCESS_DIED, f"the run log could not be written: {recorder.error}", "disk")
+    if recorder.error is not None:  # a run whose log is incomplete did not end well, whatever else it did
+        stop = (Stop(FAULT.FAULT_PROCESS_DIED, f"the run log could not be written: {recorder.error}", "disk")
+                if stop.reason == "goal reached" else
+                Stop(stop.code, f"{stop.message}; the run log stopped: {recorder.error}", stop.reason))
     twin_s = None if twin_start is None or twin_end is None else twin_end - twin_start
+    if reserve is not None:
+        reserve.unlink(missing_ok=True)
     try:
         summary_path, picture_path = write_report(record, run_dir, stop.reason, stop.message,
                                                   time.monotonic() - t0, recorder.count, twin_s)

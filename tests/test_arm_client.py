@@ -1,23 +1,32 @@
-"""ArmClient names the fault that stopped the arm, not whatever the bridge said after it."""
+"""ArmClient names the fault that stopped the arm, not whatever the bridge said after it; it takes only the present
+bridge's states and its own targets' answers."""
 import pytest
 
 from ecs_runtime import channels, ecs_lcm
 from ecs_runtime.arm_client import ArmClient, ArmClientError
-from ecs_runtime.bus import open_bus
+from ecs_runtime.bus import now_utime, open_bus
 
 
 def fault(code, latched, message):
     msg = ecs_lcm.fault_t()
-    msg.source, msg.code, msg.latched, msg.message = "firmware_bridge", code, latched, message
+    msg.utime, msg.source, msg.code, msg.latched, msg.message = now_utime(), "firmware_bridge", code, latched, message
     msg.severity = msg.SEVERITY_ERROR if latched else msg.SEVERITY_INFO
     return msg.encode()
 
 
-def faulted_state():
+def state(utime=None, guard=ecs_lcm.robot_state_t.GUARD_FAULT, x=0.0, **fields):
     msg = ecs_lcm.robot_state_t()
-    msg.guard_state = msg.GUARD_FAULT
+    msg.utime = now_utime() if utime is None else utime
+    msg.guard_state = guard
+    msg.ee_position_m = [x, 0.0, 0.3]
     msg.ee_quaternion_wxyz = [1.0, 0.0, 0.0, 0.0]
+    for name, value in fields.items():
+        setattr(msg, name, value)
     return msg.encode()
+
+
+def faulted_state():
+    return state()
 
 
 def deliver(bus, *messages):
@@ -52,3 +61,36 @@ def test_a_malformed_message_is_dropped_and_counted():
     deliver(bus, (channels.ROBOT_STATE, faulted_state()[:12]), (channels.FAULT, b"\x00" * 31))
     assert client.state is None and client.faults == []
     assert client.malformed.counts == {channels.ROBOT_STATE: 1, channels.FAULT: 1}
+
+
+def test_a_replayed_state_or_fault_is_not_the_arm():
+    """States and faults of another time (a log replayed onto the bus) are dropped; so is a state older than the
+    last one taken."""
+    bus = open_bus("memq://")
+    client = ArmClient(bus, max_step_m=0.01, max_step_rad=0.05)
+    armed = ecs_lcm.robot_state_t.GUARD_ARMED
+    now = now_utime()
+    deliver(bus, (channels.ROBOT_STATE, state(now, armed, x=0.5)),
+            (channels.ROBOT_STATE, state(now - 60_000_000, armed, x=0.2)),
+            (channels.ROBOT_STATE, state(now - 1000, armed, x=0.3)))
+    assert client.state.ee_position_m[0] == 0.5
+    old = ecs_lcm.fault_t.decode(fault(ecs_lcm.fault_t.FAULT_ARM_LINK_LOST, True, "an old run's fault"))
+    old.utime = now - 60_000_000
+    deliver(bus, (channels.FAULT, old.encode()))
+    assert client.faults == [] and client.gates[channels.ROBOT_STATE].dropped == 2
+
+
+def test_a_target_is_answered_only_by_its_own_acceptance_or_rejection():
+    """Someone else's rejected target (unsigned, replayed, another session's) bumps num_rejected; that is no answer
+    to ours."""
+    bus = open_bus("memq://")
+    client = ArmClient(bus, max_step_m=0.01, max_step_rad=0.05)
+    armed, sid = ecs_lcm.robot_state_t.GUARD_ARMED, client.session_id
+    deliver(bus, (channels.ROBOT_STATE, state(guard=armed, session_id=sid, last_accepted_seq=3, num_rejected=7,
+                                              last_rejected_seq=0)))
+    assert not client.answered(4)
+    deliver(bus, (channels.ROBOT_STATE, state(guard=armed, session_id=sid + 1, last_accepted_seq=9,
+                                              last_rejected_seq=9)))
+    assert not client.answered(4)
+    deliver(bus, (channels.ROBOT_STATE, state(guard=armed, session_id=sid, last_accepted_seq=3, last_rejected_seq=4)))
+    assert client.answered(4) and not client.answered(5)

@@ -176,6 +176,8 @@ def test_bad_targets_are_rejected_and_nothing_moves(cell):
                              f"rejection of the {name} target")
         assert state.last_rejection == expected, name
         assert state.last_accepted_seq == 1, name
+        if msg.session_id == SESSION:  # the sender's own answer; another session's target is not ours to answer
+            assert state.last_rejected_seq == msg.seq, name
     time.sleep(0.3)
     assert np.linalg.norm(ee_position(rec) - here) < 1e-3
     assert any(m.code == ecs_lcm.fault_t.FAULT_COMMAND_REJECTED for _, m in rec.get(channels.FAULT))
@@ -201,6 +203,7 @@ def test_only_the_holder_of_the_arm_key_commands_the_arm(cell):
         send()
         state = rec.wait_for(lambda: (s := rec.latest(channels.ROBOT_STATE)).num_rejected > before and s, 5.0, name)
         assert state.last_rejection == R.REJECT_BAD_MAC and state.last_accepted_seq == 0, name
+        assert state.last_rejected_seq == 0, f"{name}: taken for the session's own target"
     for request in (ecs_lcm.bridge_request_t.REQUEST_DISARM, ecs_lcm.bridge_request_t.REQUEST_ARM):
         req = ecs_lcm.bridge_request_t()
         req.utime, req.session_id, req.request, req.reason = twin_utime(rec), SESSION + 9, request, "intruder"
@@ -253,7 +256,9 @@ def test_replaying_a_log_while_armed_moves_nothing(cell, tmp_path):
     rec.wait_for(lambda: rec.latest(channels.ROBOT_STATE).num_rejected >= rejected + 5, 10.0,
                  "the five replayed targets to be rejected")
     state = rec.latest(channels.ROBOT_STATE)
-    assert state.last_accepted_seq == 0
+    # Also when the replay comes within the command age (twin time runs slow on a loaded host): the replayed arm
+    # request cannot bring the ended session back.
+    assert state.last_accepted_seq == 0 and state.session_id == SESSION + 1
     assert np.linalg.norm(ee_position(rec) - here) < 1e-3
 
 

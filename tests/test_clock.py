@@ -3,7 +3,7 @@ import pytest
 
 from ecs_runtime import channels, ecs_lcm
 from ecs_runtime.bus import open_bus
-from ecs_runtime.clock import ClockStalled, SilenceTimer, TwinClock, WallClock
+from ecs_runtime.clock import ClockStalled, SilenceTimer, StampGate, TwinClock, WallClock
 
 EPOCH = 1_800_000_000_000_000
 PERIOD_US = 5000
@@ -116,3 +116,19 @@ def test_the_wall_clock_waits_on_the_wall():
     bus = open_bus("memq://")
     assert clock.wait_until(bus, lambda: 7, 1.0) == 7
     assert clock.wait_until(bus, lambda: False, 0.05) is None
+
+
+def test_a_stamp_gate_takes_this_twins_present_in_order(bus):
+    clock = make_clock(bus)
+    gate = StampGate(clock, window_s=1.0)
+    assert gate.accept(EPOCH - 30_000_000)  # before the twin is heard, only the order counts
+    assert not gate.accept(EPOCH - 31_000_000)
+    bus.publish(channels.TWIN_CLOCK, clock_msg(2000))  # now: EPOCH + 2 s
+    bus.handle_timeout(0)
+    gate = StampGate(clock, window_s=1.0)
+    assert not gate.accept(EPOCH + 900_000)  # 1.1 s old: another twin's, or a replay
+    assert not gate.accept(EPOCH + 3_100_000)  # 1.1 s ahead
+    assert gate.accept(EPOCH + 1_000_000) and gate.accept(EPOCH + 3_000_000)  # the window's edges
+    assert gate.accept(EPOCH + 3_000_000)  # the same stamp again (a repeated state)
+    assert not gate.accept(EPOCH + 2_999_999)  # out of order
+    assert gate.dropped == 3 and gate.last_utime == EPOCH + 3_000_000

@@ -9,7 +9,7 @@ import pytest
 from ecs_runtime import files
 from ecs_runtime.config import ConfigError, EcsConfig, load_config
 from ecs_runtime.planning.goals import GoalError, GoalLimits, load_goal
-from ecs_runtime.runtime import Recorder, make_run_dir
+from ecs_runtime.runtime import SUMMARY_RESERVE_BYTES, Recorder, make_run_dir, reserve_room
 
 LIMITS = GoalLimits([0.2, -0.4, -0.05], [0.8, 0.4, 0.3], 0.0, 0.01, 0.01)
 
@@ -111,3 +111,9 @@ def test_a_log_that_cannot_be_written_stops_the_log_not_the_run(tmp_path):
     recorder.write("ECS_X", b"second")
     recorder.write("ECS_X", b"third")
     assert recorder.count == 1 and "No space left on device" in recorder.error
+
+
+def test_a_run_keeps_real_room_for_its_summary(tmp_path):
+    """The reserve is allocated blocks, not a sparse file: a disk the log fills still has room for the summary."""
+    path = reserve_room(tmp_path)
+    assert path is not None and path.stat().st_blocks * 512 >= SUMMARY_RESERVE_BYTES

@@ -10,7 +10,7 @@ import time
 import numpy as np
 import pytest
 
-from ecs_runtime import channels, ecs_lcm
+from ecs_runtime import channels
 from ecs_runtime.bus import open_bus
 
 INPUTS_PER_HANDLER = 10_000

@@ -11,11 +11,22 @@ from ecs_runtime.calibration.camera import CameraSolution
 from ecs_runtime.calibration.files import CalibrationFileError, load_camera, load_ft, write_camera, write_ft
 from ecs_runtime.calibration.ft import FtSolution
 from ecs_runtime.camera_node import depth_to_points
+from ecs_runtime.clock import WallClock
 from ecs_runtime.config import EcsConfig, load_config
 from ecs_runtime.ft_filter import FtCalibration
 from ecs_runtime.ft_node import FtNode
 
 CALIB = FtCalibration(np.array([0.8, -0.5, 1.2]), np.array([0.02, 0.03, -0.01]), 0.2, np.array([0.0, 0.0, 0.09]))
+
+
+class StampedClock(WallClock):
+    """The clock of the test's made-up stamps: its present is `utime`."""
+
+    def __init__(self, utime: int):
+        self.utime = utime
+
+    def now_utime(self) -> int:
+        return self.utime
 
 
 def pump(bus):
@@ -28,7 +39,7 @@ def pump(bus):
 def test_ft_node_filters_and_compensates_over_lcm():
     cfg = load_config(EcsConfig).ft_node
     bus = open_bus("memq://")
-    node = FtNode(cfg, CALIB, bus)
+    node = FtNode(cfg, CALIB, bus, StampedClock(1_200_000))
     out = []
     bus.subscribe(channels.WRENCH_FILTERED, lambda c, d: out.append(ecs_lcm.wrench_t.decode(d)))
     R = se3.rotvec_to_matrix([0.3, -0.2, 0.1])
@@ -63,7 +74,7 @@ def test_ft_node_filters_and_compensates_over_lcm():
 
 def test_ft_node_publishes_nothing_without_a_fresh_ee_orientation():
     bus = open_bus("memq://")
-    node = FtNode(load_config(EcsConfig).ft_node, CALIB, bus)
+    node = FtNode(load_config(EcsConfig).ft_node, CALIB, bus, StampedClock(0))
     out = []
     bus.subscribe(channels.WRENCH_FILTERED, lambda c, d: out.append(d))
     raw = ecs_lcm.wrench_t()
@@ -72,6 +83,43 @@ def test_ft_node_publishes_nothing_without_a_fresh_ee_orientation():
         bus.publish(channels.WRENCH_RAW, raw.encode())
     pump(bus)
     assert out == [] and node.stale
+
+
+def test_ft_node_filters_only_this_clocks_readings():
+    """A log replayed onto the bus (another time's stamps) or a reading older than the last one never reaches the
+    filter: the output is what the live stream alone gives."""
+    cfg = load_config(EcsConfig).ft_node
+    outs = []
+    for replayed in (False, True):
+        bus = open_bus("memq://")
+        node = FtNode(cfg, CALIB, bus, StampedClock(100_200_000))
+        out = []
+        bus.subscribe(channels.WRENCH_FILTERED, lambda c, d, out=out: out.append(ecs_lcm.wrench_t.decode(d)))
+        rng = np.random.default_rng(2)
+        for k in range(300):
+            t = 100_000_000 + 1000 * k
+            if k % 10 == 0:
+                state = ecs_lcm.robot_state_t()
+                state.utime, state.ee_quaternion_wxyz = t, [1.0, 0.0, 0.0, 0.0]
+                bus.publish(channels.ROBOT_STATE, state.encode())
+            raw = ecs_lcm.wrench_t()
+            raw.utime, raw.rdt_sequence = t, k
+            raw.force_n, raw.torque_nm = list(rng.normal(size=3) + [0.0, 0.0, 5.0]), [0.0, 0.0, 0.0]
+            bus.publish(channels.WRENCH_RAW, raw.encode())
+            if replayed:
+                for stamp in (t - 30_000_000, t - 1500):  # an earlier run's reading; one out of order
+                    old = ecs_lcm.wrench_t()
+                    old.utime, old.force_n = stamp, [40.0, -40.0, 40.0]
+                    bus.publish(channels.WRENCH_RAW, old.encode())
+                if k % 10 == 0:
+                    state.utime, state.ee_quaternion_wxyz = t - 30_000_000, [0.0, 1.0, 0.0, 0.0]
+                    bus.publish(channels.ROBOT_STATE, state.encode())
+            pump(bus)
+        outs.append([(m.utime, list(m.force_n)) for m in out])
+        if replayed:
+            assert node.raw_gate.dropped == 2 * 300 and node.state_gate.dropped == 30
+    live, with_replay = outs
+    assert live and with_replay == live
 
 
 def test_depth_to_points_uses_the_intrinsics_decimation_and_roi():
@@ -128,7 +176,7 @@ def test_ft_output_does_not_depend_on_when_the_orientation_first_came():
     outs = []
     for first_state in (0, 5):
         bus = open_bus("memq://")
-        FtNode(cfg, CALIB, bus)
+        FtNode(cfg, CALIB, bus, StampedClock(1_050_000))
         out = []
         bus.subscribe(channels.WRENCH_FILTERED, lambda c, d, out=out: out.append(ecs_lcm.wrench_t.decode(d)))
         rng = np.random.default_rng(1)

@@ -133,7 +133,7 @@ def test_camera_clouds_scans_and_truth_are_published(sim):
     clouds, scans, truth = (collect(bus, c) for c in (channels.CAMERA_CLOUD, channels.SCANNER_CLOUD,
                                                         channels.TWIN_CONTACT_TRUTH))
     request = ecs_lcm.scan_request_t()
-    request.request_id = 42
+    request.utime, request.request_id = process.utime(), 42  # asked in this twin's time (a replayed one is not)
     bus.publish(channels.SCANNER_REQUEST, request.encode())
     process.run(sim_duration_s=0.2, paced=False)
     while bus.handle_timeout(0) > 0:

@@ -1,7 +1,6 @@
 """The twin's physics, sensors and bad-input handling (needs the [sim] extra)."""
 import json
 import math
-import struct
 
 import numpy as np
 import pytest

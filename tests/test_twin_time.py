@@ -88,13 +88,19 @@ class Run:
         return next(line for line in self.lines if line.startswith("ecs-runtime:"))
 
 
-def ee_targets(run_dir):
+def ee_targets(run_dir, skip_sessions=()):
     out = []
     for ev in lcm.EventLog(str(run_dir / "run.lcmlog"), "r"):
         if ev.channel == channels.EE_TARGET:
             m = ecs_lcm.ee_target_t.decode(ev.data)
-            out.append(list(m.position_m) + list(m.quaternion_wxyz))
+            if m.session_id not in skip_sessions:
+                out.append(list(m.position_m) + list(m.quaternion_wxyz))
     return np.array(out)
+
+
+def target_sessions(run_dir):
+    return {ecs_lcm.ee_target_t.decode(ev.data).session_id for ev in lcm.EventLog(str(run_dir / "run.lcmlog"), "r")
+            if ev.channel == channels.EE_TARGET}
 
 
 @pytest.mark.parametrize("name", ["ecs-sim", "firmware_bridge", "ecs-ft"])
@@ -147,15 +153,17 @@ def test_a_stopped_twin_is_a_fault_naming_the_twin(tmp_path):
 def run_under_full_scans(run: Run) -> int:
     """Asks the run's twin for scans of the whole scene (no ROI), one at a time, until the run ends; its exit status."""
     bus = lcm.LCM(run.url)
-    answered = set()
+    answered, twin_now = set(), [0]
     bus.subscribe(channels.SCANNER_CLOUD,
                   lambda _c, data: answered.add(ecs_lcm.point_cloud_t.decode(data).seq))
-    request_id = 1_000_000  # far from the runtime's own request ids
+    bus.subscribe(channels.TWIN_CLOCK,
+                  lambda _c, data: twin_now.__setitem__(0, ecs_lcm.twin_clock_t.decode(data).utime))
+    request_id = 1_000_000  # not one of the runtime's own (random 62-bit) request ids
     while run.proc.poll() is None:
         if any("action 1:" in line for line in run.lines) and (request_id in answered or request_id == 1_000_000):
             request_id += 1
             req = ecs_lcm.scan_request_t()
-            req.utime, req.request_id, req.use_roi = 0, request_id, False
+            req.utime, req.request_id, req.use_roi = twin_now[0], request_id, False  # the twin takes its present's
             bus.publish(channels.SCANNER_REQUEST, req.encode())
         bus.handle_timeout(200)
     return run.finish()
@@ -191,6 +199,81 @@ def test_a_seeded_run_repeats_exactly_and_another_seed_differs(tmp_path):
     (a, iou_a), (b, iou_b), (c, _) = results
     assert a.shape == b.shape and np.abs(a - b).max() <= 1e-9 and round(iou_a, 4) == round(iou_b, 4)
     assert a.shape != c.shape or np.abs(a - c).max() > 1e-6
+
+
+def wait_until_armed(url, timeout_s=120.0):
+    bus = lcm.LCM(url)
+    armed = []
+    bus.subscribe(channels.ROBOT_STATE, lambda _c, d: armed.append(
+        ecs_lcm.robot_state_t.decode(d).guard_state == ecs_lcm.robot_state_t.GUARD_ARMED))
+    deadline = time.monotonic() + timeout_s
+    while not any(armed):
+        assert time.monotonic() < deadline, "the run never armed the bridge"
+        bus.handle_timeout(100)
+
+
+def test_a_run_log_replayed_onto_the_bus_changes_nothing(tmp_path):
+    """lcm-logplayer of a whole earlier run while a new run is armed: every message of the other twin (its clock,
+    arm states, F/T, clouds, scans, targets, holds, faults) is dropped, so the seeded new run does exactly what it
+    does alone: the same targets (the EE never moves toward a replayed pose) and the same IoU."""
+    goal = goal_file(tmp_path, 4)
+    (tmp_path / "0").mkdir()
+    (tmp_path / "1").mkdir()
+    first = Run(tmp_path / "0", goal, seed=5)
+    assert first.finish() == 0, "\n".join(first.lines[-20:])
+    summary_a, dir_a = first.summary()
+    second = Run(tmp_path / "1", goal, seed=5)
+    wait_until_armed(second.url)
+    # Over and over until the run ends: twin time runs at the host's pace, so one pass could end before the run
+    # decides anything.
+    stop = threading.Event()
+    passes = []
+
+    def replay():
+        while not stop.is_set():
+            player = subprocess.Popen([str(Path(sys.executable).parent / "lcm-logplayer"), "-l", second.url,
+                                       str(dir_a / "run.lcmlog")], stdout=subprocess.DEVNULL,
+                                      stderr=subprocess.DEVNULL)
+            while player.poll() is None and not stop.is_set():
+                time.sleep(0.05)
+            if player.poll() is None:
+                player.kill()
+            player.wait()
+            passes.append(player.returncode)
+
+    replayer = threading.Thread(target=replay, daemon=True)
+    replayer.start()
+    try:
+        assert second.finish() == 0, "\n".join(second.lines[-20:])
+    finally:
+        stop.set()
+        replayer.join(timeout=10)
+    assert passes and passes[0] == 0, f"lcm-logplayer failed: {passes}"
+    summary_b, dir_b = second.summary()
+    clocks = [ecs_lcm.twin_clock_t.decode(ev.data) for ev in lcm.EventLog(str(dir_b / "run.lcmlog"), "r")
+              if ev.channel == channels.TWIN_CLOCK]
+    assert len({c.utime - 1000 * c.tick for c in clocks}) == 2, "the replay did not reach the new run's bus"
+    replayed = target_sessions(dir_a)
+    assert replayed & target_sessions(dir_b), "no replayed target reached the new run's bus"
+    a, b = ee_targets(dir_a), ee_targets(dir_b, skip_sessions=replayed)  # the new run's own targets
+    assert a.shape == b.shape and np.abs(a - b).max() <= 1e-9
+    assert round(summary_a["iou"], 4) == round(summary_b["iou"], 4)
+
+
+def test_a_killed_runtime_takes_its_stack_with_it(tmp_path):
+    """SIGKILL of ecs-runtime (no handler runs): its ecs-sim, firmware_bridge and ecs-ft die with it (the kernel's
+    parent-death signal), so nothing of the stack is left holding the bus or the arm."""
+    run = Run(tmp_path, goal_file(tmp_path, 4))
+    wait_until_armed(run.url)
+    children = [run.child(name) for name in MODULES]
+    run.proc.kill()
+    run.finish()
+    deadline = time.monotonic() + 10.0
+    while time.monotonic() < deadline and any(Path(f"/proc/{pid}").exists() for pid in children):
+        time.sleep(0.05)
+    left = [pid for pid in children if Path(f"/proc/{pid}").exists()
+            and Path(f"/proc/{pid}/stat").read_text().split(") ")[-1][0] != "Z"]
+    assert not left, f"left running after ecs-runtime was killed: {left}"
 
 
 def test_two_stacks_at_once_keep_to_themselves(tmp_path):

@@ -13,11 +13,11 @@ class robot_state_t(object):
     All poses are T_base_*: the pose of the named frame in the robot base frame (= the twin's world frame).
     """
 
-    __slots__ = ["utime", "session_id", "last_accepted_seq", "ee_position_m", "ee_quaternion_wxyz", "ee_twist", "target_position_m", "target_quaternion_wxyz", "setpoint_position_m", "setpoint_quaternion_wxyz", "setpoint_at_target", "robot_mode", "command_success_rate", "guard_state", "last_rejection", "num_rejected"]
+    __slots__ = ["utime", "session_id", "last_accepted_seq", "ee_position_m", "ee_quaternion_wxyz", "ee_twist", "target_position_m", "target_quaternion_wxyz", "setpoint_position_m", "setpoint_quaternion_wxyz", "setpoint_at_target", "robot_mode", "command_success_rate", "guard_state", "last_rejection", "num_rejected", "last_rejected_seq"]
 
-    __typenames__ = ["int64_t", "int64_t", "int64_t", "double", "double", "double", "double", "double", "double", "double", "boolean", "int8_t", "float", "int8_t", "int8_t", "int64_t"]
+    __typenames__ = ["int64_t", "int64_t", "int64_t", "double", "double", "double", "double", "double", "double", "double", "boolean", "int8_t", "float", "int8_t", "int8_t", "int64_t", "int64_t"]
 
-    __dimensions__ = [None, None, None, [3], [4], [6], [3], [4], [3], [4], None, None, None, None, None, None]
+    __dimensions__ = [None, None, None, [3], [4], [6], [3], [4], [3], [4], None, None, None, None, None, None, None]
 
     MODE_OTHER = 0
     MODE_IDLE = 1
@@ -135,7 +135,14 @@ class robot_state_t(object):
 
         self.num_rejected = 0
         """
-        count, targets rejected since the bridge started
+        count, targets rejected since the bridge started (anyone's: unsigned ones and other sessions' included)
+        LCM Type: int64_t
+        """
+
+        self.last_rejected_seq = 0
+        """
+        sequence number of the last target of this session the guard rejected; 0 if none. A sender learns the fate of
+        its own target here, whatever else (unsigned, replayed, other sessions') was rejected meanwhile.
         LCM Type: int64_t
         """
 
@@ -155,7 +162,7 @@ class robot_state_t(object):
         buf.write(struct.pack('>4d', *self.target_quaternion_wxyz[:4]))
         buf.write(struct.pack('>3d', *self.setpoint_position_m[:3]))
         buf.write(struct.pack('>4d', *self.setpoint_quaternion_wxyz[:4]))
-        buf.write(struct.pack(">bbfbbq", self.setpoint_at_target, self.robot_mode, self.command_success_rate, self.guard_state, self.last_rejection, self.num_rejected))
+        buf.write(struct.pack(">bbfbbqq", self.setpoint_at_target, self.robot_mode, self.command_success_rate, self.guard_state, self.last_rejection, self.num_rejected, self.last_rejected_seq))
 
     @staticmethod
     def decode(data: bytes):
@@ -179,13 +186,13 @@ class robot_state_t(object):
         self.setpoint_position_m = struct.unpack('>3d', buf.read(24))
         self.setpoint_quaternion_wxyz = struct.unpack('>4d', buf.read(32))
         self.setpoint_at_target = bool(struct.unpack('b', buf.read(1))[0])
-        self.robot_mode, self.command_success_rate, self.guard_state, self.last_rejection, self.num_rejected = struct.unpack(">bfbbq", buf.read(15))
+        self.robot_mode, self.command_success_rate, self.guard_state, self.last_rejection, self.num_rejected, self.last_rejected_seq = struct.unpack(">bfbbqq", buf.read(23))
         return self
 
     @staticmethod
     def _get_hash_recursive(parents):
         if robot_state_t in parents: return 0
-        tmphash = (0x34ae1493248c3af1) & 0xffffffffffffffff
+        tmphash = (0x1ce45f0639933bc4) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None

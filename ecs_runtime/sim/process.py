@@ -143,9 +143,15 @@ class SimProcess:
 
     def _on_scan_request(self, channel: str, data: bytes) -> None:
         try:
-            self.scan_requests.append(channels.decode_as(ecs_lcm.scan_request_t, data, channel))
+            msg = channels.decode_as(ecs_lcm.scan_request_t, data, channel)
+            # A scan costs a quarter second of CPU: one asked for in another twin's time (a replayed log) is not.
+            if abs(msg.utime - self.utime()) > 1_000_000:
+                raise ValueError(f"scan request stamped {msg.utime}, not a recent instant of this twin "
+                                 f"({self.utime()})")
         except ValueError as exc:
             self._reject(channel, str(exc))
+            return
+        self.scan_requests.append(msg)
 
     def _on_heartbeat(self, channel: str, data: bytes) -> None:
         try:

@@ -82,6 +82,10 @@ void Bridge::OnTarget(const lcm::ReceiveBuffer* rbuf, const std::string& channel
   ++stats_.targets_rejected;
   ++num_rejected_;
   last_rejection_ = static_cast<int8_t>(r);
+  if (msg.session_id == guard_.session_id()) {
+    last_rejected_session_ = msg.session_id;
+    last_rejected_seq_ = msg.seq;
+  }
   // One fault event per change of reason, and at most one a second: a sender stuck on bad targets cannot flood.
   if (last_rejection_ != last_reported_rejection_ || now_steady_s_ - last_rejection_report_s_ > 1.0) {
     std::ostringstream why;
@@ -125,8 +129,12 @@ void Bridge::OnRequest(const lcm::ReceiveBuffer* rbuf, const std::string& channe
                    "armed for session " + std::to_string(msg.session_id) + " (" + msg.reason + ")", now_wall_utime_);
     } else {
       PublishFault(fault_t::FAULT_COMMAND_REJECTED, fault_t::SEVERITY_WARNING, false,
-                   std::string("arm refused: ") + (!link_ok ? "no arm link" : !ft_ok ? "F/T not live" :
-                                                   msg.session_id <= 0 ? "session id must be > 0" : "force over limit"),
+                   std::string("arm refused: ") +
+                       (!link_ok ? "no arm link" : !ft_ok ? "F/T not live" :
+                        msg.session_id <= 0 ? "session id must be > 0" :
+                        guard_.SessionUsed(msg.session_id) && msg.session_id != guard_.session_id()
+                            ? "session " + std::to_string(msg.session_id) + " was armed before (a replayed request?)"
+                            : "force over limit"),
                    now_wall_utime_);
     }
   } else if (msg.request == ecs_lcm::bridge_request_t::REQUEST_DISARM) {
@@ -309,6 +317,7 @@ void Bridge::PublishState(int64_t now_wall_utime) {
   msg.guard_state = static_cast<int8_t>(guard_.state());
   msg.last_rejection = last_rejection_;
   msg.num_rejected = num_rejected_;
+  msg.last_rejected_seq = last_rejected_session_ == guard_.session_id() ? last_rejected_seq_ : 0;
   bus_.publish(channels::kRobotState, &msg);
 }
 

@@ -24,11 +24,20 @@ const char* ToString(Rejection r) {
 
 bool CommandGuard::Arm(int64_t session_id, double force_n, double now_steady_s) {
   if (session_id <= 0 || !(force_n < limits_.max_force_n)) return false;
+  // The session already armed, asked again (a retried request): nothing changes, its sequence least of all.
+  if (session_id == session_id_ && state_ != GuardState::kFault) return true;
+  if (SessionUsed(session_id)) return false;
+  used_sessions_.push_back(session_id);
+  if (used_sessions_.size() > kRememberedSessions) used_sessions_.pop_front();
   state_ = GuardState::kArmed;
   session_id_ = session_id;
   last_seq_ = 0;
   last_accept_steady_s_ = now_steady_s;
   return true;
+}
+
+bool CommandGuard::SessionUsed(int64_t session_id) const {
+  return std::find(used_sessions_.begin(), used_sessions_.end(), session_id) != used_sessions_.end();
 }
 
 void CommandGuard::Disarm() {

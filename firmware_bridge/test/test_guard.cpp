@@ -146,9 +146,24 @@ TEST_F(GuardTest, ForceOverTheLimitLatchesUntilReArmed) {
   EXPECT_EQ(guard.Offer(Good(), Inputs()), Rejection::kFaultLatched);
   guard.Disarm();  // disarming does not clear a fault
   EXPECT_EQ(guard.state(), GuardState::kFault);
-  EXPECT_FALSE(guard.Arm(kSession, limits.max_force_n + 1.0, kNow));  // not while the force is still high
-  EXPECT_TRUE(guard.Arm(kSession, 1.0, kNow));
-  EXPECT_EQ(guard.Offer(Good(), Inputs()), Rejection::kNone);
+  EXPECT_FALSE(guard.Arm(kSession + 1, limits.max_force_n + 1.0, kNow));  // not while the force is still high
+  EXPECT_FALSE(guard.Arm(kSession, 1.0, kNow));  // nor for the session the fault ended
+  EXPECT_TRUE(guard.Arm(kSession + 1, 1.0, kNow));
+  auto c = Good();
+  c.session_id = kSession + 1;
+  EXPECT_EQ(guard.Offer(c, Inputs()), Rejection::kNone);
+}
+
+TEST_F(GuardTest, OneArmingOneSession) {
+  EXPECT_EQ(guard.Offer(Good(1), Inputs()), Rejection::kNone);
+  EXPECT_TRUE(guard.Arm(kSession, 1.0, kNow));  // asked again (a retry, or a replay within the command age)
+  EXPECT_EQ(guard.last_accepted_seq(), 1);      // ... keeps the sequence: replayed targets stay old
+  EXPECT_EQ(guard.Offer(Good(1), Inputs()), Rejection::kOldSequence);
+  EXPECT_TRUE(guard.Arm(kSession + 1, 1.0, kNow));
+  EXPECT_FALSE(guard.Arm(kSession, 1.0, kNow));  // an ended session never comes back
+  guard.Disarm();
+  EXPECT_FALSE(guard.Arm(kSession + 1, 1.0, kNow));
+  EXPECT_TRUE(guard.SessionUsed(kSession) && guard.SessionUsed(kSession + 1) && !guard.SessionUsed(kSession + 2));
 }
 
 TEST_F(GuardTest, NoCommandForExpireHolds) {

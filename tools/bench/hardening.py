@@ -10,7 +10,8 @@ a bus of its own. One row per case: what was observed next to what is expected.
            replayed arm states of another twin; a replayed log; the guard's own rules with the key
   config   out-of-bound limits in both loaders (exit 2, one line naming the key)
   files    unusable goal files (one line, exit 2, no hang); a goal name that tries to leave runs/
-  process  a missing bridge binary; the pytest cases for killed processes, stacks and run folders
+  process  a missing bridge binary; the pytest cases for a replayed run log, killed processes (the runtime too),
+           stacks and run folders
 
 Not a test; prints a table and exits 1 if a case misses its target.
 """
@@ -20,7 +21,6 @@ import argparse
 import json
 import math
 import os
-import signal
 import struct
 import subprocess
 import sys
@@ -270,6 +270,32 @@ def file_cases(report: Report, tmp: Path) -> None:
                "inside runs/", inside and not escaped)
 
 
+def full_disk_case(report: Report, tmp: Path, goal: Path) -> None:
+    """A real full disk (a 4 MiB tmpfs; a run log grows by megabytes a second): the run ends naming it, the summary
+    is written from the room the run kept, and the log written so far stays."""
+    disk = tmp / "full-disk"
+    disk.mkdir()
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=4M", "tmpfs", str(disk)], capture_output=True).returncode:
+        report.row("a full disk under runs/", "not run: cannot mount a tmpfs here (needs root)", "exit 1, summary",
+                   False)
+        return
+    try:
+        rc, out, _ = runtime_line(["--goal", str(goal), "--set", f'runtime.out_dir="{disk}"', "--set",
+                                   "runtime.max_steps=3", "--set", "sim.realtime_factor=0"], tmp, timeout=600)
+        runs = list(disk.iterdir())
+        summary = runs[0] / "summary.json" if runs else None
+        kept = runs[0] / "run.lcmlog" if runs else None
+        written = json.loads(summary.read_text()) if summary is not None and summary.exists() else {}
+        ok_summary = written.get("exit_reason")
+        ok = (rc == 1 and "No space left on device" in out and "Traceback" not in out
+              and "No space left on device" in written.get("message", "") and kept.stat().st_size > 0)
+        report.row("a full disk under runs/", f"exit {rc}, summary {ok_summary or 'missing'}, log "
+                   f"{kept.stat().st_size // 1024 if kept and kept.exists() else 0} KiB kept",
+                   "exit 1, named, summary, log kept", ok)
+    finally:
+        subprocess.run(["umount", str(disk)], capture_output=True)
+
+
 def process_cases(report: Report, tmp: Path) -> None:
     goal = REPO / "goals" / "straight.json"
     env = {**os.environ, "ECS_BRIDGE_BIN": "/nonexistent/firmware_bridge"}
@@ -295,15 +321,19 @@ def process_cases(report: Report, tmp: Path) -> None:
     report.row("LCM that cannot open", f"exit {p.returncode}, {len(summaries)} summary",
                "exit 1, named, 1 summary", p.returncode == 1 and "cannot receive on LCM" in p.stderr
                and len(summaries) == 1 and "Traceback" not in p.stderr)
-    tests = {
-        "tests/test_twin_time.py": "killed process named, stopped stack pauses, stopped twin named, two stacks",
-        "tests/test_stack_ownership.py": "no adoption without --attach, config checked",
-        "tests/test_files.py": "unique folders, atomic summary, full disk",
-        "tests/test_fuzz_handlers.py": "10,000 inputs per handler",
-    }
-    for path, what in tests.items():
-        proc = subprocess.run([PY, "-m", "pytest", "-q", "-p", "no:cacheprovider", path], capture_output=True,
-                              text=True, cwd=REPO)
+    full_disk_case(report, tmp, goal)
+    tests = [
+        ("tests/test_twin_time.py", "replayed", "a whole run's log replayed: same targets, same IoU"),
+        ("tests/test_twin_time.py", "killed_runtime", "SIGKILL of ecs-runtime: its stack dies with it"),
+        ("tests/test_twin_time.py", "not replayed and not killed_runtime",
+         "killed process named, stopped stack pauses, stopped twin named, two stacks"),
+        ("tests/test_stack_ownership.py", "", "no adoption without --attach, config checked"),
+        ("tests/test_files.py", "", "unique folders, atomic summary, full disk"),
+        ("tests/test_fuzz_handlers.py", "", "10,000 inputs per handler"),
+    ]
+    for path, selection, what in tests:
+        proc = subprocess.run([PY, "-m", "pytest", "-q", "-p", "no:cacheprovider", path]
+                              + (["-k", selection] if selection else []), capture_output=True, text=True, cwd=REPO)
         last = (proc.stdout.strip().splitlines() or ["no output"])[-1]
         report.row(f"{Path(path).name}: {what}"[:58], last.split(" in ")[0], "all passed", proc.returncode == 0)
     ctest = subprocess.run(["ctest", "--test-dir", str(REPO / "build" / "firmware_bridge"), "-R", "Fuzz|Mac|Key"],

@@ -194,7 +194,7 @@ def main() -> int:
         print(f"    IoU seeds 2-4: {ious[3:]}")
 
     if "faults" not in skip:
-        pytest_rows(report, "killed or stopped", {
+        pytest_rows(report, "(killed or stopped) and not killed_runtime", {
             "test_a_killed_process_ends_the_run_naming_it[ecs-sim]": "exit 1 naming it, < 1 s + stop",
             "test_a_killed_process_ends_the_run_naming_it[firmware_bridge]": "exit 1 naming it",
             "test_a_killed_process_ends_the_run_naming_it[ecs-ft]": "exit 1 naming it",

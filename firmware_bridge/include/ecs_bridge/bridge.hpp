@@ -78,6 +78,9 @@ class Bridge {
   double last_lost_report_s_ = -1e9;
   int8_t last_rejection_ = 0;
   int64_t num_rejected_ = 0;
+  // The armed session's last rejected target (robot_state_t.last_rejected_seq): its sender's answer.
+  int64_t last_rejected_session_ = 0;
+  int64_t last_rejected_seq_ = 0;
   double last_rejection_report_s_ = -1e9;
   struct DropReport {
     int64_t count = 0;

@@ -2,7 +2,9 @@
 // every time it needs is passed in, so tests drive it with made-up times.
 #pragma once
 
+#include <cstddef>
 #include <cstdint>
+#include <deque>
 #include <string>
 
 #include <Eigen/Core>
@@ -61,8 +63,12 @@ class CommandGuard {
  public:
   explicit CommandGuard(const GuardLimits& limits) : limits_(limits) {}
 
-  // Arms for a session (> 0). Refused (returns false) while the force is over the limit.
+  // Arms for a session (> 0). Refused (returns false) while the force is over the limit, and for a session armed
+  // before (one arming, one session: a replayed arm request cannot restart an ended session or reset the armed
+  // one's sequence). Asking again for the armed session changes nothing.
   bool Arm(int64_t session_id, double force_n, double now_steady_s);
+  // Whether session_id has been armed before (one of the last kRememberedSessions).
+  bool SessionUsed(int64_t session_id) const;
   void Disarm();
 
   // Checks a target against every rule; on acceptance records its sequence number and time. Never throws.
@@ -86,6 +92,8 @@ class CommandGuard {
   int64_t session_id_ = 0;
   int64_t last_seq_ = 0;
   double last_accept_steady_s_ = 0.0;
+  static constexpr size_t kRememberedSessions = 4096;
+  std::deque<int64_t> used_sessions_;
 };
 
 }  // namespace ecs_bridge
