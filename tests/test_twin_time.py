@@ -183,7 +183,12 @@ def test_a_twin_silent_while_it_works_is_held_up_not_gone(tmp_path):
     (tmp_path / "silence").mkdir()
     control = Run(tmp_path / "silence", goal, *tight, "sim.busy_timeout_s=0.1", "bridge.twin_busy_timeout_s=0.1")
     assert run_under_full_scans(control) == 1, "the twin was never silent past the limit: this test shows nothing"
-    assert "ecs-sim" in control.result_line() and "hung" in control.result_line()
+    line = control.result_line()
+    if "the bridge's log says: " in line:
+        # On a host this loaded the bridge judged the twin hung already while it started, before the job listened;
+        # the runtime points to the bridge's word.
+        line = Path(line.split("the bridge's log says: ")[1].split(")")[0]).read_text()
+    assert "ecs-sim" in line and "hung" in line, line
 
 
 def test_a_seeded_run_repeats_exactly_and_another_seed_differs(tmp_path):

@@ -334,8 +334,11 @@ def process_cases(report: Report, tmp: Path) -> None:
     for path, selection, what in tests:
         proc = subprocess.run([PY, "-m", "pytest", "-q", "-p", "no:cacheprovider", path]
                               + (["-k", selection] if selection else []), capture_output=True, text=True, cwd=REPO)
-        last = (proc.stdout.strip().splitlines() or ["no output"])[-1]
-        report.row(f"{Path(path).name}: {what}"[:58], last.split(" in ")[0], "all passed", proc.returncode == 0)
+        lines = proc.stdout.strip().splitlines() or ["no output"]
+        report.row(f"{Path(path).name}: {what}"[:58], lines[-1].split(" in ")[0], "all passed", proc.returncode == 0)
+        for line in lines:  # which test, and its one-line reason
+            if line.startswith(("FAILED", "ERROR")):
+                print("   ", line[:200], flush=True)
     ctest = subprocess.run(["ctest", "--test-dir", str(REPO / "build" / "firmware_bridge"), "-R", "Fuzz|Mac|Key"],
                            capture_output=True, text=True)
     report.row("C++: bridge handler fuzz, MAC, key file", "passed" if ctest.returncode == 0 else "failed",
