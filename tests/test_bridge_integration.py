@@ -251,7 +251,11 @@ def test_replaying_a_log_while_armed_moves_nothing(cell, tmp_path):
     arm(rec, SESSION + 1)  # a new session, armed
     here = ee_position(rec)
     rejected = rec.latest(channels.ROBOT_STATE).num_rejected
-    subprocess.run([str(REPO / ".venv" / "bin" / "lcm-logplayer"), f"--lcm-url={url}", str(log_path)], timeout=60,
+    # The commands of that run (its arm requests and targets): a replay of every channel doubles the bus's traffic for
+    # its length, and on a loaded host the bridge's socket then drops datagrams (UDP), the replayed targets among them.
+    # Replayed arm states and whole runs are the campaign's and test_twin_time's.
+    subprocess.run([str(REPO / ".venv" / "bin" / "lcm-logplayer"), f"--lcm-url={url}", "-e",
+                    f"^({channels.EE_TARGET}|{channels.BRIDGE_REQUEST})$", str(log_path)], timeout=60,
                    check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     rec.wait_for(lambda: rec.latest(channels.ROBOT_STATE).num_rejected >= rejected + 5, 10.0,
                  "the five replayed targets to be rejected")
