@@ -9,7 +9,8 @@ a bus of its own. One row per case: what was observed next to what is expected.
   client   a process on the bus without the arm key: in-session targets, seq = INT64_MAX, disarm, a new session;
            replayed arm states of another twin; a replayed log; the guard's own rules with the key
   config   out-of-bound limits in both loaders (exit 2, one line naming the key)
-  files    unusable goal files (one line, exit 2, no hang); a goal name that tries to leave runs/
+  files    unusable goal files (one line, exit 2, no hang: within 3x + 2 s of a start that prints --help);
+           a goal name that tries to leave runs/
   process  a missing bridge binary; the pytest cases for a replayed run log, killed processes (the runtime too),
            stacks and run folders
 
@@ -253,11 +254,14 @@ def file_cases(report: Report, tmp: Path) -> None:
     cases = [("a directory", tmp / "dir.json"), ("a FIFO", tmp / "fifo.json"), ("/dev/zero", Path("/dev/zero")),
              ("a symlink loop", tmp / "a.json"), ("100k-deep JSON", tmp / "deep.json"),
              ("random bytes", tmp / "binary.json"), ("a missing file", tmp / "missing.json")]
+    # "No hang" against this host's own pace: a start that only prints its help, timed beside the cases.
+    _, _, help_s = runtime_line(["--help"], tmp)
+    limit_s = 3.0 * help_s + 2.0
     for name, path in cases:
         rc, out, wall = runtime_line(["--goal", str(path)], tmp)
         one_line = rc == 2 and "Traceback" not in out and len(out.strip().splitlines()) == 1
-        report.row(f"goal file: {name}", f"exit {rc} in {wall:.1f} s", "exit 2, one line, < 10 s",
-                   one_line and wall < 10)
+        report.row(f"goal file: {name}", f"exit {rc} in {wall:.1f} s", f"exit 2, one line, < {limit_s:.1f} s",
+                   one_line and wall < limit_s)
     goal = json.loads((REPO / "goals" / "straight.json").read_text())
     goal["name"] = "../../escaped"
     (tmp / "escape.json").write_text(json.dumps(goal))
