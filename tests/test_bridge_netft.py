@@ -107,8 +107,8 @@ def test_silence_is_reported_and_streaming_is_requested_again(rig):
     box, rec, bridge = rig
     starts_before = box.commands.count(0x0002)
     box.mode = "silent"
-    rec.wait_for(lambda: faults(rec, F.FAULT_FT_SILENT), 2.0, "an F/T-silent fault")
-    rec.wait_for(lambda: box.commands.count(0x0002) > starts_before, 2.0, "a new start request")
+    rec.wait_for(lambda: faults(rec, F.FAULT_FT_SILENT), 10.0, "an F/T-silent fault")
+    rec.wait_for(lambda: box.commands.count(0x0002) > starts_before, 10.0, "a new start request")
     box.mode = "normal"
     rec.wait_for(lambda: rec.latest(channels.WRENCH_RAW).sensor_status == 0 and
                  any(m.code == F.FAULT_CLEARED and "streaming" in m.message for _, m in rec.get(channels.FAULT)),
@@ -119,9 +119,9 @@ def test_silence_is_reported_and_streaming_is_requested_again(rig):
 def test_bad_status_word_is_reported(rig):
     box, rec, bridge = rig
     box.mode = "bad_status"
-    rec.wait_for(lambda: faults(rec, F.FAULT_FT_STATUS), 2.0, "an F/T-status fault")
+    rec.wait_for(lambda: faults(rec, F.FAULT_FT_STATUS), 10.0, "an F/T-status fault")
     assert "0x80000000" in faults(rec, F.FAULT_FT_STATUS)[0].message
-    rec.wait_for(lambda: rec.latest(channels.WRENCH_RAW).sensor_status == ecs_lcm.wrench_t.SENSOR_ERROR, 1.0,
+    rec.wait_for(lambda: rec.latest(channels.WRENCH_RAW).sensor_status == ecs_lcm.wrench_t.SENSOR_ERROR, 10.0,
                  "SENSOR_ERROR on the wrench stream")
     assert bridge.poll() is None
 
@@ -129,7 +129,7 @@ def test_bad_status_word_is_reported(rig):
 def test_skipped_sequence_numbers_are_counted_as_lost(rig):
     box, rec, bridge = rig
     box.mode = "skip"
-    rec.wait_for(lambda: rec.latest(channels.WRENCH_RAW).num_lost >= 10, 3.0, "lost records to be counted")
+    rec.wait_for(lambda: rec.latest(channels.WRENCH_RAW).num_lost >= 10, 10.0, "lost records to be counted")
     assert rec.latest(channels.WRENCH_RAW).num_lost % 5 == 0
     assert bridge.poll() is None
 
@@ -149,9 +149,11 @@ def test_sequence_wrap_around_is_not_a_loss(rig):
 def test_short_packets_are_dropped_and_reported(rig):
     box, rec, bridge = rig
     box.mode = "short"
-    rec.wait_for(lambda: any("malformed RDT" in m.message for _, m in rec.get(channels.FAULT)), 2.0,
+    # What is reported, not when: reports and heartbeats come about once a second of the bridge's own running, which
+    # beside a loaded CI was more than 2 s of wall time (10 s only bounds a hang).
+    rec.wait_for(lambda: any("malformed RDT" in m.message for _, m in rec.get(channels.FAULT)), 10.0,
                  "a malformed-packet report")
-    rec.wait_for(lambda: "malformed 0" not in rec.latest(channels.HEARTBEAT).detail, 2.0, "the heartbeat count")
+    rec.wait_for(lambda: "malformed 0" not in rec.latest(channels.HEARTBEAT).detail, 10.0, "the heartbeat count")
     assert bridge.poll() is None
 
 
