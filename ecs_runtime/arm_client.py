@@ -133,11 +133,15 @@ class ArmClient:
         if s.guard_state == ecs_lcm.robot_state_t.GUARD_FAULT:
             raise ArmClientError(f"bridge fault: {self.latched_fault_reason()}")
 
-    def latched_fault_reason(self) -> str:
-        """What latched the guard: the newest latched fault, not what came after it (e.g. "arm link back")."""
+    def latched_fault(self) -> str | None:
+        """What latched the guard: the newest latched fault heard, not what came after it (e.g. "arm link back")."""
         latched = [f for f in self.faults if f.latched and f.code != ecs_lcm.fault_t.FAULT_CLEARED]
-        if latched:
-            return latched[-1].message
+        return latched[-1].message if latched else None
+
+    def latched_fault_reason(self) -> str:
+        latched = self.latched_fault()
+        if latched is not None:
+            return latched
         return self.faults[-1].message if self.faults else "no fault message received"
 
     def move_to(self, T_goal: np.ndarray, settle_s: float, timeout_s: float = 30.0,

@@ -207,10 +207,9 @@ class Runtime:
                        else f"{f.source} fault")
         s = self.arm.state
         if s is not None and s.guard_state == ecs_lcm.robot_state_t.GUARD_FAULT:
-            latched = [f for f in self.arm.faults if f.latched and f.code != FAULT.FAULT_CLEARED]
             bridge_log = self.cell.logs().get("firmware_bridge")
-            why = (latched[-1].message if latched else "latched before this job heard why" +
-                   (f"; the bridge's log says: {bridge_log}" if bridge_log else ""))
+            why = self.arm.latched_fault() or ("latched before this job heard why" +
+                                               (f"; the bridge's log says: {bridge_log}" if bridge_log else ""))
             raise Stop(FAULT.FAULT_ARM_REFLEX, f"the bridge's guard is in FAULT ({why})", "bridge fault")
 
     def publish_fault(self, code: int, message: str) -> None:
