@@ -28,7 +28,7 @@ T = TypeVar("T")
 DEFAULT_CONFIG_NAME = "twin.toml"
 
 
-# The twin's scenes (ecs_runtime/sim/model.py builds them; goal files name them).
+# The twin's scenes (ecs_twin/model.py builds them; goal files name them).
 SceneName = Literal["empty", "target", "target_obstacles"]
 SCENES = typing.get_args(SceneName)
 
@@ -398,7 +398,7 @@ class CameraNodeConfig:
 
 @dataclasses.dataclass(frozen=True)
 class ToolFamilyConfig:
-    """Generated training tools (tools/make_tool_family.py -> ecs_runtime/spatulas/family/): uniform draws in these
+    """Generated training tools (tools/make_tool_family.py -> ecs_train/family/): uniform draws in these
     ranges, so the model has to read the tool's shape from the cloud instead of memorising three tools. A draw too
     near the held-out spatula is redrawn, so that tool stays unseen."""
     count: int
@@ -430,7 +430,7 @@ class CollectConfig:
     out_dir: str  # relative to the repository root (or absolute)
     spatulas: tuple[str, ...]
     trajectories_per_spatula: int
-    family_trajectories_per_spatula: int  # on each generated tool of spatulas/family/ (0: none)
+    family_trajectories_per_spatula: int  # on each generated tool of ecs_train/family/ (0: none)
     family: ToolFamilyConfig
     heldout_spatula: str
     heldout_trajectories: int
@@ -456,7 +456,7 @@ class CollectConfig:
 
 @dataclasses.dataclass(frozen=True)
 class CloudConfig:
-    """Camera cloud -> model input, shared by the data set and the runtime (ecs_runtime/dataset/cloud.py)."""
+    """Camera cloud -> model input, shared by the data set and the runtime (ecs_runtime/perception/cloud.py)."""
     box_min_m: Vec3  # crop box in the EE frame (the paper: ~0.5 m^3 around the EE; ours is tighter, see twin.toml)
     box_max_m: Vec3
     voxel_m: float  # voxel downsampling first ...

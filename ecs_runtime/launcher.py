@@ -133,7 +133,7 @@ class Cell:
     def _command(self, key):
         if key == "bridge":
             return [str(bridge_binary()), *self._args()]
-        module = {"sim": "ecs_runtime.sim.process", "ft": "ecs_runtime.ft_node"}[key]
+        module = {"sim": "ecs_twin.process", "ft": "ecs_runtime.ft_node"}[key]
         return [sys.executable, "-m", module, *self._args()]
 
     def _choose_bus(self) -> bool:

@@ -31,8 +31,8 @@ from ecs_runtime.arm_client import ArmClient, ArmClientError
 from ecs_runtime.clock import ClockStalled, StampGate, handle_pending
 from ecs_runtime.calibration.files import CalibrationFileError, load_camera, load_ft, resolve
 from ecs_runtime.config import EcsConfig, add_config_args, config_from_args, default_config_path
-from ecs_runtime.dataset.cloud import EmptyCloudError, prepare_cloud
-from ecs_runtime.dataset.labeler import label_scan
+from ecs_runtime.perception.cloud import EmptyCloudError, prepare_cloud
+from ecs_runtime.perception.labeler import label_scan
 from ecs_runtime.files import slug
 from ecs_runtime.ft_filter import MODEL_WRENCH_HISTORY, WrenchHistory
 from ecs_runtime.launcher import Cell, CellError

@@ -17,7 +17,6 @@ from ecs_runtime import se3
 from ecs_runtime.files import InputFileError, read_text
 
 SPATULA_DIR = Path(__file__).resolve().parent / "spatulas"
-FAMILY_DIR = SPATULA_DIR / "family"  # generated training tools (tools/make_tool_family.py)
 
 
 class SpatulaError(ValueError):
@@ -106,12 +105,10 @@ def _check(path_name: str, spatula: Spatula) -> None:
 
 
 def load_spatula(source: str | Path) -> Spatula:
-    """Loads a spatula by name ("train_a", or "family_07" of the generated tools) or by path to a JSON file."""
+    """Loads a spatula by shipped name ("train_a") or by path to a JSON file (a generated training tool, a new tool)."""
     path = Path(source)
     if path.suffix != ".json" and not path.exists():
         path = SPATULA_DIR / f"{source}.json"
-        if not path.exists() and (FAMILY_DIR / f"{source}.json").exists():
-            path = FAMILY_DIR / f"{source}.json"
     try:
         data = json.loads(read_text(path, "spatula"))
     except InputFileError as exc:
@@ -152,10 +149,6 @@ def load_spatula(source: str | Path) -> Spatula:
 
 def shipped_spatulas() -> list[str]:
     return sorted(p.stem for p in SPATULA_DIR.glob("*.json"))
-
-
-def family_spatulas() -> list[str]:
-    return sorted(p.stem for p in FAMILY_DIR.glob("*.json"))
 
 
 def blade_frame_in_tool(spatula: Spatula) -> np.ndarray:

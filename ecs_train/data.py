@@ -1,4 +1,4 @@
-"""Data-set shards (ecs_runtime.dataset.builder) -> in-memory arrays and training windows.
+"""Data-set shards (ecs_train.builder) -> in-memory arrays and training windows.
 
 An example starting at step k of a trajectory holds o_k .. o_{k+T} (clouds, wrenches, labels) and the actions and
 realized offsets of steps k+1 .. k+T. Everything for a split fits in memory (~300 MB for the training split).

@@ -168,7 +168,7 @@ def overrides(url: str, netft_port: int, extra=()) -> list[str]:
 
 
 def start_sim(procs: Processes, url: str, netft_port: int, extra=()):
-    return procs.start([sys.executable, "-m", "ecs_runtime.sim.process", *overrides(url, netft_port, extra)], "ecs-sim")
+    return procs.start([sys.executable, "-m", "ecs_twin.process", *overrides(url, netft_port, extra)], "ecs-sim")
 
 
 def start_bridge(procs: Processes, url: str, netft_port: int, extra=()):

@@ -1,6 +1,6 @@
 """firmware_bridge against a fake NetFT box that speaks real RDT over UDP on 127.0.0.1 and misbehaves on request.
 
-The fake is written from the RDT layout here, independently of ecs_runtime.sim.netft.
+The fake is written from the RDT layout here, independently of ecs_twin.netft.
 """
 import signal
 import socket

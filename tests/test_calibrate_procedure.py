@@ -10,7 +10,7 @@ pytest.importorskip("mujoco")
 from bridge_harness import free_udp_port, private_lcm_url  # noqa: E402
 from ecs_runtime.calibration.files import load_camera, load_ft  # noqa: E402
 from ecs_runtime.config import EcsConfig, load_config  # noqa: E402
-from ecs_runtime.sim.camera import look_at  # noqa: E402
+from ecs_twin.camera import look_at  # noqa: E402
 
 QUICK = ["sim.realtime_factor=0", "calibrate.settle_s=0.5", "calibrate.ft_samples_per_pose=150", "calibrate.camera_clouds_per_pose=1"]
 

@@ -10,10 +10,10 @@ import pytest
 from conftest import REPO
 from ecs_runtime import channels, se3
 from ecs_runtime.config import EcsConfig, load_config
-from ecs_runtime.dataset import builder
-from ecs_runtime.dataset.augment import occlude
-from ecs_runtime.dataset.cloud import EmptyCloudError, prepare_cloud
-from ecs_runtime.dataset.labeler import endpoint_error, label_scan
+from ecs_train import builder
+from ecs_train.augment import occlude
+from ecs_runtime.perception.cloud import EmptyCloudError, prepare_cloud
+from ecs_runtime.perception.labeler import endpoint_error, label_scan
 
 rng = np.random.default_rng(0)
 

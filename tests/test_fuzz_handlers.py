@@ -150,7 +150,7 @@ def test_the_runtime_input_handlers(tmp_path):
 def test_the_twin_handlers():
     pytest.importorskip("mujoco")
     from ecs_runtime.config import EcsConfig, load_config
-    from ecs_runtime.sim.process import SimProcess
+    from ecs_twin.process import SimProcess
     tap = TapBus()
     process = SimProcess(load_config(EcsConfig, None, ["lcm.url=memq://"]), tap, netft_port=0)
     try:

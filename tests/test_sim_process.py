@@ -11,9 +11,9 @@ pytest.importorskip("mujoco")
 from ecs_runtime import channels, ecs_lcm  # noqa: E402
 from ecs_runtime.bus import now_utime, open_bus  # noqa: E402
 from ecs_runtime.config import EcsConfig, load_config  # noqa: E402
-from ecs_runtime.sim import netft  # noqa: E402
-from ecs_runtime.sim import process as sim_process  # noqa: E402
-from ecs_runtime.sim.process import SimProcess  # noqa: E402
+from ecs_twin import netft  # noqa: E402
+from ecs_twin import process as sim_process  # noqa: E402
+from ecs_twin.process import SimProcess  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -5,8 +5,8 @@ import json
 import pytest
 
 from ecs_runtime.config import ConfigError, EcsConfig, load_config
-from ecs_runtime.dataset.tool_family import ToolFamilyError, draw_family, shape_distance
-from ecs_runtime.spatula import FAMILY_DIR, family_spatulas, load_spatula
+from ecs_runtime.spatula import load_spatula
+from ecs_train.tool_family import FAMILY_DIR, ToolFamilyError, draw_family, family_spatulas, shape_distance
 
 
 @pytest.fixture(scope="module")
@@ -51,13 +51,13 @@ def test_an_impossible_exclusion_is_named(family_cfg):
 
 
 def test_committed_family_matches_the_config(family_cfg):
-    """tools/make_tool_family.py wrote ecs_runtime/spatulas/family/ from this config; a changed range must be
+    """tools/make_tool_family.py wrote ecs_train/family/ from this config; a changed range must be
     regenerated (and recollected), not silently disagree with the data."""
     expected = draw_family(family_cfg, load_spatula("unseen"))
-    assert family_spatulas() == [t["name"] for t in expected]
+    assert [p.stem for p in family_spatulas()] == [t["name"] for t in expected]
     for tool in expected:
         assert json.loads((FAMILY_DIR / f"{tool['name']}.json").read_text()) == tool
-        assert load_spatula(tool["name"]).name == tool["name"]
+        assert load_spatula(FAMILY_DIR / f"{tool['name']}.json").name == tool["name"]
 
 
 def test_a_reversed_range_is_a_config_error():

@@ -8,10 +8,10 @@ import pytest
 pytest.importorskip("mujoco")
 
 from ecs_runtime.config import EcsConfig, load_config  # noqa: E402
-from ecs_runtime.sim import experiments as ex  # noqa: E402
+from ecs_twin import experiments as ex  # noqa: E402
 from ecs_runtime.spatula import SPATULA_DIR, SpatulaError, load_spatula, shipped_spatulas  # noqa: E402
 from ecs_runtime.geometry import furthest_pair  # noqa: E402
-from ecs_runtime.sim.twin import Twin, TwinError  # noqa: E402
+from ecs_twin.twin import Twin, TwinError  # noqa: E402
 
 
 @pytest.fixture(scope="module")

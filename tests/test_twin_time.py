@@ -22,7 +22,7 @@ from ecs_runtime import channels, ecs_lcm  # noqa: E402
 from ecs_runtime.config import EcsConfig, load_config  # noqa: E402
 
 LIVENESS_S = load_config(EcsConfig).sim.liveness_timeout_s
-MODULES = {"ecs-sim": "ecs_runtime.sim.process", "firmware_bridge": "firmware_bridge", "ecs-ft": "ecs_runtime.ft_node"}
+MODULES = {"ecs-sim": "ecs_twin.process", "firmware_bridge": "firmware_bridge", "ecs-ft": "ecs_runtime.ft_node"}
 
 
 def goal_file(tmp_path, lines):

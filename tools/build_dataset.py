@@ -4,7 +4,7 @@
     .venv/bin/python tools/build_dataset.py [--config FILE] [--set dataset.workers=2 ...]
 
 Clouds are moved to the EE frame with the camera calibration (calibration.camera_file), cropped and resampled
-(dataset.cloud); labels come from the scanner cloud (ecs_runtime/dataset/labeler.py). Split 80/10/10 by
+(dataset.cloud); labels come from the scanner cloud (ecs_runtime/perception/labeler.py). Split 80/10/10 by
 trajectory for the training spatulas; the held-out spatula goes to its own split, "unseen". A log that cannot be
 used (truncated, foreign channel, never touches the table...) is skipped with its reason in the manifest.
 """
@@ -23,7 +23,7 @@ sys.path.insert(0, str(REPO))
 
 from ecs_runtime.calibration.files import load_camera, resolve  # noqa: E402
 from ecs_runtime.config import EcsConfig, add_config_args, config_from_args, default_config_path  # noqa: E402
-from ecs_runtime.dataset import builder  # noqa: E402
+from ecs_train import builder  # noqa: E402
 
 
 def _rooted(path: str) -> Path:

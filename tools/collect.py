@@ -3,7 +3,7 @@
 
     .venv/bin/python tools/collect.py [--config FILE] [--set collect.workers=2 ...] [--heldout-only]
 
-Collects collect.spatulas, then every generated tool of ecs_runtime/spatulas/family/
+Collects collect.spatulas, then every generated tool of ecs_train/family/
 (collect.family_trajectories_per_spatula each), then the held-out spatula. Writes
 data/raw/<spatula>/traj_<seed>.lcmlog (+ .json sidecar). Re-running skips finished trajectories; a killed
 run loses at most the trajectories in flight. Prints progress, transitions per second and wall time.
@@ -22,13 +22,13 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from ecs_runtime.config import EcsConfig, add_config_args, config_from_args  # noqa: E402
-from ecs_runtime.spatula import family_spatulas  # noqa: E402
+from ecs_train.tool_family import family_spatulas  # noqa: E402
 
 _worker = {}
 
 
 def _init(config):
-    from ecs_runtime.sim.twin import Twin
+    from ecs_twin.twin import Twin
 
     _worker["config"] = config
     _worker["twin"] = Twin(config.sim)
@@ -36,33 +36,33 @@ def _init(config):
 
 
 def _run(task):
-    from ecs_runtime.dataset.collection import calibrate_ft_in_process, collect_trajectory
+    from ecs_twin.collection import calibrate_ft_in_process, collect_trajectory
 
-    spatula, seed, out = task
+    spatula, source, seed, out = task
     cfg, twin = _worker["config"], _worker["twin"]
     if spatula not in _worker["calib"]:
-        twin.reset(0, spatula, "empty")
+        twin.reset(0, source, "empty")
         _worker["calib"][spatula] = calibrate_ft_in_process(twin, cfg.calibrate.ft_center_m, cfg.calibrate.ft_poses_deg)
     try:
-        return collect_trajectory(twin, cfg, _worker["calib"][spatula], spatula, seed, Path(out))
+        return collect_trajectory(twin, cfg, _worker["calib"][spatula], source, seed, Path(out))
     except Exception as exc:  # noqa: BLE001 - one bad trajectory must not end the run; it is reported
         return {"spatula": spatula, "seed": seed, "status": f"failed: {exc}"}
 
 
 def tasks(config: EcsConfig, out_dir: Path, heldout_only: bool):
     c = config.collect
-    plan = [] if heldout_only else [(s, c.trajectories_per_spatula, 0) for s in c.spatulas]
+    plan = [] if heldout_only else [(s, s, c.trajectories_per_spatula, 0) for s in c.spatulas]
     if not heldout_only and c.family_trajectories_per_spatula:
-        plan += [(s, c.family_trajectories_per_spatula, 0) for s in family_spatulas()]
-    plan.append((c.heldout_spatula, c.heldout_trajectories, 100_000))
-    for spatula, count, seed0 in plan:
+        plan += [(p.stem, str(p), c.family_trajectories_per_spatula, 0) for p in family_spatulas()]
+    plan.append((c.heldout_spatula, c.heldout_spatula, c.heldout_trajectories, 100_000))
+    for spatula, source, count, seed0 in plan:
         folder = out_dir / spatula
         folder.mkdir(parents=True, exist_ok=True)
         for k in range(count):
             seed = seed0 + zlib.crc32(spatula.encode()) % 1000 * 1000 + k  # stable across runs, unlike hash()
             out = folder / f"traj_{seed}.lcmlog"
             if not (out.exists() and out.with_suffix(".json").exists()):
-                yield spatula, seed, str(out)
+                yield spatula, source, seed, str(out)
 
 
 def main(argv=None) -> int:

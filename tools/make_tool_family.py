@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Writes the generated training tools, ecs_runtime/spatulas/family/family_NN.json, from the config's
+"""Writes the generated training tools, ecs_train/family/family_NN.json, from the config's
 [collect.family] (committed; rerun only when those ranges change, then recollect their trajectories).
 
     .venv/bin/python tools/make_tool_family.py [--config FILE] [--set collect.family.count=32 ...]
@@ -15,8 +15,8 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from ecs_runtime.config import EcsConfig, add_config_args, config_from_args  # noqa: E402
-from ecs_runtime.dataset.tool_family import draw_family, shape_distance  # noqa: E402
-from ecs_runtime.spatula import FAMILY_DIR, load_spatula  # noqa: E402
+from ecs_runtime.spatula import load_spatula  # noqa: E402
+from ecs_train.tool_family import FAMILY_DIR, draw_family, shape_distance  # noqa: E402
 
 
 def main(argv=None) -> int:

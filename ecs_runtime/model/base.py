@@ -9,7 +9,7 @@ import numpy as np
 
 @dataclasses.dataclass(frozen=True)
 class ModelInput:
-    cloud_ee: np.ndarray  # (P, 3) prepared cloud, EE frame (ecs_runtime.dataset.cloud.prepare_cloud)
+    cloud_ee: np.ndarray  # (P, 3) prepared cloud, EE frame (ecs_runtime.perception.cloud.prepare_cloud)
     wrench_history: np.ndarray  # (4, 6) the last 4 filtered wrenches, EE frame
     T_world_ee: np.ndarray  # (4, 4) measured EE pose
 

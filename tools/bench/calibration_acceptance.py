@@ -29,8 +29,8 @@ from report import Report  # noqa: E402
 from ecs_runtime.config import EcsConfig, default_config_path, load_config  # noqa: E402
 from ecs_runtime.ft_node import make_pipeline  # noqa: E402
 from ecs_runtime.launcher import Cell  # noqa: E402
-from ecs_runtime.sim.camera import look_at  # noqa: E402
-from ecs_runtime.sim.twin import Twin  # noqa: E402
+from ecs_twin.camera import look_at  # noqa: E402
+from ecs_twin.twin import Twin  # noqa: E402
 
 _report = Report()
 row = _report.row

@@ -24,10 +24,10 @@ sys.path.insert(0, str(REPO / "tools" / "bench"))
 
 from report import Report  # noqa: E402
 from ecs_runtime.config import EcsConfig, load_config  # noqa: E402
-from ecs_runtime.dataset import builder  # noqa: E402
-from ecs_runtime.dataset.labeler import endpoint_error, label_scan  # noqa: E402
+from ecs_train import builder  # noqa: E402
+from ecs_runtime.perception.labeler import endpoint_error, label_scan  # noqa: E402
 from ecs_runtime.ft_filter import MODEL_WRENCH_HISTORY, WrenchHistory  # noqa: E402
-from ecs_runtime.spatula import family_spatulas  # noqa: E402
+from ecs_train.tool_family import family_spatulas  # noqa: E402
 
 _report = Report()
 row = _report.row
@@ -47,7 +47,7 @@ def main(argv=None) -> int:
     n_train, n_held = sum(s["actions"] for s in train), sum(s["actions"] for s in held)
     row("training transitions (3 spatulas)", f"{n_train} in {len(train)} logs", ">= 30000", n_train >= 30000)
     row("held-out transitions (unseen spatula)", f"{n_held} in {len(held)} logs", ">= 2000", n_held >= 2000)
-    family_names = set(family_spatulas())
+    family_names = {p.stem for p in family_spatulas()}
     family = [s for s in sidecars if s["spatula"] in family_names]
     row(f"generated-tool transitions ({len({s['spatula'] for s in family})} tools)",
         f"{sum(s['actions'] for s in family)} in {len(family)} logs", "(figure)", None)

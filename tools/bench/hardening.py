@@ -223,7 +223,7 @@ def config_cases(report: Report) -> None:
         key = override.split("=")[0]
         outcomes = []
         if who in ("both", "python"):
-            p = subprocess.run([PY, "-m", "ecs_runtime.sim.process", "--set", override, "--duration-s", "0"],
+            p = subprocess.run([PY, "-m", "ecs_twin.process", "--set", override, "--duration-s", "0"],
                                capture_output=True, text=True, timeout=60)
             outcomes.append(p.returncode == 2 and "Traceback" not in p.stderr and
                             (key in p.stderr or "ttl" in p.stderr))

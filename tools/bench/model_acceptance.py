@@ -98,7 +98,7 @@ def main() -> int:
     print("runtime package:")
     check = ("import sys, pkgutil, importlib, ecs_runtime\n"
              "for m in pkgutil.walk_packages(ecs_runtime.__path__, 'ecs_runtime.'):\n"
-             "    if not m.name.startswith('ecs_runtime.sim'): importlib.import_module(m.name)\n"
+             "    importlib.import_module(m.name)\n"
              "print('torch' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", check], capture_output=True, text=True).stdout.strip()
     rep.row("ecs_runtime imports torch", out or "error", "False", out == "False")

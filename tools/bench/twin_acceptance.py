@@ -23,10 +23,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from report import Report  # noqa: E402
 from ecs_runtime.bus import open_bus  # noqa: E402
 from ecs_runtime.config import EcsConfig, load_config  # noqa: E402
-from ecs_runtime.sim import experiments as ex  # noqa: E402
-from ecs_runtime.sim import netft  # noqa: E402
-from ecs_runtime.sim.process import SimProcess  # noqa: E402
-from ecs_runtime.sim.twin import Twin  # noqa: E402
+from ecs_twin import experiments as ex  # noqa: E402
+from ecs_twin import netft  # noqa: E402
+from ecs_twin.process import SimProcess  # noqa: E402
+from ecs_twin.twin import Twin  # noqa: E402
 
 
 def median_time(fn, repeats: int) -> float:

@@ -127,11 +127,14 @@ def _truth_msg(truth, utime, index):
     return msg
 
 
-def collect_trajectory(twin, config: EcsConfig, calib: FtCalibration, spatula: str, seed: int, out: Path) -> dict:
-    """Runs one trajectory and writes out (.lcmlog) and its sidecar (.json). Returns the sidecar."""
+def collect_trajectory(twin, config: EcsConfig, calib: FtCalibration, spatula: str | Path, seed: int,
+                       out: Path) -> dict:
+    """Runs one trajectory with the spatula (a shipped name or a file) and writes out (.lcmlog) and its sidecar
+    (.json). Returns the sidecar."""
     cfg = config.collect
     rng = np.random.default_rng(seed)
     twin.reset(seed, spatula, "empty")
+    spatula = twin.spatula.name
     start = twin.start_pose()
     offset = rng.uniform(-1, 1, 3) * cfg.start_offset_m
     rot = np.radians(rng.uniform(-1, 1, 3) * cfg.start_rotation_deg)

@@ -6,12 +6,20 @@ held-out tool stays outside what the model is trained on.
 """
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from ecs_runtime.config import ToolFamilyConfig
 from ecs_runtime.spatula import Spatula
 
 FAMILY_PREFIX = "family_"
+FAMILY_DIR = Path(__file__).resolve().parent / "family"  # tools/make_tool_family.py writes it
+
+
+def family_spatulas() -> list[Path]:
+    """The generated tools' files, in name order; load_spatula takes each path."""
+    return sorted(FAMILY_DIR.glob(f"{FAMILY_PREFIX}*.json"))
 _MAX_DRAWS_PER_TOOL = 1000
 
 

@@ -25,8 +25,8 @@ import numpy as np
 
 from ecs_runtime import channels, ecs_lcm, se3
 from ecs_runtime.config import DatasetConfig
-from ecs_runtime.dataset.cloud import EmptyCloudError, prepare_cloud
-from ecs_runtime.dataset.labeler import label_scan
+from ecs_runtime.perception.cloud import EmptyCloudError, prepare_cloud
+from ecs_runtime.perception.labeler import label_scan
 from ecs_runtime.ft_filter import MODEL_WRENCH_HISTORY, WrenchHistory
 
 STEP_CHANNELS = {channels.PLANNER_STATUS, channels.WRENCH_RAW, channels.WRENCH_FILTERED, channels.ROBOT_STATE,

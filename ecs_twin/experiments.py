@@ -7,7 +7,7 @@ import math
 import numpy as np
 
 from ecs_runtime import se3
-from ecs_runtime.sim.twin import GRAVITY, Observation, Twin
+from ecs_twin.twin import GRAVITY, Observation, Twin
 
 
 @dataclasses.dataclass(frozen=True)

@@ -35,9 +35,9 @@ from ecs_runtime.bus import BusError, open_bus
 from ecs_runtime.clock import SilenceTimer, handle_pending
 from ecs_runtime.liveness import ProcessWatch
 from ecs_runtime.config import EcsConfig, add_config_args, config_fingerprint, config_from_args
-from ecs_runtime.sim.netft import NetFtEmulator
+from ecs_twin.netft import NetFtEmulator
 from ecs_runtime.spatula import SpatulaError
-from ecs_runtime.sim.twin import Twin, TwinError
+from ecs_twin.twin import Twin, TwinError
 from ecs_runtime.messages import cloud_message
 
 log = logging.getLogger("ecs-sim")

@@ -21,8 +21,8 @@ import numpy as np
 from ecs_runtime import se3
 from ecs_runtime.config import SimConfig
 from ecs_runtime.geometry import furthest_pair
-from ecs_runtime.sim import model as cell
-from ecs_runtime.sim.camera import RayCastSensor
+from ecs_twin import model as cell
+from ecs_twin.camera import RayCastSensor
 from ecs_runtime.spatula import Spatula, blade_frame_in_tool, ee_pose_for_tip, load_spatula
 
 GRAVITY = np.array([0.0, 0.0, -9.81])
