@@ -25,8 +25,10 @@ jar: $(JAR)
 $(JAR): $(VENV)/.installed $(wildcard lcmtypes/*.lcm)
 	$(PY) tools/lcmtypes.py jar $(JAR)
 
+# The C++ tests run on the twin config's own numbers: the flags ecs-bridge hands the bridge (firmware_bridge/test/).
 bridge: $(VENV)/.installed
 	cmake -S firmware_bridge -B $(BRIDGE_BUILD) -Dlcm_DIR=$(LCM_CMAKE_DIR) -DCMAKE_BUILD_TYPE=RelWithDebInfo > /dev/null
+	$(PY) -m ecs_runtime.bridge_process --print-flags > $(BRIDGE_BUILD)/twin.flags
 	cmake --build $(BRIDGE_BUILD) -j 2
 
 loopback:

@@ -115,10 +115,39 @@ def _priority(section: str, value: int) -> None:
 
 
 @dataclasses.dataclass(frozen=True)
-class ArmSimConfig:
-    """The twin's arm: a free-floating EE under Cartesian impedance control, like a Panda's."""
+class CellArmConfig:
+    """The arm's Cartesian impedance: what the Panda's controller (firmware_bridge) and the twin's render, and what
+    the runtime's wrench compensation divides by."""
     translational_stiffness_n_per_m: float
     rotational_stiffness_nm_per_rad: float
+
+    def __post_init__(self):
+        _positive("cell.arm", self, "translational_stiffness_n_per_m", "rotational_stiffness_nm_per_rad")
+
+    def stiffness(self) -> tuple[float, ...]:
+        """N/m x3, N*m/rad x3."""
+        return (self.translational_stiffness_n_per_m,) * 3 + (self.rotational_stiffness_nm_per_rad,) * 3
+
+
+@dataclasses.dataclass(frozen=True)
+class CellConfig:
+    """The physical cell, the same section on the twin and on hardware: each fact of it has this one home."""
+    tool: str  # the held tool: a shipped spatula name or a spatula JSON file
+    flange_to_tool_m: float  # F/T sensor stack height along the flange axis: the sensor origin and the tool mount
+    table_height_m: float  # the table top, base frame
+    arm: CellArmConfig
+
+    def __post_init__(self):
+        _positive("cell", self, "flange_to_tool_m")
+
+    def sensor_in_ee_m(self) -> Vec3:
+        """The F/T sensor origin in the EE (flange) frame; its axes are the EE's."""
+        return (0.0, 0.0, self.flange_to_tool_m)
+
+
+@dataclasses.dataclass(frozen=True)
+class ArmSimConfig:
+    """The twin's arm: a free-floating EE under Cartesian impedance control (cell.arm), like a Panda's."""
     damping_ratio: float  # 1 = critical
     ee_mass_kg: float  # apparent mass of the arm at the flange
     ee_inertia_kgm2: float  # apparent rotational inertia at the flange
@@ -131,15 +160,13 @@ class ArmSimConfig:
     start_blade_pitch_deg: float  # blade angle below the horizontal at reset
 
     def __post_init__(self):
-        _positive("sim.arm", self, "translational_stiffness_n_per_m", "rotational_stiffness_nm_per_rad",
-                  "damping_ratio", "ee_mass_kg", "ee_inertia_kgm2", "move_s", "settle_max_s",
+        _positive("sim.arm", self, "damping_ratio", "ee_mass_kg", "ee_inertia_kgm2", "move_s", "settle_max_s",
                   "settle_speed_m_per_s", "settle_angular_speed_rad_per_s")
 
 
 @dataclasses.dataclass(frozen=True)
 class FtSimConfig:
-    """The twin's 6-axis F/T sensor between flange and tool, and its NetFT box emulation."""
-    flange_to_tool_m: float  # sensor stack height along the flange axis
+    """The twin's 6-axis F/T sensor between flange and tool (cell.flange_to_tool_m), and its NetFT box emulation."""
     force_noise_n: float  # white noise standard deviation per axis
     torque_noise_nm: float
     force_bias_n: Vec3  # constant offset, sensor frame (what F/T calibration must find)
@@ -150,7 +177,7 @@ class FtSimConfig:
     rdt_port: int  # UDP port the emulated box listens on, 127.0.0.1
 
     def __post_init__(self):
-        _positive("sim.ft", self, "flange_to_tool_m", "counts_per_force", "counts_per_torque", "rdt_rate_hz")
+        _positive("sim.ft", self, "counts_per_force", "counts_per_torque", "rdt_rate_hz")
         _port("sim.ft", self, "rdt_port")
         if self.force_noise_n < 0 or self.torque_noise_nm < 0:
             raise ConfigError("sim.ft: noise must be >= 0")
@@ -211,8 +238,7 @@ class SimConfig:
     contact_timeconst_s: float  # MuJoCo contact solref time constant
     contact_dampratio: float  # MuJoCo contact solref damping ratio (> 1 damps stick-slip hopping of the tip)
     contact_tolerance_m: float  # a blade point within this of the table counts as touching
-    spatula: str  # shipped name or path to a spatula JSON file
-    tool: Literal["spatula", "sphere"]  # "sphere": the camera calibration target instead of the spatula
+    tool: Literal["spatula", "sphere"]  # "sphere": the camera calibration target instead of cell.tool
     scene: SceneName
     seed: int
     realtime_factor: float  # twin time runs at most this multiple of wall time; 0: as fast as the lockstep allows
@@ -292,20 +318,18 @@ class MotionConfig:
 
 @dataclasses.dataclass(frozen=True)
 class FrankaConfig:
-    translational_stiffness_n_per_m: float
-    rotational_stiffness_nm_per_rad: float
+    """The Panda's reflexes and link limit (its impedance is cell.arm)."""
     collision_torque_threshold_nm: float
     collision_force_threshold_n: float
     arm_link_timeout_s: float  # wall time without a robot state from libfranka -> latched fault
 
     def __post_init__(self):
-        _positive("bridge.franka", self, "translational_stiffness_n_per_m", "rotational_stiffness_nm_per_rad",
-                  "collision_torque_threshold_nm", "collision_force_threshold_n", "arm_link_timeout_s")
+        _positive("bridge.franka", self, "collision_torque_threshold_nm", "collision_force_threshold_n", "arm_link_timeout_s")
 
 
 @dataclasses.dataclass(frozen=True)
 class BridgeConfig:
-    """firmware_bridge's section; the C++ bridge reads the same keys (firmware_bridge/src/config.cpp)."""
+    """firmware_bridge's section, handed to it as flags by ecs-bridge (ecs_runtime/bridge_process.py)."""
     backend: Literal["twin", "franka"]
     robot_ip: str
     control_rate_hz: float
@@ -345,7 +369,6 @@ class FtNodeConfig:
     process_std_torque_nm: float
     spike_gate_sigma: float
     spike_max_consecutive: int
-    sensor_in_ee_m: Vec3  # F/T sensor origin in the EE (flange) frame; the axes are the EE's
     robot_state_timeout_s: float  # no EE orientation this recent -> no compensated output
 
     def __post_init__(self):
@@ -511,7 +534,6 @@ class ModelConfig:
     onnx_dir: str  # exported model (metadata.json + graphs), relative to this config file
     threads: int  # onnxruntime intra-op threads; 0 = its default
     rigid_point_spacing_m: float  # the rigid baseline's sampling of the blade
-    table_height_m: float  # the rigid baseline's known table plane, base frame
 
 
 @dataclasses.dataclass(frozen=True)
@@ -530,7 +552,6 @@ class RuntimeConfig:
     approach_depth_m: float  # ... then press the blade edge this far below the table plane (commanded)
     approach_pitch_deg: float  # blade pitch to the table while approaching
     wrench_compensation: bool  # compose the predicted wrench change / stiffness with the action (paper Sec. 4)
-    compensation_stiffness: Vec6  # N/m x3, N*m/rad x3: the impedance the compensation divides by
     measure_with_scanner: bool  # realized contact lines from the scanner + labeler (twin and lab); else none
     scanner_timeout_s: float
     goal_workspace_min_m: Vec3  # where goal lines may lie, base frame
@@ -554,15 +575,32 @@ class EcsConfig:
     target: Literal["twin", "hardware"]
     lcm: LcmConfig
     heartbeat: HeartbeatConfig
-    sim: SimConfig
+    cell: CellConfig
     bridge: BridgeConfig
     ft_node: FtNodeConfig
     calibration: CalibrationFilesConfig
     calibrate: CalibrateConfig
     camera_node: CameraNodeConfig
-    collect: CollectConfig
     dataset: DatasetConfig
     runtime: RuntimeConfig
+    # The twin's own sections: required on the twin, absent on hardware, so the real cell reads nothing of the twin.
+    sim: SimConfig | None = None
+    collect: CollectConfig | None = None
+
+    def __post_init__(self):
+        check_twin_sections(self.target, {name for name in TWIN_SECTIONS if getattr(self, name) is not None})
+
+
+TWIN_SECTIONS = ("sim", "collect")
+
+
+def check_twin_sections(target, present) -> None:
+    for name in TWIN_SECTIONS:
+        if target == "twin" and name not in present:
+            raise ConfigError(f"missing key '{name}' (the twin's section; target = \"twin\")")
+        if target == "hardware" and name in present:
+            raise ConfigError(f"unexpected section '{name}' in a hardware config: the real cell reads nothing of "
+                              f"the twin's")
 
 
 # --------------------------------------------------------------------------------------------------------------------
@@ -670,6 +708,8 @@ def load_config(cls: type[T], path: Path | None = None, overrides: Sequence[str]
     for text in overrides:
         key_path, value, _ = parse_override(text)
         apply_override(data, key_path, value)
+    if cls is EcsConfig and data.get("target") == "hardware":  # named as a twin key, not as a half-built section
+        check_twin_sections("hardware", set(data))
     return build(cls, data, "")
 
 

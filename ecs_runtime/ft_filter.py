@@ -2,13 +2,13 @@
 
 Filter: a Kalman filter (filterpy) per axis over a random-walk wrench, measurement = the raw sample. With
 measurement std r and process std q the steady-state gain K solves K^2 / (1 - K) = (q / r)^2; q = 0.16 r gives
-K ~ 0.15: noise std down ~3.5x with a ~6 ms time constant at 1 kHz (tools/bench/ft_filter_bench.py prints both).
+K ~ 0.15: noise std down ~3.5x with a ~6 ms time constant at 1 kHz (tools/bench/calibration_acceptance.py prints both).
 
 Spike rejection: a sample whose innovation exceeds spike_gate_sigma standard deviations on any axis is dropped
 (predict only). After spike_max_consecutive dropped samples in a row the change is taken as real (contact onset,
 not a spike) and the filter restarts from the measurement.
 
-Gravity compensation: the sensor axes are the EE axes (the sensor sits on the flange axis, sensor_in_ee_m from
+Gravity compensation: the sensor axes are the EE axes (the sensor sits on the flange axis, cell.flange_to_tool_m from
 the flange). With g_s the gravity vector in the sensor frame, the tool's weight reads F = m g_s, tau = c x m g_s.
 The compensated wrench is the raw one minus bias minus that weight, moved to the EE origin.
 """

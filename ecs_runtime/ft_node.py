@@ -24,23 +24,24 @@ from ecs_runtime.config import (EcsConfig, FtNodeConfig, add_config_args, config
 from ecs_runtime.ft_filter import FtCalibration, FtPipeline, WrenchFilter
 
 
-def make_pipeline(cfg: FtNodeConfig, calib: FtCalibration) -> FtPipeline:
-    """The one F/T pipeline, shared by ecs-ft and the in-process data collection."""
+def make_pipeline(cfg: FtNodeConfig, calib: FtCalibration, sensor_in_ee_m) -> FtPipeline:
+    """The one F/T pipeline, shared by ecs-ft and the in-process data collection (sensor_in_ee_m: the cell's)."""
     wf = WrenchFilter([cfg.process_std_force_n] * 3 + [cfg.process_std_torque_nm] * 3,
                       [cfg.measurement_std_force_n] * 3 + [cfg.measurement_std_torque_nm] * 3,
                       cfg.spike_gate_sigma, cfg.spike_max_consecutive)
-    return FtPipeline(wf, calib, cfg.sensor_in_ee_m, int(round(1e6 / cfg.publish_rate_hz)))
+    return FtPipeline(wf, calib, sensor_in_ee_m, int(round(1e6 / cfg.publish_rate_hz)))
 
 
 log = logging.getLogger("ecs-ft")
 
 
 class FtNode:
-    def __init__(self, cfg: FtNodeConfig, calib: FtCalibration, bus, clock=None, fingerprint: str = ""):
+    def __init__(self, cfg: FtNodeConfig, sensor_in_ee_m, calib: FtCalibration, bus, clock=None,
+                 fingerprint: str = ""):
         self.fingerprint = fingerprint  # config_fingerprint of what it was started with, in its heartbeat
         self.cfg, self.bus = cfg, bus
         self.clock = clock or WallClock()
-        self.pipeline = make_pipeline(cfg, calib)
+        self.pipeline = make_pipeline(cfg, calib, sensor_in_ee_m)
         self.R_base_ee: np.ndarray | None = None
         self.state_utime = None  # the orientation's stamp: the bridge stamps it and the raw wrenches alike
         self.rejected = 0
@@ -116,7 +117,8 @@ def main(argv=None) -> int:
         return 2
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     clock = clock_for(config, bus, "ecs-ft")
-    node = FtNode(config.ft_node, calib, bus, clock, config_fingerprint(args.config, args.overrides))
+    node = FtNode(config.ft_node, config.cell.sensor_in_ee_m(), calib, bus, clock,
+                  config_fingerprint(args.config, args.overrides))
     stop = []
     signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
     signal.signal(signal.SIGINT, lambda *_: stop.append(1))

@@ -25,13 +25,13 @@ from pathlib import Path
 from urllib.parse import urlsplit, urlunsplit
 
 from ecs_runtime import auth, channels
+from ecs_runtime.bridge_process import BridgeNotFound, bridge_binary
 from ecs_runtime.bus import BusError, open_bus
 from ecs_runtime.clock import clock_for
 from ecs_runtime.config import EcsConfig, config_fingerprint
 from ecs_runtime.ports import PortError, PortReservation, reserve_udp_port
 
 log = logging.getLogger("ecs-launcher")
-REPO = Path(__file__).resolve().parents[1]
 PROCESS_NAMES = {"sim": "ecs-sim", "bridge": "firmware_bridge", "ft": "ecs-ft"}
 LOCK_DIR = Path(tempfile.gettempdir())
 PR_SET_PDEATHSIG = 1
@@ -39,13 +39,6 @@ PR_SET_PDEATHSIG = 1
 
 class CellError(RuntimeError):
     """A process the job needs is not running, cannot be started or died; the message says which and how."""
-
-
-def bridge_binary() -> Path:
-    path = Path(os.environ.get("ECS_BRIDGE_BIN", REPO / "build" / "firmware_bridge" / "firmware_bridge"))
-    if not path.exists():
-        raise CellError(f"firmware_bridge not found at {path}: run `make setup` (or set ECS_BRIDGE_BIN)")
-    return path
 
 
 def live_processes(bus, window_s: float = 1.5, more_s: float = 2.5) -> dict:
@@ -131,9 +124,7 @@ class Cell:
         return out
 
     def _command(self, key):
-        if key == "bridge":
-            return [str(bridge_binary()), *self._args()]
-        module = {"sim": "ecs_twin.process", "ft": "ecs_runtime.ft_node"}[key]
+        module = {"sim": "ecs_twin.process", "bridge": "ecs_runtime.bridge_process", "ft": "ecs_runtime.ft_node"}[key]
         return [sys.executable, "-m", module, *self._args()]
 
     def _choose_bus(self) -> bool:
@@ -203,6 +194,12 @@ class Cell:
         if missing and hardware:
             raise CellError("not running: " + ", ".join(PROCESS_NAMES[k] for k in missing) +
                             " (on hardware, start them first; only the twin is brought up automatically)")
+        if "bridge" in missing:
+            try:
+                bridge_binary()  # said now, not as a child that dies at once
+            except BridgeNotFound as exc:
+                self._unlock()
+                raise CellError(str(exc)) from None
         if "sim" in missing:
             # Time stands at 0 until this job holds the clock: every run of a stack it starts begins alike.
             self.stack_overrides.append("sim.start_held=true")

@@ -62,7 +62,7 @@ class Stop(Exception):
 def build_model(config: EcsConfig, config_path: Path, spatula_name: str):
     mc, rc = config.runtime.model, config.runtime
     if mc.kind == "rigid":
-        return RigidContactModel(load_spatula(spatula_name), config.sim.ft.flange_to_tool_m, mc.table_height_m,
+        return RigidContactModel(load_spatula(spatula_name), config.cell.flange_to_tool_m, config.cell.table_height_m,
                                  mc.rigid_point_spacing_m)
     cloud = dataclasses.asdict(config.dataset.cloud)
     return OnnxContactModel(resolve(config_path, mc.onnx_dir), rc.mppi.horizon, config.dataset.cloud.num_points,
@@ -177,7 +177,7 @@ class Runtime:
         self.arm = ArmClient(self.bus, g.max_step_translation_m, g.max_step_rotation_rad, clock=self.clock,
                              check=self.check_faults, key=cell.auth_key)
         self.spatula = load_spatula(spatula_name)
-        self.rigid = RigidContactModel(self.spatula, config.sim.ft.flange_to_tool_m, self.rc.model.table_height_m, 0.01)
+        self.rigid = RigidContactModel(self.spatula, config.cell.flange_to_tool_m, config.cell.table_height_m, 0.01)
         self.mppi = Mppi(self.rc.mppi)
         # A margin inside the bridge's box, so the arm's compliance cannot carry a target over its edge.
         self.workspace = (np.asarray(g.workspace_min_m) + 0.005, np.asarray(g.workspace_max_m) - 0.005)
@@ -284,8 +284,8 @@ class Runtime:
         req = ecs_lcm.scan_request_t()
         req.utime, req.request_id, req.use_roi = self.clock.now_utime(), self.scan_id, True
         requested_utime = req.utime
-        req.roi_min_m = [blade[:, 0].min() - margin, blade[:, 1].min() - margin, self.rc.model.table_height_m + 1e-4]
-        req.roi_max_m = [blade[:, 0].max() + margin, blade[:, 1].max() + margin, self.rc.model.table_height_m + 0.02]
+        req.roi_min_m = [blade[:, 0].min() - margin, blade[:, 1].min() - margin, self.cfg.cell.table_height_m + 1e-4]
+        req.roi_max_m = [blade[:, 0].max() + margin, blade[:, 1].max() + margin, self.cfg.cell.table_height_m + 0.02]
         self.bus.publish(channels.SCANNER_REQUEST, req.encode())
         sid = self.scan_id
         # The answer to this request: its id (this run's, not counted from 1 as an earlier run's were) and taken
@@ -331,8 +331,8 @@ class Runtime:
         along = first[1] - first[0]
         normal = np.array([along[1], -along[0], 0.0])
         forward = normal if normal @ forward >= 0 else -normal
-        table = self.rc.model.table_height_m
-        pose = lambda z: ee_pose_for_tip(self.spatula, self.cfg.sim.ft.flange_to_tool_m,
+        table = self.cfg.cell.table_height_m
+        pose = lambda z: ee_pose_for_tip(self.spatula, self.cfg.cell.flange_to_tool_m,
                                          [center[0], center[1], table + z], forward, self.rc.approach_pitch_deg)
         try:
             self.arm.move_to(pose(self.rc.approach_height_m), settle_s=self.rc.settle_s)
@@ -412,7 +412,7 @@ class Runtime:
                        "chosen actions", "model not finite")
         action = plan.action.copy()
         if rc.wrench_compensation and np.all(np.isfinite(roll.wrench[0, 0])):
-            action = action + eq3.wrench_compensation(history[-1], roll.wrench[0, 0], rc.compensation_stiffness)
+            action = action + eq3.wrench_compensation(history[-1], roll.wrench[0, 0], self.cfg.cell.arm.stiffness())
             action = np.clip(action, -np.asarray(rc.mppi.action_max), np.asarray(rc.mppi.action_max))
         planning_ms = 1000.0 * (time.perf_counter() - t0)
         now_world = eq3.lines_to_world(T_world_ee, now.line_ee)
@@ -444,8 +444,11 @@ def main(argv: list[str] | None = None) -> int:
     add_config_args(parser)
     args = parser.parse_args(argv)
     if args.seed is not None:
-        args.overrides = list(args.overrides) + [f"runtime.mppi.seed={args.seed}", f"sim.seed={args.seed}"]
+        args.overrides = list(args.overrides) + [f"runtime.mppi.seed={args.seed}"]
     config = config_from_args(args, EcsConfig, PROCESS)
+    if args.seed is not None and config.sim is not None:  # the twin's noise too, so a seeded run repeats
+        args.overrides.append(f"sim.seed={args.seed}")
+        config = config_from_args(args, EcsConfig, PROCESS)
     config_path = args.config or default_config_path()
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
     rc = config.runtime
@@ -455,11 +458,11 @@ def main(argv: list[str] | None = None) -> int:
         return 2
 
     # Everything that can be checked without moving is checked before anything starts.
-    limits = GoalLimits(rc.goal_workspace_min_m, rc.goal_workspace_max_m, rc.model.table_height_m,
+    limits = GoalLimits(rc.goal_workspace_min_m, rc.goal_workspace_max_m, config.cell.table_height_m,
                         rc.goal_table_tolerance_m, rc.goal_min_line_length_m)
     try:
         goal = load_goal(args.goal, limits)
-        spatula_name = config.sim.spatula
+        spatula_name = config.cell.tool
         model = build_model(config, config_path, spatula_name)
         camera_T = load_camera(resolve(config_path, config.calibration.camera_file))
         load_ft(resolve(config_path, config.calibration.ft_file))  # ecs-ft uses it; a missing one is caught here
@@ -478,7 +481,7 @@ def main(argv: list[str] | None = None) -> int:
     twin_start = twin_end = None
     try:
         with Cell(config, config_path, args.overrides, need=("sim", "bridge", "ft"),
-                  extra_overrides=[f"sim.scene={goal.scene}"] if goal.scene != config.sim.scene else [],
+                  extra_overrides=[f"sim.scene={goal.scene}"] if config.sim and goal.scene != config.sim.scene else [],
                   process=PROCESS, follow=("ecs-ft",),
                   attach=args.attach) as cell:
             log.info("LCM bus %s; run folder %s", cell.url, run_dir)

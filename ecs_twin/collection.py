@@ -140,7 +140,7 @@ def collect_trajectory(twin, config: EcsConfig, calib: FtCalibration, spatula: s
     rot = np.radians(rng.uniform(-1, 1, 3) * cfg.start_rotation_deg)
     start = se3.make_pose(se3.rotvec_to_matrix(rot) @ start[:3, :3], start[:3, 3] + offset)
     twin.reset(seed, spatula, "empty", start)
-    pipeline = make_pipeline(config.ft_node, calib)
+    pipeline = make_pipeline(config.ft_node, calib, config.cell.sensor_in_ee_m())
     part = out.with_suffix(".lcmlog.part")
     rec = Recorder(part)
     t0 = time.monotonic()

@@ -75,7 +75,7 @@ class SimProcess:
         self.fingerprint = fingerprint  # config_fingerprint of what it was started with, in its heartbeat
         self.bus = bus
         self.wall = wall
-        self.twin = Twin(self.cfg)
+        self.twin = Twin(config)
         self.netft = NetFtEmulator(self.cfg.ft.rdt_port if netft_port is None else netft_port,
                                    self.cfg.ft.counts_per_force, self.cfg.ft.counts_per_torque)
         self.epoch_utime = time.time_ns() // 1000

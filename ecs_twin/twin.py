@@ -6,7 +6,7 @@ stops short of its target by about force / stiffness. The F/T sensor sits betwee
 tool's weight at rest, plus bias and noise.
 
 Frames: world = robot base; table top at z = 0 (model.TABLE_TOP_Z_M). EE = flange, z along the flange axis. The
-F/T sensor frame is the flange frame moved flange_to_tool_m along z. Wrenches from the sensor are what the tool
+F/T sensor frame is the flange frame moved cell.flange_to_tool_m along z. Wrenches from the sensor are what the tool
 exerts on the sensor, in the sensor frame (a hanging tool reads its weight along world -z).
 """
 from __future__ import annotations
@@ -19,7 +19,7 @@ import mujoco
 import numpy as np
 
 from ecs_runtime import se3
-from ecs_runtime.config import SimConfig
+from ecs_runtime.config import EcsConfig
 from ecs_runtime.geometry import furthest_pair
 from ecs_twin import model as cell
 from ecs_twin.camera import RayCastSensor
@@ -60,15 +60,19 @@ class TwinError(RuntimeError):
 
 
 class Twin:
-    def __init__(self, config: SimConfig):
-        self.cfg = config
-        self.camera = RayCastSensor(config.camera)
-        self.scanner = RayCastSensor(config.scanner)
+    def __init__(self, config: EcsConfig):
+        """The twin of config.cell (its tool, sensor stack, table and arm impedance), simulated as config.sim says."""
+        self.cfg, self.cell = config.sim, config.cell
+        if self.cell.table_height_m != cell.TABLE_TOP_Z_M:
+            raise TwinError(f"cell.table_height_m: the twin's table top is at z = {cell.TABLE_TOP_Z_M} m, "
+                            f"got {self.cell.table_height_m}")
+        self.camera = RayCastSensor(self.cfg.camera)
+        self.scanner = RayCastSensor(self.cfg.scanner)
         self._models: dict[tuple, tuple[mujoco.MjModel, Spatula]] = {}
         self.model = self.data = self.spatula = None
         self.scene = None
-        self.rng = np.random.default_rng(config.seed)
-        self.reset(config.seed, config.spatula, config.scene)
+        self.rng = np.random.default_rng(self.cfg.seed)
+        self.reset(self.cfg.seed, self.cell.tool, self.cfg.scene)
 
     # ---------------------------------------------------------------------------------------------------------
     # Building and resetting
@@ -82,7 +86,7 @@ class Twin:
             s = c.calibration_sphere
             sphere = cell.CalibrationSphere(s.radius_m, s.offset_in_ee_m, s.rod_radius_m)
         xml = cell.build_mjcf(spatula, scene, layout, timestep_s=c.timestep_s, ee_mass_kg=c.arm.ee_mass_kg,
-                              ee_inertia_kgm2=c.arm.ee_inertia_kgm2, ft_offset_m=c.ft.flange_to_tool_m,
+                              ee_inertia_kgm2=c.arm.ee_inertia_kgm2, ft_offset_m=self.cell.flange_to_tool_m,
                               damping_time_s=c.blade_damping_time_s,
                               contact_solref=(c.contact_timeconst_s, c.contact_dampratio), sphere=sphere)
         return mujoco.MjModel.from_xml_string(xml)
@@ -91,7 +95,7 @@ class Twin:
               T_world_ee: np.ndarray | None = None) -> Observation:
         """Starts an episode: the tool hovers at the configured start pose (or T_world_ee), at rest."""
         if spatula is None:
-            spatula = self.spatula or self.cfg.spatula
+            spatula = self.spatula or self.cell.tool
         if not isinstance(spatula, Spatula):
             spatula = load_spatula(spatula)
         scene = scene or self.scene or self.cfg.scene
@@ -138,7 +142,8 @@ class Twin:
         mujoco.mj_forward(m, self.data)
         lever = np.linalg.norm(self.data.subtree_com[self.tool_body] - self.data.xpos[self.ee_body])
         total_inertia = c.ee_inertia_kgm2 + self.tool_mass_kg * lever**2
-        self._kp, self._kr = c.translational_stiffness_n_per_m, c.rotational_stiffness_nm_per_rad
+        self._kp = self.cell.arm.translational_stiffness_n_per_m
+        self._kr = self.cell.arm.rotational_stiffness_nm_per_rad
         self._dp = 2.0 * c.damping_ratio * math.sqrt(self._kp * total_mass)
         self._dr = 2.0 * c.damping_ratio * math.sqrt(self._kr * total_inertia)
         self._ee_dof = m.jnt_dofadr[m.body_jntadr[self.ee_body]]
@@ -163,7 +168,7 @@ class Twin:
 
     def rigid_tip_world(self, T_world_ee: np.ndarray) -> np.ndarray:
         """Where an unbent blade's tip-edge centre would be for this EE pose (tool geometry only, no physics)."""
-        T_ee_tool = se3.make_pose(np.eye(3), [0, 0, self.cfg.ft.flange_to_tool_m])
+        T_ee_tool = se3.make_pose(np.eye(3), [0, 0, self.cell.flange_to_tool_m])
         T = T_world_ee @ T_ee_tool @ blade_frame_in_tool(self.spatula)
         return se3.transform_points(T, [[self.spatula.length_m, 0.0, 0.0]])[0]
 
@@ -174,7 +179,7 @@ class Twin:
         if self.cfg.tool == "sphere":
             return se3.make_pose(se3.rotvec_to_matrix([math.pi, 0.0, 0.0]), self.cfg.calibration_sphere.start_ee_position_m)
         tip = self.cfg.arm.start_tip_position_m if self.scene == "empty" else self.cfg.layout.start_tip_position_m
-        return ee_pose_for_tip(self.spatula, self.cfg.ft.flange_to_tool_m, tip, [1.0, 0.0, 0.0],
+        return ee_pose_for_tip(self.spatula, self.cell.flange_to_tool_m, tip, [1.0, 0.0, 0.0],
                                self.cfg.arm.start_blade_pitch_deg)
 
     def _set_ee_pose(self, T: np.ndarray):

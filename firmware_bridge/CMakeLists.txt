@@ -15,7 +15,6 @@ add_compile_options(-fno-strict-aliasing)
 find_package(lcm 1.5 REQUIRED CONFIG)
 find_package(GTest REQUIRED)
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
-find_package(tomlplusplus REQUIRED)
 find_package(OpenSSL REQUIRED)  # HMAC-SHA256 of the client's targets and requests (src/auth.cpp)
 option(ECS_WITH_LIBFRANKA "Build the libfranka (real Panda) backend; needs libfranka" OFF)
 
@@ -46,7 +45,7 @@ target_link_libraries(ecs_lcmtypes INTERFACE lcm)
 add_library(ecs_bridge_core STATIC src/pose.cpp src/guard.cpp src/interpolator.cpp src/netft.cpp src/config.cpp
             src/twin_arm.cpp src/bridge.cpp src/process_watch.cpp src/auth.cpp)
 target_include_directories(ecs_bridge_core PUBLIC "${CMAKE_CURRENT_SOURCE_DIR}/include")
-target_link_libraries(ecs_bridge_core PUBLIC ecs_lcmtypes Eigen3::Eigen tomlplusplus::tomlplusplus OpenSSL::Crypto)
+target_link_libraries(ecs_bridge_core PUBLIC ecs_lcmtypes Eigen3::Eigen OpenSSL::Crypto)
 
 add_executable(firmware_bridge src/main.cpp)
 target_link_libraries(firmware_bridge PRIVATE ecs_bridge_core)
@@ -65,6 +64,7 @@ foreach(test_name test_lcmtypes test_guard test_interpolator test_netft test_con
                   test_fuzz_handlers test_auth)
   add_executable(${test_name} test/${test_name}.cpp)
   target_link_libraries(${test_name} PRIVATE ecs_bridge_core GTest::gtest_main)
-  target_compile_definitions(${test_name} PRIVATE ECS_SOURCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}/..")
+  target_compile_definitions(${test_name} PRIVATE ECS_SOURCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}/.."
+                             ECS_TWIN_FLAGS="${CMAKE_CURRENT_BINARY_DIR}/twin.flags")
   gtest_discover_tests(${test_name})
 endforeach()

@@ -14,10 +14,10 @@ from pathlib import Path
 import lcm
 
 from ecs_runtime import auth, channels, doctor, ecs_lcm
+from ecs_runtime.bridge_process import bridge_binary
 from ecs_runtime.ports import PortReservation, reserve_udp_port
 
 REPO = Path(__file__).resolve().parents[1]
-BRIDGE_BIN = REPO / "build" / "firmware_bridge" / "firmware_bridge"
 CONFIG = REPO / "ecs_runtime" / "configs" / "twin.toml"
 GROUP = "239.255.76.67"
 
@@ -172,8 +172,9 @@ def start_sim(procs: Processes, url: str, netft_port: int, extra=()):
 
 
 def start_bridge(procs: Processes, url: str, netft_port: int, extra=()):
-    assert BRIDGE_BIN.exists(), f"{BRIDGE_BIN} missing: `make setup` builds it"
-    return procs.start([str(BRIDGE_BIN), "--config", str(CONFIG), *overrides(url, netft_port, extra)], "bridge")
+    bridge_binary()  # "run make setup" now, when it is not built, not as a child that dies
+    return procs.start([sys.executable, "-m", "ecs_runtime.bridge_process", "--config", str(CONFIG),
+                        *overrides(url, netft_port, extra)], "bridge")
 
 
 def twin_utime(rec: Recorder) -> int:

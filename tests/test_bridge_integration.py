@@ -257,9 +257,12 @@ def test_replaying_a_log_while_armed_moves_nothing(cell, tmp_path):
     subprocess.run([str(REPO / ".venv" / "bin" / "lcm-logplayer"), f"--lcm-url={url}", "-e",
                     f"^({channels.EE_TARGET}|{channels.BRIDGE_REQUEST})$", str(log_path)], timeout=60,
                    check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    rec.wait_for(lambda: rec.latest(channels.ROBOT_STATE).num_rejected >= rejected + 5, 10.0,
-                 "the five replayed targets to be rejected")
-    state = rec.latest(channels.ROBOT_STATE)
+    # Judged on the bridge's clock: the replayed targets are in its socket when the replay ends, and it handles what
+    # has arrived before it answers the next tick; 60 s of wall time only bounds a hang (a starved host is slow).
+    replay_end = twin_utime(rec)
+    state = rec.wait_for(lambda: (s := rec.latest(channels.ROBOT_STATE)).utime > replay_end + 1_000_000 and s, 60.0,
+                         "a second of twin time after the replay")
+    assert state.num_rejected >= rejected + 5, f"{state.num_rejected - rejected} of the 5 replayed targets rejected"
     # Also when the replay comes within the command age (twin time runs slow on a loaded host): the replayed arm
     # request cannot bring the ended session back.
     assert state.last_accepted_seq == 0 and state.session_id == SESSION + 1

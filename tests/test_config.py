@@ -117,8 +117,8 @@ def test_cli_prints_one_line_and_exits_2(override):
     assert "Traceback" not in proc.stderr
 
 
-# Limits without limits: each value was once accepted silently (or killed the bridge). Both loaders refuse each
-# with a line naming the key; the bridge's loader is asked only about the keys it reads.
+# Limits without limits: each value was once accepted silently (or killed the bridge). The loader refuses each with
+# a line naming the key, and so ecs-bridge does before the bridge starts (asked about the keys the bridge reads).
 OUT_OF_BOUNDS = [
     ("bridge.guard.max_force_n=1e9", True),
     ("bridge.guard.max_step_translation_m=10.0", True),
@@ -139,15 +139,49 @@ OUT_OF_BOUNDS = [
 
 
 @pytest.mark.parametrize("override, bridge_reads", OUT_OF_BOUNDS)
-def test_a_limit_beyond_its_physical_bound_is_refused_by_both_loaders(override, bridge_reads):
+def test_a_limit_beyond_its_physical_bound_is_refused_before_anything_starts(override, bridge_reads):
     key = override.split("=")[0]
     with pytest.raises(ConfigError, match=key.replace("[", r"\[")):
         load_config(EcsConfig, None, [override])
     if not bridge_reads:
         return
-    bridge = REPO / "build" / "firmware_bridge" / "firmware_bridge"
-    if not bridge.exists():
-        pytest.skip("firmware_bridge is not built")
-    proc = subprocess.run([str(bridge), "--config", str(default_config_path()), "--set", override],
-                          capture_output=True, text=True, timeout=10)
-    assert proc.returncode == 2 and key in proc.stderr, proc.stderr
+    proc = subprocess.run([sys.executable, "-m", "ecs_runtime.bridge_process", "--set", override],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2 and key in proc.stderr and len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+
+
+HARDWARE = REPO / "ecs_runtime" / "configs" / "hardware.toml"
+
+
+def test_hardware_builds_on_the_cell_and_has_nothing_of_the_twin():
+    hardware, twin = load_config(EcsConfig, HARDWARE), load_config(EcsConfig)
+    assert hardware.sim is None and hardware.collect is None
+    assert hardware.cell == twin.cell  # one cell, simulated or real
+    with pytest.raises(ConfigError, match="unexpected section 'sim' in a hardware config"):
+        load_config(EcsConfig, HARDWARE, ["sim.seed=3"])
+
+
+def test_a_twin_config_needs_the_twins_sections(tmp_path):
+    path = tmp_path / "no_sim.toml"
+    path.write_text(f'extends = "{default_config_path().parent / "cell.toml"}"\ntarget = "twin"\n'
+                    + (HARDWARE.read_text().split('target = "hardware"', 1)[1]))
+    with pytest.raises(ConfigError, match="missing key 'sim'"):
+        load_config(EcsConfig, path)
+
+
+def test_one_key_changes_the_held_tool_on_hardware(tmp_path):
+    path = tmp_path / "my_cell.toml"
+    path.write_text(f'extends = "{HARDWARE}"\n[cell]\ntool = "unseen"\n')
+    config = load_config(EcsConfig, path)
+    assert config.cell.tool == "unseen" and config.target == "hardware"
+
+
+def test_each_physical_fact_of_the_cell_is_written_once():
+    """The tool, the sensor stack, the table and the arm's impedance: in [cell] of cell.toml and nowhere else among
+    the config files (a second copy is how the twin's values reached the real cell)."""
+    configs = sorted((REPO / "ecs_runtime" / "configs").glob("*.toml"))
+    for key in ("flange_to_tool_m", "table_height_m", "translational_stiffness_n_per_m",
+                "rotational_stiffness_nm_per_rad", "sensor_in_ee_m", "compensation_stiffness", "spatula"):
+        homes = [(p.name, line) for p in configs for line in p.read_text().splitlines()
+                 if line.split("=")[0].strip() == key]
+        assert len(homes) <= 1 and all(name == "cell.toml" for name, _ in homes), (key, homes)

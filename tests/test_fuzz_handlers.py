@@ -131,7 +131,8 @@ def test_the_ft_node_handlers():
     from ecs_runtime.ft_node import FtNode
     tap = TapBus()
     calib = FtCalibration(np.zeros(3), np.zeros(3), 0.2, np.array([0.0, 0.0, 0.09]))
-    FtNode(load_config(EcsConfig, None, ["lcm.url=memq://"]).ft_node, calib, tap)
+    cfg = load_config(EcsConfig, None, ["lcm.url=memq://"])
+    FtNode(cfg.ft_node, cfg.cell.sensor_in_ee_m(), calib, tap)
     feed({c: tap.callbacks[c] for c in (channels.ROBOT_STATE, channels.WRENCH_RAW)})
 
 

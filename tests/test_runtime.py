@@ -148,3 +148,17 @@ def test_hardware_config_refuses_to_start_without_calibration(tmp_path):
                           capture_output=True, text=True, timeout=60, cwd=tmp_path)
     assert proc.returncode == 2 and "run `ecs-calibrate" in proc.stderr and proc.stderr.count("\n") == 1
     assert not (tmp_path / "runs").exists()
+
+
+def test_on_hardware_the_runtime_reads_nothing_of_the_twin(tmp_path):
+    """hardware.toml has no [sim]: a seeded run with calibration in place gets as far as asking for the hardware's
+    processes (none on this bus) and says so, without touching a twin key on the way."""
+    calib = REPO / "calib"
+    proc = subprocess.run([sys.executable, "-m", "ecs_runtime.runtime", "--goal", str(REPO / "goals/scrape_target.json"),
+                           "--config", str(REPO / "ecs_runtime/configs/hardware.toml"), "--seed", "3",
+                           "--set", "lcm.url=memq://", "--set", f'runtime.out_dir="{tmp_path / "runs"}"',
+                           "--set", f'calibration.ft_file="{calib / "twin_ft.toml"}"',
+                           "--set", f'calibration.camera_file="{calib / "twin_camera.toml"}"'],
+                          capture_output=True, text=True, timeout=60, cwd=tmp_path)
+    assert "Traceback" not in proc.stderr, proc.stderr
+    assert proc.returncode != 0 and "not running: firmware_bridge, ecs-ft" in proc.stderr, proc.stderr

@@ -17,6 +17,7 @@ from ecs_runtime.ft_filter import FtCalibration
 from ecs_runtime.ft_node import FtNode
 
 CALIB = FtCalibration(np.array([0.8, -0.5, 1.2]), np.array([0.02, 0.03, -0.01]), 0.2, np.array([0.0, 0.0, 0.09]))
+SENSOR_IN_EE_M = load_config(EcsConfig).cell.sensor_in_ee_m()
 
 
 class StampedClock(WallClock):
@@ -39,7 +40,7 @@ def pump(bus):
 def test_ft_node_filters_and_compensates_over_lcm():
     cfg = load_config(EcsConfig).ft_node
     bus = open_bus("memq://")
-    node = FtNode(cfg, CALIB, bus, StampedClock(1_200_000))
+    node = FtNode(cfg, SENSOR_IN_EE_M, CALIB, bus, StampedClock(1_200_000))
     out = []
     bus.subscribe(channels.WRENCH_FILTERED, lambda c, d: out.append(ecs_lcm.wrench_t.decode(d)))
     R = se3.rotvec_to_matrix([0.3, -0.2, 0.1])
@@ -74,7 +75,7 @@ def test_ft_node_filters_and_compensates_over_lcm():
 
 def test_ft_node_publishes_nothing_without_a_fresh_ee_orientation():
     bus = open_bus("memq://")
-    node = FtNode(load_config(EcsConfig).ft_node, CALIB, bus, StampedClock(0))
+    node = FtNode(load_config(EcsConfig).ft_node, SENSOR_IN_EE_M, CALIB, bus, StampedClock(0))
     out = []
     bus.subscribe(channels.WRENCH_FILTERED, lambda c, d: out.append(d))
     raw = ecs_lcm.wrench_t()
@@ -92,7 +93,7 @@ def test_ft_node_filters_only_this_clocks_readings():
     outs = []
     for replayed in (False, True):
         bus = open_bus("memq://")
-        node = FtNode(cfg, CALIB, bus, StampedClock(100_200_000))
+        node = FtNode(cfg, SENSOR_IN_EE_M, CALIB, bus, StampedClock(100_200_000))
         out = []
         bus.subscribe(channels.WRENCH_FILTERED, lambda c, d, out=out: out.append(ecs_lcm.wrench_t.decode(d)))
         rng = np.random.default_rng(2)
@@ -176,7 +177,7 @@ def test_ft_output_does_not_depend_on_when_the_orientation_first_came():
     outs = []
     for first_state in (0, 5):
         bus = open_bus("memq://")
-        FtNode(cfg, CALIB, bus, StampedClock(1_050_000))
+        FtNode(cfg, SENSOR_IN_EE_M, CALIB, bus, StampedClock(1_050_000))
         out = []
         bus.subscribe(channels.WRENCH_FILTERED, lambda c, d, out=out: out.append(ecs_lcm.wrench_t.decode(d)))
         rng = np.random.default_rng(1)

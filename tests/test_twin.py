@@ -16,7 +16,7 @@ from ecs_twin.twin import Twin, TwinError  # noqa: E402
 
 @pytest.fixture(scope="module")
 def twin():
-    return Twin(load_config(EcsConfig).sim)
+    return Twin(load_config(EcsConfig))
 
 
 def test_ships_three_training_spatulas_and_an_unseen_one():
@@ -49,7 +49,7 @@ def test_pressing_harder_bends_more_and_ft_matches_contact_force(twin, spatula):
         assert r.contact_force_n == pytest.approx(r.target_force_n, rel=0.1)
         assert r.ft_normal_force_n == pytest.approx(r.contact_force_n, rel=0.1)
         # The impedance controller is not exact: it stops short by about force / stiffness.
-        expected = r.contact_force_n / twin.cfg.arm.translational_stiffness_n_per_m
+        expected = r.contact_force_n / twin.cell.arm.translational_stiffness_n_per_m
         assert 0.5 * expected < r.controller_error_m < 2.0 * expected
         assert r.max_penetration_m < 1e-3
 

@@ -31,7 +31,7 @@ def _init(config):
     from ecs_twin.twin import Twin
 
     _worker["config"] = config
-    _worker["twin"] = Twin(config.sim)
+    _worker["twin"] = Twin(config)
     _worker["calib"] = {}
 
 

@@ -72,7 +72,7 @@ def run(dataset_dir: Path, training_dir: Path, horizon: int, max_trajectories: i
 
     def rigid_for(name):
         if name not in rigid:
-            rigid[name] = RigidContactModel(load_spatula(name), cfg.sim.ft.flange_to_tool_m)
+            rigid[name] = RigidContactModel(load_spatula(name), cfg.cell.flange_to_tool_m)
         return rigid[name]
     results["Rigid"] = evaluate_all(rigid_for)
     info = {}

@@ -6,7 +6,6 @@
 #   cmake, g++, make        firmware_bridge
 #   libeigen3-dev           firmware_bridge math
 #   libgtest-dev            firmware_bridge tests
-#   libtomlplusplus-dev     firmware_bridge reads the same TOML config as the Python processes
 #   libssl-dev              firmware_bridge checks the HMAC on every target and request (OpenSSL's libcrypto)
 #   iproute2, procps        `ip` and `sysctl` for the LCM loopback set-up
 set -euo pipefail
@@ -15,7 +14,7 @@ need=()
 have_pkg() { dpkg-query -W -f='${Status}' "$1" 2>/dev/null | grep -q "install ok installed"; }
 have_cmd() { command -v "$1" >/dev/null 2>&1; }
 
-for pkg in libusb-1.0-0 libgomp1 libglib2.0-0 libeigen3-dev libgtest-dev libtomlplusplus-dev libssl-dev; do
+for pkg in libusb-1.0-0 libgomp1 libglib2.0-0 libeigen3-dev libgtest-dev libssl-dev; do
   have_pkg "$pkg" || need+=("$pkg")
 done
 have_cmd javac && have_cmd jar || need+=(default-jdk-headless)

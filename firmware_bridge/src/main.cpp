@@ -1,9 +1,10 @@
 // firmware_bridge: the only process that talks to the arm and the F/T sensor.
 //
-//   firmware_bridge --config ecs_runtime/configs/twin.toml [--set bridge.guard.max_force_n=20 ...]
+//   ecs-bridge --config ecs_runtime/configs/twin.toml [--set bridge.guard.max_force_n=20 ...]
 //
-// Reads the [lcm] and [bridge] sections of the config, checks all of it before touching any hardware, then runs
-// one loop until SIGINT or SIGTERM, when it sends the NetFT stop command and exits 0. On the Panda libfranka's 1 kHz
+// Started by ecs-bridge (ecs_runtime/bridge_process.py), which checks the config and hands it over as flags; reads
+// the key file and opens the bus and the F/T box before touching the arm, then runs one loop until SIGINT or SIGTERM,
+// when it sends the NetFT stop command and exits 0. On the Panda libfranka's 1 kHz
 // callback drives it, on the wall clock; on the twin each of the twin's arm states is one tick, on twin time.
 #include <poll.h>
 #include <sched.h>
@@ -60,15 +61,16 @@ void UseRealtimePriority(int priority) {
 }
 #endif
 
-constexpr const char* kUsage = R"(usage: firmware_bridge --config FILE [--set section.key=value ...]
+constexpr const char* kUsage = R"(usage: firmware_bridge --lcm.url=URL --bridge.KEY=VALUE ... (start it with ecs-bridge)
 
 The bridge between ecs and the hardware: the arm (the twin over its LCM arm link, or a Panda via libfranka) and
 the ATI NetFT F/T box (RDT over UDP). It owns the hard safety limits: a target on ECS_EE_TARGET moves the arm
 only when the bridge is armed for its session, its sequence number is new, it is fresh, finite, a small step,
 inside the workspace, and the force is under the limit. Otherwise the arm holds and ECS_FAULT says why.
 
-  --config FILE        TOML file with [lcm] url and a [bridge] section (see ecs_runtime/configs/twin.toml)
-  --set KEY=VALUE      override one value, e.g. --set bridge.guard.max_force_n=20 (repeatable)
+Its settings are flags named by the config's keys, one per key of [lcm] url, [bridge] and [cell.arm], all
+required. `ecs-bridge --config FILE [--set KEY=VALUE ...]` checks the config and starts this binary with them;
+`ecs-bridge --print-flags` shows them.
   --help               this text
 )";
 
@@ -167,38 +169,17 @@ int RunTwin(const ecs_bridge::BridgeConfig& config, lcm::LCM& bus, ecs_bridge::n
 }
 
 int DoMain(int argc, char** argv) {
-  std::string config_path;
-  std::vector<std::string> overrides;
-  for (int i = 1; i < argc; ++i) {
-    const std::string arg = argv[i];
+  std::vector<std::string> args(argv + 1, argv + argc);
+  for (const auto& arg : args) {
     if (arg == "--help" || arg == "-h") {
       std::fputs(kUsage, stdout);
       return 0;
-    } else if ((arg == "--config" || arg == "--set") && i + 1 < argc) {
-      (arg == "--config" ? config_path = argv[++i] : (overrides.emplace_back(argv[++i]), config_path));
-    } else if (arg.rfind("--config=", 0) == 0) {
-      config_path = arg.substr(9);
-    } else if (arg.rfind("--set=", 0) == 0) {
-      overrides.push_back(arg.substr(6));
-    } else {
-      std::fprintf(stderr, "firmware_bridge: unknown argument '%s' (see --help)\n", arg.c_str());
-      return 2;
     }
   }
-  if (config_path.empty()) {
-    std::fprintf(stderr, "firmware_bridge: --config FILE is required (see --help)\n");
-    return 2;
-  }
   ecs_bridge::BridgeConfig config;
-  try {
-    config = ecs_bridge::LoadBridgeConfig(config_path, overrides);
-  } catch (const ecs_bridge::ConfigError& e) {
-    std::fprintf(stderr, "firmware_bridge: config error: %s\n", e.what());
-    return 2;
-  }
   std::vector<uint8_t> auth_key;
   try {
-    ecs_bridge::CheckLcmUrl(config.lcm_url);
+    config = ecs_bridge::ParseBridgeFlags(args);
     auth_key = ecs_bridge::ReadKeyFile(config.auth_key_file);
   } catch (const ecs_bridge::ConfigError& e) {
     std::fprintf(stderr, "firmware_bridge: config error: %s\n", e.what());

@@ -13,6 +13,7 @@
 #include "ecs_bridge/bridge.hpp"
 #include "ecs_bridge/channels.hpp"
 #include "ecs_bridge/config.hpp"
+#include "twin_flags.hpp"
 #include "ecs_bridge/netft.hpp"
 #include "ecs_lcm/bridge_request_t.hpp"
 #include "ecs_lcm/ee_target_t.hpp"
@@ -70,8 +71,7 @@ TEST(Fuzz, NoDatagramEscapesTheBridgesHandlers) {
   std::printf("ECS_FUZZ_SEED=%u\n", seed);
   std::mt19937 rng(seed);
 
-  const auto config = LoadBridgeConfig(std::string(ECS_SOURCE_DIR) + "/ecs_runtime/configs/twin.toml",
-                                       {"lcm.url=\"memq://\""});
+  const auto config = TwinConfig({"--lcm.url=memq://"});
   lcm::LCM bus("memq://");
   ASSERT_TRUE(bus.good());
   TwinArm arm(bus, channels::kTwinArmState, channels::kTwinArmSetpoint, channels::kHeartbeat);

@@ -5,6 +5,7 @@
 #include <limits>
 
 #include "ecs_bridge/guard.hpp"
+#include "twin_flags.hpp"
 #include "ecs_lcm/robot_state_t.hpp"
 
 namespace ecs_bridge {
@@ -37,7 +38,7 @@ class GuardTest : public ::testing::Test {
     return c;
   }
 
-  GuardLimits limits;
+  GuardLimits limits = TwinConfig().guard;
   CommandGuard guard{limits};
 };
 

@@ -54,7 +54,7 @@ TEST(Interpolator, EveryTargetIsReached) {
 }
 
 TEST(Interpolator, ResetJumps) {
-  TargetInterpolator interp(MotionLimits{});
+  TargetInterpolator interp(MotionLimits{0.1, 0.5});
   Pose p;
   p.position_m = {1, 2, 3};
   interp.Reset(p);

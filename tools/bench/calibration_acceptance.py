@@ -39,17 +39,17 @@ row = _report.row
 def filter_figures(config):
     rng = np.random.default_rng(0)
     noise = np.array([config.sim.ft.force_noise_n] * 3 + [config.sim.ft.torque_noise_nm] * 3)
-    wf = make_pipeline(config.ft_node, None).filter
+    wf = make_pipeline(config.ft_node, None, config.cell.sensor_in_ee_m()).filter
     out = np.array([wf.update(z) for z in rng.normal(size=(6000, 6)) * noise])[1000:]
     ratio = float(np.min(noise / np.std(out, axis=0)))
-    wf = make_pipeline(config.ft_node, None).filter
+    wf = make_pipeline(config.ft_node, None, config.cell.sensor_in_ee_m()).filter
     step = np.zeros((300, 6))
     step[100:, 2] = 5.0
     resp = np.array([wf.update(z) for z in step])[:, 2]
     lag_ms = float(np.argmax(resp > 0.63 * 5.0) - 100) * 1e3 / config.sim.ft.rdt_rate_hz
     spikes = np.tile([0.0, 0.0, 2.0, 0.0, 0.0, 0.0], (300, 1))
     spikes[150, 2] = 40.0
-    wf = make_pipeline(config.ft_node, None).filter
+    wf = make_pipeline(config.ft_node, None, config.cell.sensor_in_ee_m()).filter
     spike_err = float(np.max(np.abs(np.array([wf.update(z) for z in spikes])[:, 2] - 2.0)))
     return ratio, lag_ms, spike_err
 
@@ -63,7 +63,7 @@ def main() -> int:
     row("step response, time to 63 %", f"{lag_ms:.0f} ms", "<= 20 ms", lag_ms <= 20)
     row("40 N one-sample spike: worst output error", f"{spike_err:.3f} N", "rejected (< 0.1)", spike_err < 0.1)
 
-    truth_twin = Twin(config.sim)
+    truth_twin = Twin(config)
     T_tool = se3.make_pose(truth_twin.data.xmat[truth_twin.tool_body].reshape(3, 3),
                            truth_twin.data.xpos[truth_twin.tool_body])
     com_truth = se3.transform_points(se3.inverse(T_tool), truth_twin.data.subtree_com[truth_twin.tool_body][None])[0]

@@ -208,7 +208,6 @@ def client_cases(stack: Stack, report: Report) -> None:
 
 
 def config_cases(report: Report) -> None:
-    bridge = REPO / "build" / "firmware_bridge" / "firmware_bridge"
     cases = [
         ("bridge.guard.max_force_n=1e9", "both"), ("bridge.guard.max_step_translation_m=10.0", "both"),
         ("bridge.guard.workspace_max_m=[100.0, 100.0, 100.0]", "both"),
@@ -228,8 +227,8 @@ def config_cases(report: Report) -> None:
             outcomes.append(p.returncode == 2 and "Traceback" not in p.stderr and
                             (key in p.stderr or "ttl" in p.stderr))
         if who in ("both", "bridge"):
-            p = subprocess.run([str(bridge), "--config", str(CONFIG), "--set", override], capture_output=True,
-                               text=True, timeout=10)
+            p = subprocess.run([PY, "-m", "ecs_runtime.bridge_process", "--config", str(CONFIG), "--set", override],
+                               capture_output=True, text=True, timeout=30)
             outcomes.append(p.returncode == 2 and (key in p.stderr or "ttl" in p.stderr))
         report.row(f"config {override[:46]}", f"{sum(outcomes)}/{len(outcomes)} refused", "all, exit 2 naming it",
                    all(outcomes))

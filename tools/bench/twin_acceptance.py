@@ -44,7 +44,7 @@ def main(argv=None) -> int:
     parser.add_argument("--rtf-seconds", type=float, default=5.0)
     args = parser.parse_args(argv)
     cfg = load_config(EcsConfig)
-    twin = Twin(cfg.sim)
+    twin = Twin(cfg)
     report = Report()
     check = report.row
 
@@ -57,7 +57,7 @@ def main(argv=None) -> int:
         worst = max(abs(r.ft_normal_force_n - r.contact_force_n) / r.contact_force_n for r in results)
         check(f"{spatula}: |F/T - contact force| / contact force, worst", f"{worst * 100:.2f} %", "<= 10 %",
               worst <= 0.10)
-        ratio = [r.controller_error_m / (r.contact_force_n / cfg.sim.arm.translational_stiffness_n_per_m)
+        ratio = [r.controller_error_m / (r.contact_force_n / cfg.cell.arm.translational_stiffness_n_per_m)
                  for r in results]
         check(f"{spatula}: controller error / (F / k), range", f"{min(ratio):.2f}-{max(ratio):.2f}",
               "order 1 (0.5-2)", all(0.5 < x < 2.0 for x in ratio))

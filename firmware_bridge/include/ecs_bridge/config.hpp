@@ -1,5 +1,7 @@
-// The bridge's settings: the [lcm] and [bridge] sections of the same TOML file the Python processes read
-// (ecs_runtime/configs/*.toml). Every key is required; unknown keys and wrong types are errors naming the key.
+// The bridge's settings, as flags from the one config loader: `ecs-bridge` (ecs_runtime/bridge_process.py) loads and
+// checks the TOML config like every ecs process, then starts this binary with [lcm] url, [bridge] and [cell.arm]
+// as --section.key=value flags. The bridge parses no config file, so it cannot drift from the Python loader; it only
+// checks that every flag is known, present once and of its type.
 #pragma once
 
 #include <stdexcept>
@@ -17,45 +19,37 @@ class ConfigError : public std::runtime_error {
   using std::runtime_error::runtime_error;
 };
 
-// The Panda's impedance and reflex settings (backend "franka" only).
+// The Panda's reflex settings and link limit (backend "franka" only); its impedance is the cell's arm.
 struct FrankaConfig {
-  double translational_stiffness_n_per_m = 600.0;
-  double rotational_stiffness_nm_per_rad = 30.0;
-  double collision_torque_threshold_nm = 20.0;
-  double collision_force_threshold_n = 20.0;
-  double arm_link_timeout_s = 0.085;  // wall time without a libfranka robot state -> latched fault
+  double translational_stiffness_n_per_m;  // cell.arm
+  double rotational_stiffness_nm_per_rad;  // cell.arm
+  double collision_torque_threshold_nm;
+  double collision_force_threshold_n;
+  double arm_link_timeout_s;  // wall time without a libfranka robot state -> latched fault
 };
 
 struct BridgeConfig {
   std::string lcm_url;
-  std::string backend;              // "twin" or "franka"
-  std::string robot_ip;             // franka only
-  double control_rate_hz = 1000.0;
-  double state_rate_hz = 200.0;     // robot_state_t publish rate
-  double heartbeat_rate_hz = 1.0;
-  double twin_link_timeout_s = 1.0; // twin backend: wall time the twin is silent and not running -> gone
-  double twin_busy_timeout_s = 30.0; // twin backend: wall time the twin is silent while running -> hung
-  int wrench_decimation = 1;        // publish every Nth F/T record
-  int tare_samples = 50;            // F/T records averaged into the force tare at arming
-  int realtime_priority = 0;        // franka backend: SCHED_FIFO priority, 1-99; 0 keeps the default scheduler
-  std::string auth_key_file;        // the key a client's targets and requests must carry an HMAC under (auth.hpp)
-  std::string fingerprint;          // ConfigFingerprint of the file and overrides it was loaded from
+  std::string backend;  // "twin" or "franka"
+  std::string robot_ip;  // franka only
+  double control_rate_hz;
+  double state_rate_hz;  // robot_state_t publish rate
+  double heartbeat_rate_hz;
+  double twin_link_timeout_s;  // twin backend: wall time the twin is silent and not running -> gone
+  double twin_busy_timeout_s;  // twin backend: wall time the twin is silent while running -> hung
+  int wrench_decimation;  // publish every Nth F/T record
+  int tare_samples;  // F/T records averaged into the force tare at arming
+  int realtime_priority;  // franka backend: SCHED_FIFO priority, 1-99; 0 keeps the default scheduler
+  std::string auth_key_file;  // the key a client's targets and requests must carry an HMAC under (auth.hpp)
+  std::string fingerprint;  // ecs_runtime.config.config_fingerprint of the file and overrides it was loaded from
   netft::ClientOptions netft;
   GuardLimits guard;
   MotionLimits motion;
   FrankaConfig franka;
 };
 
-// Throws ConfigError (one line, naming the key) for a missing file, bad TOML, unknown, missing or mistyped keys.
-// overrides are "section.key=value" with a TOML value, applied after the file.
-BridgeConfig LoadBridgeConfig(const std::string& path, const std::vector<std::string>& overrides);
-
-// SHA-256 (hex) of what a process is configured to do, as ecs_runtime.config.config_fingerprint: every file of the
-// `extends` chain (top first, each followed by a NUL), then each override but the stack's own keys, one per line.
-std::string ConfigFingerprint(const std::string& path, const std::vector<std::string>& overrides);
-
-// Throws ConfigError unless a udpm:// URL's TTL is exactly 0 (parsed from the query; absent is LCM's default, 0):
-// ecs traffic must never leave this host. Other providers (memq://, file://) pass.
-void CheckLcmUrl(const std::string& url);
+// args are "--section.key=value" (the config's key paths). Throws ConfigError (one line, naming the flag) for an
+// unknown, repeated, missing or mistyped flag.
+BridgeConfig ParseBridgeFlags(const std::vector<std::string>& args);
 
 }  // namespace ecs_bridge

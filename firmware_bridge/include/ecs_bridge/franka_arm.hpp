@@ -17,10 +17,10 @@ namespace ecs_bridge {
 
 struct FrankaOptions {
   std::string robot_ip;
-  double translational_stiffness_n_per_m = 600.0;
-  double rotational_stiffness_nm_per_rad = 30.0;
-  double collision_torque_threshold_nm = 20.0;  // every joint, lower = upper (the reflex threshold)
-  double collision_force_threshold_n = 20.0;    // every Cartesian axis
+  double translational_stiffness_n_per_m;
+  double rotational_stiffness_nm_per_rad;
+  double collision_torque_threshold_nm;  // every joint, lower = upper (the reflex threshold)
+  double collision_force_threshold_n;  // every Cartesian axis
 };
 
 class FrankaArm final : public ArmBackend {

@@ -13,14 +13,15 @@
 
 namespace ecs_bridge {
 
+// bridge.guard of the config (no defaults here: the config is the one home of these numbers).
 struct GuardLimits {
-  double max_command_age_s = 0.5;       // a target older than this (since receipt, or by its stamp) is dropped
-  double expire_s = 2.0;                // no accepted target for this long -> hold
-  double max_step_translation_m = 0.03; // |target - measured| per command
-  double max_step_rotation_rad = 0.2;
-  Eigen::Vector3d workspace_min_m{0.25, -0.4, 0.05};  // EE position box, base frame
-  Eigen::Vector3d workspace_max_m{0.85, 0.4, 0.6};
-  double max_force_n = 30.0;            // |F| above the tare taken at arming -> latched fault
+  double max_command_age_s;  // a target older than this (since receipt, or by its stamp) is dropped
+  double expire_s;  // no accepted target for this long -> hold
+  double max_step_translation_m;  // |target - measured| per command
+  double max_step_rotation_rad;
+  Eigen::Vector3d workspace_min_m;  // EE position box, base frame
+  Eigen::Vector3d workspace_max_m;
+  double max_force_n;  // |F| above the tare taken at arming -> latched fault
 };
 
 // Values match ecs_lcm::robot_state_t::REJECT_* (checked by a test).

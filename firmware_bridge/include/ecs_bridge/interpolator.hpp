@@ -6,9 +6,9 @@
 
 namespace ecs_bridge {
 
-struct MotionLimits {
-  double max_speed_m_per_s = 0.1;
-  double max_angular_speed_rad_per_s = 0.5;
+struct MotionLimits {  // bridge.motion of the config
+  double max_speed_m_per_s;
+  double max_angular_speed_rad_per_s;
 };
 
 class TargetInterpolator {

@@ -42,12 +42,12 @@ Wrench ToWrench(const Record& record, double counts_per_force, double counts_per
 // older number (a duplicate or reordered datagram), so wrap-around from 0xFFFFFFFF to 0 is not a loss.
 int64_t LostBetween(uint32_t previous, uint32_t current);
 
-struct ClientOptions {
-  std::string host = "127.0.0.1";
-  int port = 49152;
-  double counts_per_force = 1e6;
-  double counts_per_torque = 1e6;
-  double silence_timeout_s = 0.05;  // no record for this long -> SILENT, and streaming is requested again
+struct ClientOptions {  // bridge.netft of the config
+  std::string host;
+  int port;
+  double counts_per_force;
+  double counts_per_torque;
+  double silence_timeout_s;  // no record for this long -> SILENT, and streaming is requested again
 };
 
 enum class SensorStatus : int8_t { kOk = 0, kError = 1, kSilent = 2 };  // = ecs_lcm::wrench_t::SENSOR_*
