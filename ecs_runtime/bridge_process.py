@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import os
+import shutil
 import sys
 from pathlib import Path
 
@@ -19,7 +20,8 @@ from ecs_runtime.config import EcsConfig, add_config_args, config_fingerprint, c
 
 PROCESS = "firmware_bridge"
 BRIDGE_BIN_ENV = "ECS_BRIDGE_BIN"
-REPO = Path(__file__).resolve().parents[1]
+# Where `make setup` builds it when this package runs from a checkout (an editable install).
+CHECKOUT_BUILD = Path(__file__).resolve().parents[1] / "build" / "firmware_bridge" / "firmware_bridge"
 
 
 class BridgeNotFound(RuntimeError):
@@ -27,11 +29,20 @@ class BridgeNotFound(RuntimeError):
 
 
 def bridge_binary() -> Path:
-    """$ECS_BRIDGE_BIN, else the one `make setup` builds in this checkout."""
-    path = Path(os.environ.get(BRIDGE_BIN_ENV, REPO / "build" / "firmware_bridge" / "firmware_bridge"))
-    if not path.exists():
-        raise BridgeNotFound(f"firmware_bridge not found at {path}: run `make setup` (or set {BRIDGE_BIN_ENV})")
-    return path
+    """The bridge this process starts, first found of: $ECS_BRIDGE_BIN; the checkout's build; `firmware_bridge` on
+    PATH (`cmake --install build/firmware_bridge` puts it in /usr/local/bin)."""
+    if BRIDGE_BIN_ENV in os.environ:
+        path = Path(os.environ[BRIDGE_BIN_ENV])
+        if not path.is_file():
+            raise BridgeNotFound(f"firmware_bridge not found at {path} (${BRIDGE_BIN_ENV})")
+        return path
+    if CHECKOUT_BUILD.is_file():
+        return CHECKOUT_BUILD
+    on_path = shutil.which("firmware_bridge")
+    if on_path:
+        return Path(on_path)
+    raise BridgeNotFound(f"firmware_bridge not found: not at ${BRIDGE_BIN_ENV}, {CHECKOUT_BUILD} or on PATH "
+                         f"(run `make setup` in a checkout, or install the bridge)")
 
 
 def _value(value) -> str:

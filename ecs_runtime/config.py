@@ -4,6 +4,11 @@ A config is a tree of frozen dataclasses, filled from a TOML file and `--set sec
 keys, missing keys and values of the wrong type are errors that name the key. A file may start with
 `extends = "other.toml"` (relative to itself) to take every value from another file and change a few.
 
+Paths (ConfigPath) mean what they say where they are written: a relative path in a file is relative to that file's
+folder (also when another file extends it), one given with --set is relative to the working directory. After
+loading, every ConfigPath is absolute (or "" where none is set). Output folders (runtime.out_dir) are plain strings,
+relative to the working directory; the offline tools' data folders are relative to the checkout.
+
     cfg = load_config(EcsConfig, path, ["lcm.url=memq://"])
 """
 from __future__ import annotations
@@ -59,6 +64,36 @@ class HeartbeatConfig:
     def __post_init__(self):
         if not self.rate_hz > 0:
             raise ConfigError(f"heartbeat.rate_hz: must be > 0, got {self.rate_hz}")
+
+
+# A file or folder (see the module docstring); "" for none.
+ConfigPath = typing.NewType("ConfigPath", str)
+# A shipped spatula's name ("train_a"), or a spatula file: a value ending in .json or holding a "/" is a ConfigPath.
+ToolRef = typing.NewType("ToolRef", str)
+
+
+class _FromFile(str):
+    """A string read from a config file, carrying the file's folder: a relative ConfigPath is taken from there."""
+    folder: Path
+
+
+def _tag_strings(value, folder: Path):
+    if isinstance(value, dict):
+        return {k: _tag_strings(v, folder) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_tag_strings(v, folder) for v in value]
+    if isinstance(value, str):
+        tagged = _FromFile(value)
+        tagged.folder = folder
+        return tagged
+    return value
+
+
+def _absolute(value: str) -> str:
+    if value == "":
+        return ""
+    folder = value.folder if isinstance(value, _FromFile) else Path.cwd()
+    return str((folder / Path(value).expanduser()).resolve())
 
 
 Vec3 = tuple[float, float, float]
@@ -132,7 +167,7 @@ class CellArmConfig:
 @dataclasses.dataclass(frozen=True)
 class CellConfig:
     """The physical cell, the same section on the twin and on hardware: each fact of it has this one home."""
-    tool: str  # the held tool: a shipped spatula name or a spatula JSON file
+    tool: ToolRef  # the held tool: a shipped spatula name or a spatula JSON file
     flange_to_tool_m: float  # F/T sensor stack height along the flange axis: the sensor origin and the tool mount
     table_height_m: float  # the table top, base frame
     arm: CellArmConfig
@@ -340,7 +375,7 @@ class BridgeConfig:
     wrench_decimation: int
     tare_samples: int
     realtime_priority: int  # franka backend: SCHED_FIFO priority of the control loop, 1-99; 0: default scheduler
-    auth_key_file: str  # key for the HMAC on targets and requests (auth.py); "": the launcher makes one per stack
+    auth_key_file: ConfigPath  # key for the HMAC on targets and requests (auth.py); "": the launcher makes one per stack
     netft: NetFtConfig
     guard: GuardConfig
     motion: MotionConfig
@@ -379,9 +414,9 @@ class FtNodeConfig:
 
 @dataclasses.dataclass(frozen=True)
 class CalibrationFilesConfig:
-    """Calibration files, relative to this config file. Made by `ecs-calibrate ft` and `ecs-calibrate camera`."""
-    ft_file: str
-    camera_file: str
+    """Calibration files. Made by `ecs-calibrate ft` and `ecs-calibrate camera`."""
+    ft_file: ConfigPath
+    camera_file: ConfigPath
 
 
 @dataclasses.dataclass(frozen=True)
@@ -531,7 +566,7 @@ class CostConfig:
 @dataclasses.dataclass(frozen=True)
 class ModelConfig:
     kind: Literal["onnx", "rigid"]
-    onnx_dir: str  # exported model (metadata.json + graphs), relative to this config file
+    onnx_dir: ConfigPath  # exported model (metadata.json + graphs)
     threads: int  # onnxruntime intra-op threads; 0 = its default
     rigid_point_spacing_m: float  # the rigid baseline's sampling of the blade
 
@@ -617,7 +652,7 @@ def read_toml(path: Path, _seen: tuple[Path, ...] = ()) -> dict:
     if path in _seen:
         raise ConfigError(f"config {path}: `extends` loops back to itself")
     try:
-        data = tomllib.loads(read_text(path, "config"))
+        data = _tag_strings(tomllib.loads(read_text(path, "config")), path.parent)
     except InputFileError as exc:
         raise ConfigError(f"config file not found: {path}" if exc.not_found else str(exc)) from None
     except tomllib.TOMLDecodeError as exc:
@@ -749,7 +784,7 @@ def convert(tp: Any, value: Any, key: str) -> Any:
         choices = typing.get_args(tp)
         if value not in choices:
             raise ConfigError(f"bad value for '{key}': {value!r}, expected one of {', '.join(map(repr, choices))}")
-        return value
+        return str(value) if isinstance(value, str) else value
     if origin in (typing.Union, types.UnionType):
         args = typing.get_args(tp)
         if value is None or (isinstance(value, str) and value.lower() == "none"):
@@ -787,10 +822,12 @@ def convert(tp: Any, value: Any, key: str) -> Any:
         if isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value):
             return float(value)
         raise ConfigError(f"bad value for '{key}': {value!r}, expected a finite number")
-    if tp is str:
-        if isinstance(value, str):
-            return value
-        raise ConfigError(f"bad value for '{key}': {value!r}, expected a string")
+    if tp in (str, ConfigPath, ToolRef):
+        if not isinstance(value, str):
+            raise ConfigError(f"bad value for '{key}': {value!r}, expected a string")
+        if tp is ConfigPath or (tp is ToolRef and (value.endswith(".json") or "/" in value)):
+            return _absolute(value)
+        return str(value)
     raise ConfigError(f"'{key}': unsupported config type {tp!r}")  # a schema bug, caught by test_config
 
 

@@ -12,15 +12,15 @@ import os
 import signal
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
 from ecs_runtime import channels, ecs_lcm, se3
 from ecs_runtime.bus import BusError, open_bus
 from ecs_runtime.clock import ClockStalled, StampGate, WallClock, clock_for
-from ecs_runtime.calibration.files import CalibrationFileError, load_ft, resolve
-from ecs_runtime.config import (EcsConfig, FtNodeConfig, add_config_args, config_fingerprint, config_from_args,
-                                default_config_path)
+from ecs_runtime.calibration.files import CalibrationFileError, load_ft
+from ecs_runtime.config import EcsConfig, FtNodeConfig, add_config_args, config_fingerprint, config_from_args
 from ecs_runtime.ft_filter import FtCalibration, FtPipeline, WrenchFilter
 
 
@@ -110,7 +110,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     config = config_from_args(args, EcsConfig, "ecs-ft")
     try:
-        calib = load_ft(resolve(args.config or default_config_path(), config.calibration.ft_file))
+        calib = load_ft(Path(config.calibration.ft_file))
         bus = open_bus(config.lcm.url)
     except (CalibrationFileError, BusError) as exc:
         print(f"ecs-ft: {exc}", file=sys.stderr)

@@ -29,7 +29,7 @@ import numpy as np
 from ecs_runtime import channels, ecs_lcm, se3
 from ecs_runtime.arm_client import ArmClient, ArmClientError
 from ecs_runtime.clock import ClockStalled, StampGate, handle_pending
-from ecs_runtime.calibration.files import CalibrationFileError, load_camera, load_ft, resolve
+from ecs_runtime.calibration.files import CalibrationFileError, load_camera, load_ft
 from ecs_runtime.config import EcsConfig, add_config_args, config_from_args, default_config_path
 from ecs_runtime.perception.cloud import EmptyCloudError, prepare_cloud
 from ecs_runtime.perception.labeler import label_scan
@@ -65,7 +65,7 @@ def build_model(config: EcsConfig, config_path: Path, spatula_name: str):
         return RigidContactModel(load_spatula(spatula_name), config.cell.flange_to_tool_m, config.cell.table_height_m,
                                  mc.rigid_point_spacing_m)
     cloud = dataclasses.asdict(config.dataset.cloud)
-    return OnnxContactModel(resolve(config_path, mc.onnx_dir), rc.mppi.horizon, config.dataset.cloud.num_points,
+    return OnnxContactModel(Path(mc.onnx_dir), rc.mppi.horizon, config.dataset.cloud.num_points,
                             cloud_settings=cloud, threads=mc.threads)
 
 
@@ -464,8 +464,8 @@ def main(argv: list[str] | None = None) -> int:
         goal = load_goal(args.goal, limits)
         spatula_name = config.cell.tool
         model = build_model(config, config_path, spatula_name)
-        camera_T = load_camera(resolve(config_path, config.calibration.camera_file))
-        load_ft(resolve(config_path, config.calibration.ft_file))  # ecs-ft uses it; a missing one is caught here
+        camera_T = load_camera(Path(config.calibration.camera_file))
+        load_ft(Path(config.calibration.ft_file))  # ecs-ft uses it; a missing one is caught here
     except (GoalError, ModelMetadataError, CalibrationFileError, SpatulaError) as exc:
         return refuse(str(exc))
     try:

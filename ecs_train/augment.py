@@ -37,8 +37,8 @@ class OcclusionAugment:
         self.probability, self.num_ellipsoids, self.radius_range_m = probability, num_ellipsoids, radius_range_m
 
     @classmethod
-    def from_config(cls, cfg, root: Path) -> "OcclusionAugment":
-        return cls(load_camera(root / cfg.camera_file), cfg.augment.occlusion_probability,
+    def from_config(cls, cfg) -> "OcclusionAugment":
+        return cls(load_camera(Path(cfg.camera_file)), cfg.augment.occlusion_probability,
                    cfg.augment.num_ellipsoids, cfg.augment.radius_range_m)
 
     def __call__(self, cloud: np.ndarray, T_world_ee: np.ndarray, rng: np.random.Generator) -> np.ndarray:

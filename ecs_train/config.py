@@ -6,7 +6,7 @@ import dataclasses
 from importlib import resources
 from pathlib import Path
 
-from ecs_runtime.config import ConfigError, _positive
+from ecs_runtime.config import ConfigError, ConfigPath, _positive
 
 
 @dataclasses.dataclass(frozen=True)
@@ -75,7 +75,7 @@ class TrainConfig:
     name: str  # variant: full, no_offset, vision_only, full_aug
     dataset_dir: str  # relative to the repository root, or absolute
     out_dir: str  # checkpoints and the exported model: <out_dir>/<name>/
-    camera_file: str  # camera calibration, for the occlusion's viewpoint (relative to the repository root)
+    camera_file: ConfigPath  # camera calibration, for the occlusion's viewpoint
     export_horizons: tuple[int, ...]  # one rollout graph per horizon the runtime may plan with
     network: NetworkConfig
     loss: LossConfig

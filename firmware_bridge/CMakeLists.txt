@@ -49,6 +49,8 @@ target_link_libraries(ecs_bridge_core PUBLIC ecs_lcmtypes Eigen3::Eigen OpenSSL:
 
 add_executable(firmware_bridge src/main.cpp)
 target_link_libraries(firmware_bridge PRIVATE ecs_bridge_core)
+# `cmake --install build/firmware_bridge` -> <prefix>/bin/firmware_bridge, where an installed ecs-bridge finds it.
+install(TARGETS firmware_bridge RUNTIME DESTINATION bin)
 
 if(ECS_WITH_LIBFRANKA)
   # Never configured here: no libfranka on this machine. See README, "What never ran on real hardware".

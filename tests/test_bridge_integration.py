@@ -2,7 +2,6 @@
 import math
 import signal
 import subprocess
-import threading
 import time
 
 import lcm
@@ -15,7 +14,6 @@ pytest.importorskip("mujoco")
 from bridge_harness import (CONFIG, REPO, Processes, Recorder, arm, free_udp_port, output, private_lcm_url,  # noqa: E402
                             start_bridge, start_sim, target, twin_utime)
 from ecs_runtime import channels, ecs_lcm  # noqa: E402
-from ecs_runtime.bus import now_utime  # noqa: E402
 from ecs_runtime.config import EcsConfig, config_fingerprint, load_config  # noqa: E402
 
 SESSION = 7001
@@ -222,38 +220,31 @@ def test_only_the_holder_of_the_arm_key_commands_the_arm(cell):
 def test_replaying_a_log_while_armed_moves_nothing(cell, tmp_path):
     rec, url = cell["rec"], cell["url"]
     log_path = tmp_path / "earlier.lcmlog"
-    # Record every channel of an earlier run, as lcm-logger would (same file format).
-    writer = lcm.EventLog(str(log_path), "w", overwrite=True)
-    tap = lcm.LCM(url)
-    tap.subscribe(".*", lambda ch, data: writer.write_event(now_utime(), ch, data))
-    stop = threading.Event()
-
-    def pump():
-        while not stop.is_set():
-            tap.handle_timeout(10)
-
-    thread = threading.Thread(target=pump, daemon=True)
-    thread.start()
+    # An earlier run, recorded by lcm-logger as a user would (every channel). A recorder in this test's Python
+    # thread fell behind the 1 kHz streams on a loaded host and lost some of the targets it was to record.
+    logger = subprocess.Popen([str(REPO / ".venv" / "bin" / "lcm-logger"), f"--lcm-url={url}", "-f", str(log_path)],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
+        rec.wait_for(lambda: log_path.exists(), 10.0, "lcm-logger to start")
         arm(rec, SESSION)
         start = ee_position(rec)
         q = ee_quaternion(rec)
-        for seq in range(1, 6):  # an earlier run: five accepted targets, 5 mm apart
+        for seq in range(1, 6):  # five accepted targets, 5 mm apart
             rec.publish(channels.EE_TARGET, target(SESSION, seq, start + [0, 0.005 * seq, 0], q, twin_utime(rec)))
             time.sleep(0.2)
         rec.wait_for(lambda: rec.latest(channels.ROBOT_STATE).last_accepted_seq == 5, 3.0, "five targets")
+        time.sleep(0.3)  # the logger's flush interval is 0.1 s
     finally:
-        stop.set()
-        thread.join(timeout=2)
-        writer.close()
-    assert log_path.stat().st_size > 0
+        logger.send_signal(signal.SIGINT)
+        logger.wait(timeout=10)
+    recorded = [e for e in lcm.EventLog(str(log_path), "r") if e.channel == channels.EE_TARGET]
+    assert recorded, "lcm-logger recorded none of the targets"
     time.sleep(0.5)
     arm(rec, SESSION + 1)  # a new session, armed
     here = ee_position(rec)
     rejected = rec.latest(channels.ROBOT_STATE).num_rejected
     # The commands of that run (its arm requests and targets): a replay of every channel doubles the bus's traffic for
-    # its length, and on a loaded host the bridge's socket then drops datagrams (UDP), the replayed targets among them.
-    # Replayed arm states and whole runs are the campaign's and test_twin_time's.
+    # its length. Replayed arm states and whole runs are the campaign's and test_twin_time's.
     subprocess.run([str(REPO / ".venv" / "bin" / "lcm-logplayer"), f"--lcm-url={url}", "-e",
                     f"^({channels.EE_TARGET}|{channels.BRIDGE_REQUEST})$", str(log_path)], timeout=60,
                    check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -262,7 +253,8 @@ def test_replaying_a_log_while_armed_moves_nothing(cell, tmp_path):
     replay_end = twin_utime(rec)
     state = rec.wait_for(lambda: (s := rec.latest(channels.ROBOT_STATE)).utime > replay_end + 1_000_000 and s, 60.0,
                          "a second of twin time after the replay")
-    assert state.num_rejected >= rejected + 5, f"{state.num_rejected - rejected} of the 5 replayed targets rejected"
+    assert state.num_rejected - rejected >= len(recorded), \
+        f"{state.num_rejected - rejected} of the {len(recorded)} replayed targets rejected"
     # Also when the replay comes within the command age (twin time runs slow on a loaded host): the replayed arm
     # request cannot bring the ended session back.
     assert state.last_accepted_seq == 0 and state.session_id == SESSION + 1

@@ -185,3 +185,20 @@ def test_each_physical_fact_of_the_cell_is_written_once():
         homes = [(p.name, line) for p in configs for line in p.read_text().splitlines()
                  if line.split("=")[0].strip() == key]
         assert len(homes) <= 1 and all(name == "cell.toml" for name, _ in homes), (key, homes)
+
+
+def test_a_path_is_relative_to_the_file_that_writes_it(tmp_path, monkeypatch):
+    """A relative path written in a file means that file's folder, also when a file elsewhere extends it (the
+    packaged model stays found from /etc/ecs/my.toml); one given with --set means the working directory."""
+    packaged = default_config_path().parent
+    mine = tmp_path / "etc" / "my.toml"
+    mine.parent.mkdir()
+    mine.write_text(f'extends = "{packaged / "twin.toml"}"\n[calibration]\nft_file = "ft.toml"\n')
+    monkeypatch.chdir(tmp_path)
+    config = load_config(EcsConfig, mine, ["calibration.camera_file=cam/camera.toml"])
+    assert config.runtime.model.onnx_dir == str((packaged.parent / "models" / "full").resolve())
+    assert config.calibration.ft_file == str(mine.parent / "ft.toml")
+    assert config.calibration.camera_file == str(tmp_path / "cam" / "camera.toml")
+    assert config.cell.tool == "train_a"  # a shipped name is a name
+    assert load_config(EcsConfig, mine, ["cell.tool=tools/mine.json"]).cell.tool == str(tmp_path / "tools/mine.json")
+    assert load_config(EcsConfig).bridge.auth_key_file == ""  # none set

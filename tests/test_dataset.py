@@ -2,6 +2,7 @@
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import lcm
 import numpy as np
@@ -123,9 +124,8 @@ def test_collected_logs_decode_and_have_sidecars(collected):
 
 def test_builder_turns_a_log_into_steps(collected):
     cfg = load_config(EcsConfig)
-    from ecs_runtime.calibration.files import load_camera, resolve
-    from ecs_runtime.config import default_config_path
-    T_bc = load_camera(resolve(default_config_path(), cfg.calibration.camera_file))
+    from ecs_runtime.calibration.files import load_camera
+    T_bc = load_camera(Path(cfg.calibration.camera_file))
     log = sorted(collected.glob("train_a/traj_*.lcmlog"))[0]
     arrays = builder.process_trajectory(builder.read_trajectory(log), T_bc, cfg.dataset)
     n = int(arrays["num_steps"])
@@ -155,8 +155,7 @@ def test_bad_logs_are_skipped_with_a_reason(collected, tmp_path):
     for s in steps:
         s.scan = s.scan[:0]  # the scanner saw nothing: no contact ever
     cfg = load_config(EcsConfig)
-    from ecs_runtime.calibration.files import load_camera, resolve
-    from ecs_runtime.config import default_config_path
-    T_bc = load_camera(resolve(default_config_path(), cfg.calibration.camera_file))
+    from ecs_runtime.calibration.files import load_camera
+    T_bc = load_camera(Path(cfg.calibration.camera_file))
     with pytest.raises(builder.TrajectoryError, match="never touched"):
         builder.process_trajectory(steps, T_bc, cfg.dataset)

@@ -193,7 +193,7 @@ def test_missing_metadata_is_named(tmp_path):
 def test_the_shipped_model_loads_with_the_runtime_defaults():
     from ecs_runtime.config import EcsConfig
     cfg = load_config(EcsConfig)
-    model = OnnxContactModel(REPO / "models/full", 3, cfg.dataset.cloud.num_points)
+    model = OnnxContactModel(REPO / "ecs_runtime/models/full", 3, cfg.dataset.cloud.num_points)
     assert model.meta.dataset_manifest_sha256 and model.meta.evaluation
     state = model.encode(ModelInput(np.zeros((cfg.dataset.cloud.num_points, 3)), np.zeros((4, 6)), np.eye(4)))
     roll = model.rollout(state, np.zeros((4, 3, 6)))

@@ -128,7 +128,7 @@ def test_nan_from_the_model_stops_the_run(tmp_path):
     from ecs_train.config import TrainConfig, variant_path
     from ecs_train.export import export_model
     from ecs_train.network import ContactDynamics
-    shipped = read_metadata(REPO / "models/full/metadata.json")
+    shipped = read_metadata(REPO / "ecs_runtime/models/full/metadata.json")
     net = ContactDynamics(load_config(TrainConfig, variant_path("full")).network)
     with torch.no_grad():
         for p in net.wrench_head.parameters():
@@ -153,7 +153,7 @@ def test_hardware_config_refuses_to_start_without_calibration(tmp_path):
 def test_on_hardware_the_runtime_reads_nothing_of_the_twin(tmp_path):
     """hardware.toml has no [sim]: a seeded run with calibration in place gets as far as asking for the hardware's
     processes (none on this bus) and says so, without touching a twin key on the way."""
-    calib = REPO / "calib"
+    calib = REPO / "ecs_runtime" / "configs" / "calib"
     proc = subprocess.run([sys.executable, "-m", "ecs_runtime.runtime", "--goal", str(REPO / "goals/scrape_target.json"),
                            "--config", str(REPO / "ecs_runtime/configs/hardware.toml"), "--seed", "3",
                            "--set", "lcm.url=memq://", "--set", f'runtime.out_dir="{tmp_path / "runs"}"',

@@ -1,6 +1,7 @@
 """ecs-ft and ecs-camera as I/O shells over the pure pieces; calibration files."""
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -162,12 +163,10 @@ def test_calibration_files_round_trip_and_name_the_command(tmp_path):
 
 def test_shipped_twin_calibrations_load(repo):
     cfg = load_config(EcsConfig)
-    from ecs_runtime.calibration.files import resolve
-    from ecs_runtime.config import default_config_path
-    ft = load_ft(resolve(default_config_path(), cfg.calibration.ft_file))
-    T = load_camera(resolve(default_config_path(), cfg.calibration.camera_file))
+    ft = load_ft(Path(cfg.calibration.ft_file))
+    T = load_camera(Path(cfg.calibration.camera_file))
     assert ft.tool_mass_kg > 0 and T.shape == (4, 4)
-    assert "ecs-calibrate ft on the twin" in (repo / "calib" / "twin_ft.toml").read_text()
+    assert "ecs-calibrate ft on the twin" in (repo / "ecs_runtime" / "configs" / "calib" / "twin_ft.toml").read_text()
 
 
 def test_ft_output_does_not_depend_on_when_the_orientation_first_came():

@@ -21,8 +21,8 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from ecs_runtime.calibration.files import load_camera, resolve  # noqa: E402
-from ecs_runtime.config import EcsConfig, add_config_args, config_from_args, default_config_path  # noqa: E402
+from ecs_runtime.calibration.files import load_camera  # noqa: E402
+from ecs_runtime.config import EcsConfig, add_config_args, config_from_args  # noqa: E402
 from ecs_train import builder  # noqa: E402
 
 
@@ -51,8 +51,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     config = config_from_args(args, EcsConfig, "build_dataset")
     cfg = config.dataset
-    config_path = args.config or default_config_path()
-    camera_file = resolve(config_path, config.calibration.camera_file)
+    camera_file = Path(config.calibration.camera_file)
     T_base_camera = load_camera(camera_file)
     raw, out = _rooted(cfg.raw_dir), _rooted(cfg.out_dir)
     tasks = []

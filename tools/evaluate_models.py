@@ -3,7 +3,7 @@
 tools, its generated tools) and the unseen spatula.
 
   .venv/bin/python tools/evaluate_models.py          # -> docs/model_evaluation.{md,png,json}
-Writes the Full model's figures into models/full/metadata.json ("evaluation"). Torch-free: it runs the ONNX graphs.
+Writes the Full model's figures into ecs_runtime/models/full/metadata.json ("evaluation"). Torch-free: it runs the ONNX graphs.
 """
 from __future__ import annotations
 
@@ -143,7 +143,7 @@ def main(argv=None) -> int:
     args.out.with_suffix(".json").write_text(json.dumps(report, indent=1) + "\n")
     args.out.with_suffix(".md").write_text(markdown(report))
     figure(report, args.out.with_suffix(".png"))
-    shipped = ROOT / "models/full/metadata.json"
+    shipped = ROOT / "ecs_runtime/models/full/metadata.json"
     if shipped.exists() and "Full" in report["results"]:
         data = json.loads(shipped.read_text())
         data["evaluation"] = {"source": "tools/evaluate_models.py", **{s: report["results"]["Full"][s]

@@ -2,7 +2,7 @@
 """Trains one model variant from scratch (or resumes it) and exports it for the runtime.
 
   .venv/bin/python tools/train.py --variant full            # -> data/training/full/{checkpoint.pt,model/}
-  .venv/bin/python tools/train.py --variant full --ship     # and copy the exported model to models/full/
+  .venv/bin/python tools/train.py --variant full --ship     # and copy the exported model to ecs_runtime/models/full/
 Variants: full, no_offset, vision_only, full_aug (ecs_train/configs). Needs the `[train]` extra (torch).
 """
 from __future__ import annotations
@@ -25,7 +25,8 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--variant", default="full")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
-    parser.add_argument("--ship", action="store_true", help="copy the exported model to models/<variant>/")
+    parser.add_argument("--ship", action="store_true",
+                        help="copy the exported model to ecs_runtime/models/<variant>/ (shipped)")
     parser.add_argument("--export-only", action="store_true",
                         help="export the best weights of the checkpoint so far without training further")
     args = parser.parse_args(argv)
@@ -52,7 +53,7 @@ def main(argv=None) -> int:
     print(f"loaded {train.num_examples} training / {val.num_examples} validation examples "
           f"({train.cloud.nbytes / 1e6:.0f} MB of clouds) in {time.monotonic() - t0:.0f} s", flush=True)
     norm = fit_normalization(train)
-    augment = OcclusionAugment.from_config(cfg, ROOT) if cfg.augment.occlusion_probability > 0 else None
+    augment = OcclusionAugment.from_config(cfg) if cfg.augment.occlusion_probability > 0 else None
     out = ROOT / cfg.out_dir / cfg.name
     trainer = Trainer(cfg, train, val, norm, out, augment=augment, log=lambda s: print(s, flush=True))
     net = trainer.best() if args.export_only else trainer.run()
@@ -67,7 +68,7 @@ def main(argv=None) -> int:
                  cloud=manifest["cloud"], manifest_sha256=sha, training=training)
     print(f"exported {out / 'model'}")
     if args.ship:
-        dest = ROOT / "models" / cfg.name
+        dest = ROOT / "ecs_runtime" / "models" / cfg.name
         shutil.rmtree(dest, ignore_errors=True)
         shutil.copytree(out / "model", dest)
         print(f"shipped {dest}")

@@ -115,7 +115,3 @@ def load_camera(path: Path) -> np.ndarray:
     if abs(np.linalg.norm(q) - 1.0) > 1e-6:
         raise CalibrationFileError(f"{path}: quaternion_wxyz is not a unit quaternion")
     return se3.pose_from_pq(_array(data, "position_m", 3, path), q)
-
-
-def resolve(config_path: Path, relative: str) -> Path:
-    return (Path(config_path).resolve().parent / relative).resolve()

@@ -20,7 +20,7 @@ from ecs_runtime.arm_client import ArmClient, ArmClientError, rotation_about_bas
 from ecs_runtime.bus import BusError
 from ecs_runtime.clock import ClockStalled
 from ecs_runtime.calibration.camera import solve_camera
-from ecs_runtime.calibration.files import resolve, write_camera, write_ft
+from ecs_runtime.calibration.files import write_camera, write_ft
 from ecs_runtime.calibration.ft import CalibrationError, check_samples, solve_ft
 from ecs_runtime.calibration.sphere import find_sphere
 from ecs_runtime.config import EcsConfig, add_config_args, config_from_args, default_config_path
@@ -118,7 +118,7 @@ def main(argv: list[str] | None = None) -> int:
     config = config_from_args(args, EcsConfig, "ecs-calibrate")
     config_path = args.config or default_config_path()
     rel = config.calibration.ft_file if args.kind == "ft" else config.calibration.camera_file
-    out = args.out or resolve(config_path, rel)
+    out = args.out or Path(rel)
     try:
         print(f"ecs-calibrate {args.kind}: writing {out}")
         run(args.kind, config, config_path, args.overrides, out, attach=args.attach)

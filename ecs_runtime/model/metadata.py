@@ -1,4 +1,4 @@
-"""The model's metadata file (models/<name>/metadata.json): what the exported graphs expect and produce.
+"""The model's metadata file (ecs_runtime/models/<name>/metadata.json): what the exported graphs expect and produce.
 
 The graphs work in normalised units; the runtime applies the normalisation recorded here, so a metadata file that
 disagrees with its graphs or with the runtime's config must stop the runtime at start, naming the disagreement.

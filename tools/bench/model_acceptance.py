@@ -71,7 +71,7 @@ def main() -> int:
                 full["unseen"]["line_error_mm"][t] <= 10.0)
 
     print("training:")
-    meta = json.loads((ROOT / "models/full/metadata.json").read_text())
+    meta = json.loads((ROOT / "ecs_runtime/models/full/metadata.json").read_text())
     training = meta.get("training", {})
     if training:
         rep.row("Full: training wall time (this 2-core CPU)", f"{training['wall_time_s'] / 60:.1f} min", "finishes", True)
@@ -81,13 +81,13 @@ def main() -> int:
     rep.row("training split", f"{manifest['counts']['train']['examples']} examples",
             "(figure)", None)
     rep.row("training split on disk", f"{size:.0f} MB", "(figure)", None)
-    shipped = sum(p.stat().st_size for p in (ROOT / "models/full").iterdir()) / 1e6
-    rep.row("shipped model (models/full)", f"{shipped:.2f} MB", "a few MB", shipped <= 5.0)
+    shipped = sum(p.stat().st_size for p in (ROOT / "ecs_runtime/models/full").iterdir()) / 1e6
+    rep.row("shipped model (ecs_runtime/models/full)", f"{shipped:.2f} MB", "a few MB", shipped <= 5.0)
 
     print("ONNX latency (onnxruntime, 1 thread, median of 21):")
     obs = ModelInput(np.random.default_rng(0).normal(0, 0.1, (P, 3)), np.zeros((4, 6)), np.eye(4))
     for T_plan in (3, 5):
-        model = OnnxContactModel(ROOT / "models/full", T_plan, P, threads=1)
+        model = OnnxContactModel(ROOT / "ecs_runtime/models/full", T_plan, P, threads=1)
         if T_plan == 3:
             rep.row("encoder, one cloud", f"{median_ms(lambda: model.encode(obs), 21):.2f} ms", "(figure)", None)
         state = model.encode(obs)
@@ -103,7 +103,7 @@ def main() -> int:
     out = subprocess.run([sys.executable, "-c", check], capture_output=True, text=True).stdout.strip()
     rep.row("ecs_runtime imports torch", out or "error", "False", out == "False")
     try:
-        OnnxContactModel(ROOT / "models/full", 3, P // 2)
+        OnnxContactModel(ROOT / "ecs_runtime/models/full", 3, P // 2)
         rep.row("model for 512 points refused", "loaded", "refused, naming it", False)
     except ModelMetadataError as exc:
         rep.row("model for 512 points refused", "refused", "refused, naming it", "1024 points" in str(exc))

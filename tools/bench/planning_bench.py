@@ -51,7 +51,7 @@ def main(argv=None) -> int:
           f"{'per action':>11}")
     rows = []
     for T in (3, 5):
-        model = OnnxContactModel(ROOT / "models/full", T, cfg.dataset.cloud.num_points, threads=threads)
+        model = OnnxContactModel(ROOT / "ecs_runtime/models/full", T, cfg.dataset.cloud.num_points, threads=threads)
         encode = median_ms(lambda: model.encode(obs), args.repeats)
         state = model.encode(obs)
         window = eq3.goal_window(goals, 1, T)
