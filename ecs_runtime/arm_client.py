@@ -12,7 +12,9 @@ import random
 import numpy as np
 
 from ecs_runtime import auth, channels, ecs_lcm, se3
-from ecs_runtime.clock import StampGate, WallClock
+from ecs_runtime.clock import WallClock
+from ecs_runtime.messages import cloud_points
+from ecs_runtime.mirror import BusMirror, Received
 
 log = logging.getLogger("ecs-arm-client")
 
@@ -23,7 +25,9 @@ class ArmClientError(RuntimeError):
 
 class ArmClient:
     def __init__(self, bus, max_step_m: float, max_step_rad: float, max_age_s: float = 0.3, clock=None,
-                 check=None, key: bytes | None = None):
+                 check=None, key: bytes | None = None, mirror: BusMirror | None = None, raw_wrenches: bool = False):
+        """mirror: the process's view of the bus, shared with what else it reads (a new one if None).
+        raw_wrenches: keep every raw F/T record (F/T calibration); nothing else reads them here."""
         self.bus = bus
         self.key = key  # the arm key (auth.py): the bridge drops targets and requests not signed with it
         self.clock = clock or WallClock()
@@ -32,45 +36,40 @@ class ArmClient:
         self.session_id = random.randint(1, 2**62)
         self.seq = 0
         self.armed_before = False
-        self.state: ecs_lcm.robot_state_t | None = None
-        self.state_time: float | None = None  # clock s when the latest state arrived
         self.faults: list[ecs_lcm.fault_t] = []
-        self.wrenches: collections.deque = collections.deque(maxlen=5000)
-        self.clouds: collections.deque = collections.deque(maxlen=4)
-        self.malformed = channels.MalformedReport(log)
-        # Only what is stamped in this clock's present is the arm, its faults, its F/T and its camera: a log
-        # replayed onto the bus is not.
-        self.gates = {channel: StampGate(self.clock) for channel in
-                      (channels.ROBOT_STATE, channels.FAULT, channels.WRENCH_RAW, channels.CAMERA_CLOUD)}
-        for channel, handler in ((channels.ROBOT_STATE, self._on_state), (channels.FAULT, self._on_fault),
-                                 (channels.WRENCH_RAW, self._on_wrench), (channels.CAMERA_CLOUD, self._on_cloud)):
-            channels.subscribe(bus, channel, handler, self.malformed, queue_capacity=5000)
-
-    def _on_state(self, c, msg):
-        if self.gates[c].accept(msg.utime):
-            self.state = msg
-            self.state_time = self.clock.now_s()
-
-    def _on_fault(self, c, msg):
+        self.wrenches: collections.deque = collections.deque(maxlen=5000)  # (arrival s, wrench_t), raw_wrenches
+        self.mirror = mirror or BusMirror(bus, self.clock, channels.MalformedReport(log))
         # Faults come from several processes, so only the present counts, not the order.
-        if self.gates[c].of_now(msg.utime):
-            self.faults.append(msg)
-        else:
-            self.gates[c].dropped += 1
+        self.mirror.follow(channels.FAULT, keep=lambda r: self.faults.append(r.msg), stamps="present",
+                           queue_capacity=5000)
+        self.mirror.follow(channels.ROBOT_STATE, queue_capacity=5000)
+        self.mirror.follow(channels.CAMERA_CLOUD, queue_capacity=5000)
+        if raw_wrenches:
+            self.mirror.follow(channels.WRENCH_RAW, keep=self._keep_wrench, queue_capacity=5000)
 
-    def _on_wrench(self, c, msg):
-        if self.gates[c].accept(msg.utime):
-            self.wrenches.append((self.clock.now_s(), msg))
+    def _keep_wrench(self, r: Received) -> None:
+        self.wrenches.append((r.arrived_s, r.msg))
 
-    def _on_cloud(self, c, msg):
-        if self.gates[c].accept(msg.utime):
-            self.clouds.append((self.clock.now_s(), msg))
+    @property
+    def state(self) -> ecs_lcm.robot_state_t | None:
+        """The bridge's newest robot state."""
+        return self.mirror.latest(channels.ROBOT_STATE)
+
+    @property
+    def state_time(self) -> float | None:
+        """When it came, on the clock."""
+        return self.mirror.arrived_s(channels.ROBOT_STATE)
+
+    @property
+    def cloud(self) -> ecs_lcm.point_cloud_t | None:
+        """The newest camera cloud."""
+        return self.mirror.latest(channels.CAMERA_CLOUD)
 
     def spin(self, seconds: float) -> None:
-        self.clock.wait_until(self.bus, lambda: False, seconds, check=self.check)
+        self.mirror.wait_for(lambda: False, seconds, check=self.check)
 
     def wait_for(self, predicate, timeout_s: float, what: str):
-        value = self.clock.wait_until(self.bus, predicate, timeout_s, check=self.check)
+        value = self.mirror.wait_for(predicate, timeout_s, check=self.check)
         if value is None:
             raise ArmClientError(f"timed out after {timeout_s:.0f} s waiting for {what}")
         return value
@@ -160,25 +159,37 @@ class ArmClient:
             step[:3, 3] = T[:3, 3] + scale * (T_goal[:3, 3] - T[:3, 3])
             step[:3, :3] = T[:3, :3] @ se3.rotvec_to_matrix(scale * delta[3:])
             self.send_and_confirm(step if scale < 1.0 else T_goal)
-            self.wait_for(lambda: self.state.setpoint_at_target, 10.0, "the setpoint to reach the target")
+            if not self.reached(10.0):
+                raise ArmClientError("timed out after 10 s waiting for the setpoint to reach the target")
             self.spin(0.05)
             if self.clock.now_s() > deadline:
                 raise ArmClientError("could not reach the pose (controller error or a blocked path)")
             if scale >= 1.0:
                 # Last step sent: the impedance controller stops short under load, so accept what it reaches.
-                self.wait_for(lambda: np.linalg.norm(self.state.ee_twist[:3]) < 0.002, 10.0, "the arm to stop")
+                if not self.stopped(0.002, 10.0):
+                    raise ArmClientError("timed out after 10 s waiting for the arm to stop")
                 break
         self.spin(settle_s)
 
+    def reached(self, timeout_s: float) -> bool:
+        """The bridge's setpoint has reached the accepted target (within timeout_s)."""
+        return self.mirror.wait_for(lambda: self.state.setpoint_at_target, timeout_s, check=self.check) is not None
+
+    def stopped(self, speed_m_per_s: float, timeout_s: float) -> bool:
+        """The arm moves slower than speed_m_per_s (within timeout_s)."""
+        return self.mirror.wait_for(lambda: np.linalg.norm(self.state.ee_twist[:3]) < speed_m_per_s, timeout_s,
+                                    check=self.check) is not None
+
     def raw_wrenches_since(self, t_s: float) -> tuple[np.ndarray, list]:
+        """(n, 6) raw F/T records that came at t_s (clock) or later, and the messages (needs raw_wrenches)."""
         rows = [(m, t) for t, m in self.wrenches if t >= t_s]
         return np.array([list(m.force_n) + list(m.torque_nm) for m, _ in rows]).reshape(-1, 6), [m for m, _ in rows]
 
     def cloud_after(self, t_s: float, timeout_s: float = 3.0) -> np.ndarray:
-        got = self.wait_for(lambda: next(((t, c) for t, c in reversed(self.clouds) if t > t_s), None),
-                            timeout_s, "a camera cloud")
-        cloud = got[1]
-        return np.frombuffer(cloud.data, "<f4").reshape(-1, 3).astype(float)
+        """The points of the first camera cloud to come after t_s (clock)."""
+        self.wait_for(lambda: (self.mirror.arrived_s(channels.CAMERA_CLOUD) or -np.inf) > t_s, timeout_s,
+                      "a camera cloud")
+        return cloud_points(self.cloud)
 
 
 def rotation_about_base(T: np.ndarray, rotvec_deg) -> np.ndarray:

@@ -80,11 +80,17 @@ def decode(channel: str, data: bytes):
 
 def decode_as(msg_type, data: bytes, channel: str = "?"):
     """msg_type.decode(data), or ValueError naming the type and channel: lcm-gen's decoders raise struct.error on a
-    truncated datagram, UnicodeDecodeError on a bad string, MemoryError on a huge length; none may end a process."""
+    truncated datagram, UnicodeDecodeError on a bad string, MemoryError on a huge length; none may end a process. A
+    point cloud must also hold exactly its points (12 bytes each), so no reader has to check again."""
     try:
-        return msg_type.decode(data)
+        msg = msg_type.decode(data)
     except Exception as exc:  # noqa: BLE001 - every decoder failure is one kind of bad input here
         raise ValueError(f"malformed {msg_type.__name__} on {channel}: {type(exc).__name__}: {exc}") from None
+    if msg_type is ecs_lcm.point_cloud_t and not (msg.num_points >= 0 and len(msg.data) == msg.num_bytes ==
+                                                   12 * msg.num_points):
+        raise ValueError(f"malformed point_cloud_t on {channel}: {msg.num_points} points in {len(msg.data)} bytes "
+                         f"(num_bytes {msg.num_bytes}; 12 per point)")
+    return msg
 
 
 class MalformedReport:
@@ -114,22 +120,3 @@ class MalformedReport:
     @property
     def total(self) -> int:
         return sum(self.counts.values())
-
-
-def subscribe(bus, channel: str, handler, malformed=None, queue_capacity: int | None = None):
-    """bus.subscribe with the decode guarded: handler(channel, msg) gets only well-formed messages of the channel's
-    type; anything else goes to malformed(channel, error) and is dropped."""
-    msg_type = MESSAGE_TYPES[channel]
-
-    def on_message(ch, data):
-        try:
-            msg = decode_as(msg_type, data, ch)
-        except ValueError as exc:
-            if malformed is not None:
-                malformed(ch, exc)
-            return
-        handler(ch, msg)
-    sub = bus.subscribe(channel, on_message)
-    if queue_capacity is not None:
-        sub.set_queue_capacity(queue_capacity)
-    return sub

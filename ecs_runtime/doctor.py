@@ -6,8 +6,8 @@ routes to lo, so a mis-set host never sends ecs traffic onto a real network.
 from __future__ import annotations
 
 import argparse
+import logging
 import os
-import select
 import subprocess
 import sys
 import time
@@ -15,7 +15,9 @@ from dataclasses import dataclass
 
 from ecs_runtime import channels, ecs_lcm
 from ecs_runtime.bus import BusError, multicast_group, now_utime, open_bus
+from ecs_runtime.clock import WallClock
 from ecs_runtime.config import EcsConfig, add_config_args, config_from_args
+from ecs_runtime.mirror import BusMirror
 
 MIN_RMEM_BYTES = 2 * 1024 * 1024
 IFF_MULTICAST = 0x1000  # linux/if.h
@@ -53,17 +55,15 @@ def round_trip(url: str, timeout_s: float = 2.0) -> Check:
     except BusError as exc:
         return Check(name, False, str(exc))
     received = []
-    channels.subscribe(bus, channels.HEARTBEAT, lambda _channel, msg: received.append(msg))
+    mirror = BusMirror(bus, WallClock(), channels.MalformedReport(logging.getLogger("ecs-doctor")))
+    mirror.follow(channels.HEARTBEAT, keep=lambda r: received.append(r.msg), stamps="any")
     msg = ecs_lcm.heartbeat_t()
     msg.utime, msg.process, msg.pid, msg.seq = now_utime(), "ecs-doctor", os.getpid(), 1
     msg.state, msg.detail = ecs_lcm.heartbeat_t.STATE_RUNNING, "loopback self-test"
     start = time.monotonic()
     bus.publish(channels.HEARTBEAT, msg.encode())
-    while time.monotonic() - start < timeout_s:
-        if select.select([bus.fileno()], [], [], 0.05)[0]:
-            bus.handle()
-        if any(m.pid == msg.pid and m.utime == msg.utime for m in received):
-            return Check(name, True, f"{(time.monotonic() - start) * 1e3:.2f} ms")
+    if mirror.wait_for(lambda: any(m.pid == msg.pid and m.utime == msg.utime for m in received), timeout_s):
+        return Check(name, True, f"{(time.monotonic() - start) * 1e3:.2f} ms")
     return Check(name, False, f"nothing came back within {timeout_s} s")
 
 

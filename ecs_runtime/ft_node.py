@@ -18,7 +18,8 @@ import numpy as np
 
 from ecs_runtime import channels, ecs_lcm, se3
 from ecs_runtime.bus import BusError, open_bus
-from ecs_runtime.clock import ClockStalled, StampGate, WallClock, clock_for
+from ecs_runtime.clock import ClockStalled, WallClock, clock_for
+from ecs_runtime.mirror import BusMirror
 from ecs_runtime.calibration.files import CalibrationFileError, load_ft
 from ecs_runtime.config import EcsConfig, FtNodeConfig, add_config_args, config_fingerprint, config_from_args
 from ecs_runtime.ft_filter import FtCalibration, FtPipeline, WrenchFilter
@@ -42,47 +43,33 @@ class FtNode:
         self.cfg, self.bus = cfg, bus
         self.clock = clock or WallClock()
         self.pipeline = make_pipeline(cfg, calib, sensor_in_ee_m)
-        self.R_base_ee: np.ndarray | None = None
-        self.state_utime = None  # the orientation's stamp: the bridge stamps it and the raw wrenches alike
-        self.rejected = 0
+        self.unusable = 0  # raw records taken off the bus but not filtered: sensor not OK, or not finite
         self.published = 0
         self.stale = False
         # The bridge's readings and states of this clock's present only: a replayed log's raw wrenches would run
         # through the filter and come out as this arm's.
-        self.raw_gate, self.state_gate = StampGate(self.clock), StampGate(self.clock)
-        bus.subscribe(channels.WRENCH_RAW, self._on_raw).set_queue_capacity(2000)
-        bus.subscribe(channels.ROBOT_STATE, self._on_state)
+        self.mirror = BusMirror(bus, self.clock, channels.MalformedReport(log))
+        self.mirror.follow(channels.ROBOT_STATE)
+        self.mirror.follow(channels.WRENCH_RAW, keep=self._on_raw, queue_capacity=2000)
 
-    def _on_state(self, _c, data):
-        try:
-            msg = channels.decode_as(ecs_lcm.robot_state_t, data, _c)
-        except ValueError:
-            self.rejected += 1
-            return
-        if not self.state_gate.accept(msg.utime):
-            self.rejected += 1
-            return
-        self.R_base_ee = se3.quat_to_matrix(msg.ee_quaternion_wxyz)
-        self.state_utime = msg.utime
+    @property
+    def rejected(self) -> int:
+        """Raw records and states dropped (out of the present, out of order, malformed) or not filtered."""
+        return self.mirror.dropped(channels.WRENCH_RAW) + self.mirror.dropped(channels.ROBOT_STATE) + self.unusable
 
-    def _on_raw(self, _c, data):
-        try:
-            msg = channels.decode_as(ecs_lcm.wrench_t, data, _c)
-            raw = np.array(list(msg.force_n) + list(msg.torque_nm))
-            if msg.sensor_status != ecs_lcm.wrench_t.SENSOR_OK:
-                raise ValueError("sensor status not OK")
-        except ValueError:
-            self.rejected += 1
+    def _on_raw(self, received):
+        msg = received.msg
+        if msg.sensor_status != ecs_lcm.wrench_t.SENSOR_OK:
+            self.unusable += 1
             return
-        if not self.raw_gate.accept(msg.utime):
-            self.rejected += 1
-            return
-        self.stale = self.R_base_ee is None or \
-            (msg.utime - self.state_utime) * 1e-6 > self.cfg.robot_state_timeout_s
+        raw = np.array(list(msg.force_n) + list(msg.torque_nm))
+        state = self.mirror.latest(channels.ROBOT_STATE)  # its stamp: the bridge stamps it and the records alike
+        self.stale = state is None or (msg.utime - state.utime) * 1e-6 > self.cfg.robot_state_timeout_s
+        self.R_base_ee = None if state is None else se3.quat_to_matrix(state.ee_quaternion_wxyz)
         try:
             out = self.pipeline.push(msg.utime, raw, None if self.stale else self.R_base_ee)
         except ValueError:  # NaN from the sensor: counted, never filtered in
-            self.rejected += 1
+            self.unusable += 1
             return
         if out is None:
             return

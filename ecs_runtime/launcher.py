@@ -14,21 +14,20 @@ import fcntl
 import hashlib
 import logging
 import os
-import select
 import shutil
 import signal
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 from urllib.parse import urlsplit, urlunsplit
 
 from ecs_runtime import auth, channels
 from ecs_runtime.bridge_process import BridgeNotFound, bridge_binary
 from ecs_runtime.bus import BusError, open_bus
-from ecs_runtime.clock import clock_for
+from ecs_runtime.clock import WallClock, clock_for
 from ecs_runtime.config import EcsConfig, config_fingerprint
+from ecs_runtime.mirror import BusMirror
 from ecs_runtime.ports import PortError, PortReservation, reserve_udp_port
 
 log = logging.getLogger("ecs-launcher")
@@ -44,17 +43,20 @@ class CellError(RuntimeError):
 def live_processes(bus, window_s: float = 1.5, more_s: float = 2.5) -> dict:
     """The latest heartbeat of each process heard on the bus within window_s (wall time: nothing runs yet), or, once
     one is heard, within more_s after it: the others beat at 1 Hz of their own (twin) time, slower on a busy host."""
-    seen: dict = {}
-    sub = channels.subscribe(bus, channels.HEARTBEAT, lambda _c, msg: seen.update({msg.process: msg}))
-    deadline = time.monotonic() + window_s
-    extended = False
-    while time.monotonic() < deadline:
-        if seen and not extended:
-            deadline, extended = time.monotonic() + more_s, True
-        if select.select([bus.fileno()], [], [], 0.05)[0]:
-            bus.handle_timeout(0)
-    bus.unsubscribe(sub)
+    mirror, seen = heartbeats(bus)
+    if mirror.wait_for(lambda: bool(seen), window_s):
+        mirror.wait_for(lambda: False, more_s)
+    mirror.unfollow(channels.HEARTBEAT)
     return seen
+
+
+def heartbeats(bus) -> tuple[BusMirror, dict]:
+    """A mirror of the bus on the wall clock (no stack's clock yet) and what it fills: process -> its newest
+    heartbeat, whatever clock that process stamps by."""
+    seen: dict = {}
+    mirror = BusMirror(bus, WallClock(), channels.MalformedReport(log))
+    mirror.follow(channels.HEARTBEAT, keep=lambda r: seen.update({r.msg.process: r.msg}), stamps="any")
+    return mirror, seen
 
 
 def take_bus(url: str):
@@ -219,8 +221,7 @@ class Cell:
             except auth.AuthError as exc:
                 self._unlock()
                 raise CellError(str(exc)) from None
-        seen: dict = {}  # process -> its latest heartbeat
-        sub = channels.subscribe(self.bus, channels.HEARTBEAT, lambda _c, msg: seen.update({msg.process: msg}))
+        mirror, seen = heartbeats(self.bus)
         try:
             for key in missing:  # a child that cannot start stops the ones started before it (the except below)
                 log_file = tempfile.NamedTemporaryFile("w", prefix=f"ecs-{key}-", suffix=".log", delete=False)
@@ -228,8 +229,8 @@ class Cell:
                                         start_new_session=True, preexec_fn=_die_with_parent)
                 proc.ecs_name, proc.log_path = PROCESS_NAMES[key], log_file.name
                 self.children.append(proc)
-            self._wait_live(seen)
-            self.bus.unsubscribe(sub)
+            self._wait_live(mirror, seen)
+            mirror.unfollow(channels.HEARTBEAT)
             children = {proc.ecs_name for proc in self.children}
             for key in self.need:  # one heard only now is not ours either: it must run our config
                 msg = seen[PROCESS_NAMES[key]]
@@ -253,15 +254,10 @@ class Cell:
                             f"{msg.config_sha256[:12] or 'none'} vs {self.fingerprint[:12]}): start it with the same "
                             "--config and --set, or let this job start its own")
 
-    def _wait_live(self, seen: dict, timeout_s: float = 30.0):
+    def _wait_live(self, mirror: BusMirror, seen: dict, timeout_s: float = 30.0):
         wanted = {PROCESS_NAMES[k] for k in self.need}
-        deadline = time.monotonic() + timeout_s
-        while not wanted <= set(seen):
-            self.check()
-            if time.monotonic() > deadline:
-                raise CellError(f"no heartbeat from {', '.join(sorted(wanted - set(seen)))} within {timeout_s:.0f} s")
-            if select.select([self.bus.fileno()], [], [], 0.05)[0]:
-                self.bus.handle_timeout(0)
+        if mirror.wait_for(lambda: wanted <= set(seen), timeout_s, check=self.check) is None:
+            raise CellError(f"no heartbeat from {', '.join(sorted(wanted - set(seen)))} within {timeout_s:.0f} s")
 
     def check(self) -> None:
         """Raises CellError naming a child that is gone."""

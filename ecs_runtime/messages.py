@@ -1,4 +1,4 @@
-"""Building ecs messages from numpy data, one way everywhere (twin, camera node, data collection)."""
+"""Building ecs messages from numpy data and reading them back, one way everywhere."""
 from __future__ import annotations
 
 import numpy as np
@@ -12,3 +12,8 @@ def cloud_message(points: np.ndarray, seq: int, source: int, frame: str, utime: 
     msg.utime, msg.seq, msg.source, msg.frame = utime, seq, source, frame
     msg.num_points, msg.num_bytes, msg.data = len(points), len(data), data
     return msg
+
+
+def cloud_points(msg: ecs_lcm.point_cloud_t) -> np.ndarray:
+    """(N, 3) float64 points of a cloud decoded by channels.decode_as (which checks that its bytes hold them)."""
+    return np.frombuffer(msg.data, "<f4").reshape(-1, 3).astype(float)

@@ -23,12 +23,11 @@ import sys
 import time
 from pathlib import Path
 
-import lcm
 import numpy as np
 
 from ecs_runtime import channels, ecs_lcm, se3
 from ecs_runtime.arm_client import ArmClient, ArmClientError
-from ecs_runtime.clock import ClockStalled, StampGate, handle_pending
+from ecs_runtime.clock import ClockStalled, handle_pending
 from ecs_runtime.calibration.files import CalibrationFileError, load_camera, load_ft
 from ecs_runtime.config import EcsConfig, add_config_args, config_from_args, default_config_path
 from ecs_runtime.perception.cloud import EmptyCloudError, prepare_cloud
@@ -36,6 +35,8 @@ from ecs_runtime.perception.labeler import label_scan
 from ecs_runtime.files import slug
 from ecs_runtime.ft_filter import MODEL_WRENCH_HISTORY, WrenchHistory
 from ecs_runtime.launcher import Cell, CellError
+from ecs_runtime.messages import cloud_points
+from ecs_runtime.mirror import BusMirror
 from ecs_runtime.model.base import ModelInput
 from ecs_runtime.model.metadata import ModelMetadataError
 from ecs_runtime.model.onnx_model import OnnxContactModel
@@ -44,6 +45,7 @@ from ecs_runtime.planning import cost as eq3
 from ecs_runtime.planning.goals import Goal, GoalError, GoalLimits, load_goal
 from ecs_runtime.planning.mppi import CostNotFinite, Mppi
 from ecs_runtime.planning.report import RunRecord, write_report
+from ecs_runtime.recorder import Recorder
 from ecs_runtime.spatula import SpatulaError, ee_pose_for_tip, load_spatula
 
 log = logging.getLogger("ecs-runtime")
@@ -70,38 +72,31 @@ def build_model(config: EcsConfig, config_path: Path, spatula_name: str):
 
 
 class Inputs:
-    """What the loop reads beyond what ArmClient keeps (robot state, faults, camera clouds): filtered wrenches,
-    scans and the twin's scene; every message on the bus goes to the log on the way."""
+    """What the loop reads beyond what ArmClient follows (robot state, faults, camera clouds): filtered wrenches,
+    scans and the twin's scene, on the process's one mirror of the bus; and every message on the bus goes to the
+    run's log on the way."""
 
-    def __init__(self, bus, recorder, clock):
-        self.bus, self.recorder, self.clock = bus, recorder, clock
+    def __init__(self, mirror: BusMirror, recorder):
+        self.mirror, self.recorder = mirror, recorder
         self.wrenches = WrenchHistory(512)
-        self.wrench_time: float | None = None
         self.scans: dict[int, ecs_lcm.point_cloud_t] = {}
-        self.scene: ecs_lcm.twin_scene_t | None = None
-        # Everything is logged; only what is stamped in this clock's present is used (a replayed log is not).
-        self.gates = {c: StampGate(clock) for c in (channels.WRENCH_FILTERED, channels.SCANNER_CLOUD,
-                                                     channels.TWIN_SCENE)}
-        bus.subscribe(".*", self._on_any).set_queue_capacity(20000)
+        mirror.follow(channels.WRENCH_FILTERED, keep=self._keep_wrench, queue_capacity=20000)
+        # Scans answer requests of this run's, by id: any stamped in the present is an answer.
+        mirror.follow(channels.SCANNER_CLOUD, keep=lambda r: self.scans.update({r.msg.seq: r.msg}),
+                      stamps="present", queue_capacity=100)
+        mirror.follow(channels.TWIN_SCENE)
+        mirror.bus.subscribe(".*", lambda channel, data: recorder.write(channel, data)).set_queue_capacity(20000)
 
-    def _on_any(self, channel, data):
-        self.recorder.write(channel, data)
-        try:
-            if channel == channels.WRENCH_FILTERED:
-                m = channels.decode_as(ecs_lcm.wrench_t, data, channel)
-                if self.gates[channel].accept(m.utime):
-                    self.wrenches.append(m.utime, np.concatenate([m.force_n, m.torque_nm]))
-                    self.wrench_time = self.clock.now_s()
-            elif channel == channels.SCANNER_CLOUD:
-                m = channels.decode_as(ecs_lcm.point_cloud_t, data, channel)
-                if self.gates[channel].of_now(m.utime):
-                    self.scans[m.seq] = m
-            elif channel == channels.TWIN_SCENE:
-                m = channels.decode_as(ecs_lcm.twin_scene_t, data, channel)
-                if self.gates[channel].accept(m.utime):
-                    self.scene = m
-        except ValueError as exc:
-            log.warning("dropped a malformed message on %s: %s", channel, exc)
+    def _keep_wrench(self, r) -> None:
+        self.wrenches.append(r.msg.utime, np.concatenate([r.msg.force_n, r.msg.torque_nm]))
+
+    @property
+    def wrench_time(self) -> float | None:
+        return self.mirror.arrived_s(channels.WRENCH_FILTERED)
+
+    @property
+    def scene(self) -> ecs_lcm.twin_scene_t | None:
+        return self.mirror.latest(channels.TWIN_SCENE)
 
 
 # Room kept in every run folder while the run lasts, given back for the summary if the log fills the disk.
@@ -139,31 +134,6 @@ def make_run_dir(out_dir: Path, goal_name: str, model_name: str) -> Path:
     raise FileExistsError(f"{out_dir}: 9999 run folders named {base}")
 
 
-class Recorder:
-    """Every message on the bus, in arrival order, into one LCM log (lcm-logplayer replays it). A write that fails
-    (a full disk) stops the log, not the run: `error` says why, and what was written stays."""
-
-    def __init__(self, path: Path, clock=None):
-        self.path, self.clock = path, clock
-        self.log = lcm.EventLog(str(path), "w", overwrite=True)
-        self.count = 0
-        self.error: str | None = None
-
-    def write(self, channel: str, data: bytes) -> None:
-        if self.error is not None:
-            return
-        try:
-            self.log.write_event(self.clock.now_utime(), channel, data)
-        except (OSError, IOError) as exc:
-            self.error = f"{self.path}: {getattr(exc, 'strerror', None) or exc}"
-            log.error("the run log stopped: %s", self.error)
-            return
-        self.count += 1
-
-    def close(self) -> None:
-        self.log.close()
-
-
 class Runtime:
     def __init__(self, config: EcsConfig, goal: Goal, model, cell, camera_T: np.ndarray, spatula_name: str,
                  record: RunRecord, recorder: Recorder):
@@ -172,10 +142,11 @@ class Runtime:
         self.T_base_camera = camera_T
         self.record = record
         recorder.clock = self.clock
-        self.inputs = Inputs(self.bus, recorder, self.clock)
+        self.mirror = BusMirror(self.bus, self.clock, channels.MalformedReport(log))
+        self.inputs = Inputs(self.mirror, recorder)
         g = config.bridge.guard
         self.arm = ArmClient(self.bus, g.max_step_translation_m, g.max_step_rotation_rad, clock=self.clock,
-                             check=self.check_faults, key=cell.auth_key)
+                             check=self.check_faults, key=cell.auth_key, mirror=self.mirror)
         self.spatula = load_spatula(spatula_name)
         self.rigid = RigidContactModel(self.spatula, config.cell.flange_to_tool_m, config.cell.table_height_m, 0.01)
         self.mppi = Mppi(self.rc.mppi)
@@ -190,7 +161,7 @@ class Runtime:
     # I/O helpers
 
     def spin_until(self, predicate, timeout_s: float):
-        return self.clock.wait_until(self.bus, predicate, timeout_s, check=self.check_faults)
+        return self.mirror.wait_for(predicate, timeout_s, check=self.check_faults)
 
     def check_faults(self) -> None:
         if self._stop_requested:
@@ -220,18 +191,15 @@ class Runtime:
 
     def execute(self, T_target: np.ndarray, what: str) -> float:
         """Sends one target, waits until it is reached and the arm has settled; returns the move-end utime."""
-        seq = self.arm.send(T_target)
-        if not self.spin_until(lambda: self.arm.answered(seq), 2.0):
-            raise Stop(FAULT.FAULT_COMMAND_REJECTED, f"{what}: the bridge did not answer target {seq}", "bridge fault")
-        if self.arm.state.last_accepted_seq < seq:
-            raise Stop(FAULT.FAULT_COMMAND_REJECTED, f"{what}: the bridge rejected target {seq} (reject code "
-                       f"{self.arm.state.last_rejection})", "bridge fault")
-        if not self.spin_until(lambda: self.arm.state.setpoint_at_target, self.rc.step_timeout_s):
+        try:
+            self.arm.send_and_confirm(T_target)
+        except ArmClientError as exc:
+            raise Stop(FAULT.FAULT_COMMAND_REJECTED, f"{what}: {exc}", "bridge fault") from None
+        if not self.arm.reached(self.rc.step_timeout_s):
             raise Stop(FAULT.FAULT_COMMAND_EXPIRED, f"{what}: target not reached in {self.rc.step_timeout_s} s",
                        "bridge fault")
         move_end = self.clock.now_utime()
-        if not self.spin_until(lambda: np.linalg.norm(self.arm.state.ee_twist[:3]) < self.rc.settle_speed_m_per_s,
-                               self.rc.step_timeout_s):
+        if not self.arm.stopped(self.rc.settle_speed_m_per_s, self.rc.step_timeout_s):
             raise Stop(FAULT.FAULT_COMMAND_EXPIRED, f"{what}: the arm did not settle in {self.rc.step_timeout_s} s",
                        "bridge fault")
         self.spin_until(lambda: False, self.rc.settle_s)
@@ -264,12 +232,13 @@ class Runtime:
 
     def fresh_cloud(self, settled_utime: int) -> np.ndarray:
         """The first camera cloud captured (by its own stamp) after the arm settled."""
-        clouds = self.arm.clouds  # (arrival on the clock, s; point_cloud_t), newest last
-        if not self.spin_until(lambda: clouds and clouds[-1][1].utime > settled_utime, self.rc.max_cloud_age_s):
-            age = (self.clock.now_utime() - clouds[-1][1].utime) * 1e-6 if clouds else float("inf")
+        if not self.spin_until(lambda: self.arm.cloud is not None and self.arm.cloud.utime > settled_utime,
+                               self.rc.max_cloud_age_s):
+            cloud = self.arm.cloud
+            age = (self.clock.now_utime() - cloud.utime) * 1e-6 if cloud is not None else float("inf")
             raise Stop(FAULT.FAULT_STALE_INPUT, f"no camera cloud since the arm settled; the latest is {age:.2f} s "
                        f"old (max_cloud_age_s = {self.rc.max_cloud_age_s})", "stale input")
-        return np.frombuffer(clouds[-1][1].data, "<f4").reshape(-1, 3).astype(float)
+        return cloud_points(self.arm.cloud)
 
     def measure(self, T_world_ee: np.ndarray, force_n: float) -> tuple[bool, np.ndarray | None]:
         """The realized contact: scanner + labeler (as when labelling the data set), else the F/T threshold."""
@@ -294,7 +263,7 @@ class Runtime:
         if not self.spin_until(answer, self.rc.scanner_timeout_s):
             raise Stop(FAULT.FAULT_STALE_INPUT, f"no scan within {self.rc.scanner_timeout_s} s", "stale input")
         scan = self.inputs.scans.pop(sid)
-        points = np.frombuffer(scan.data, "<f4").reshape(-1, 3).astype(float)
+        points = cloud_points(scan)
         label = label_scan(points, T_world_ee[:3, 3], force_n)
         return label.in_contact, label.line_world_m
 

@@ -28,6 +28,7 @@ from ecs_runtime.config import DatasetConfig
 from ecs_runtime.perception.cloud import EmptyCloudError, prepare_cloud
 from ecs_runtime.perception.labeler import label_scan
 from ecs_runtime.ft_filter import MODEL_WRENCH_HISTORY, WrenchHistory
+from ecs_runtime.messages import cloud_points
 
 STEP_CHANNELS = {channels.PLANNER_STATUS, channels.WRENCH_RAW, channels.WRENCH_FILTERED, channels.ROBOT_STATE,
                  channels.CAMERA_CLOUD, channels.SCANNER_CLOUD, channels.TWIN_CONTACT_TRUTH}
@@ -45,12 +46,6 @@ class RawStep:
     camera: np.ndarray | None = None
     scan: np.ndarray | None = None
     truth: ecs_lcm.contact_state_t | None = None
-
-
-def _points(msg: ecs_lcm.point_cloud_t) -> np.ndarray:
-    if msg.num_bytes != 12 * msg.num_points or len(msg.data) != msg.num_bytes:
-        raise TrajectoryError(f"point cloud seq {msg.seq}: {msg.num_points} points but {len(msg.data)} bytes")
-    return np.frombuffer(msg.data, "<f4").reshape(-1, 3).astype(float)
 
 
 def read_trajectory(path: Path) -> list[RawStep]:
@@ -75,9 +70,9 @@ def read_trajectory(path: Path) -> list[RawStep]:
             elif event.channel == channels.WRENCH_FILTERED:
                 step.filtered.append((msg.utime, np.array(list(msg.force_n) + list(msg.torque_nm))))
             elif event.channel == channels.CAMERA_CLOUD:
-                step.camera = _points(msg)
+                step.camera = cloud_points(msg)
             elif event.channel == channels.SCANNER_CLOUD:
-                step.scan = _points(msg)
+                step.scan = cloud_points(msg)
             elif event.channel == channels.TWIN_CONTACT_TRUTH:
                 step.truth = msg
         log.close()

@@ -15,7 +15,6 @@ import subprocess
 import time
 from pathlib import Path
 
-import lcm
 import numpy as np
 
 from ecs_runtime import channels, ecs_lcm, se3
@@ -24,6 +23,7 @@ from ecs_runtime.config import CollectConfig, EcsConfig
 from ecs_runtime.ft_filter import FtCalibration
 from ecs_runtime.ft_node import make_pipeline
 from ecs_runtime.messages import cloud_message
+from ecs_runtime.recorder import Recorder
 
 BASE_UTIME = 1_700_000_000_000_000  # logs are stamped with simulated time from this epoch
 
@@ -84,17 +84,6 @@ def git_commit() -> str:
         return "unknown"
 
 
-class Recorder:
-    def __init__(self, path: Path):
-        self.log = lcm.EventLog(str(path), "w", overwrite=True)
-
-    def write(self, utime: int, channel: str, msg) -> None:
-        self.log.write_event(int(utime), channel, msg.encode())
-
-    def close(self):
-        self.log.close()
-
-
 
 def _state_msg(T_ee, T_target, twist, utime, seq):
     msg = ecs_lcm.robot_state_t()
@@ -127,6 +116,11 @@ def _truth_msg(truth, utime, index):
     return msg
 
 
+def _log(rec: Recorder, utime: int, channel: str, msg) -> None:
+    """One message of the trajectory, at its twin-time stamp."""
+    rec.write(channel, msg.encode(), utime)
+
+
 def collect_trajectory(twin, config: EcsConfig, calib: FtCalibration, spatula: str | Path, seed: int,
                        out: Path) -> dict:
     """Runs one trajectory with the spatula (a shipped name or a file) and writes out (.lcmlog) and its sidecar
@@ -157,36 +151,38 @@ def collect_trajectory(twin, config: EcsConfig, calib: FtCalibration, spatula: s
             status = ecs_lcm.planner_status_t()
             status.utime, status.action_index, status.action = utime_end, index, list(action)
             status.model, status.message = "collection", f"spatula {spatula} seed {seed}"
-            rec.write(utime_end, channels.PLANNER_STATUS, status)
+            _log(rec, utime_end, channels.PLANNER_STATUS, status)
             R = obs.T_world_ee[:3, :3]
             for row in obs.wrench_stream:
                 raw_seq += 1
                 u = BASE_UTIME + int(row[0] * 1e6)
-                rec.write(u, channels.WRENCH_RAW, _wrench_msg(row[1:], u, ecs_lcm.wrench_t.KIND_RAW, raw_seq))
+                _log(rec, u, channels.WRENCH_RAW, _wrench_msg(row[1:], u, ecs_lcm.wrench_t.KIND_RAW, raw_seq))
                 out_w = pipeline.push(u, row[1:], R)
                 if out_w is not None:
-                    rec.write(u, channels.WRENCH_FILTERED, _wrench_msg(out_w, u, ecs_lcm.wrench_t.KIND_FILTERED, raw_seq))
+                    _log(rec, u, channels.WRENCH_FILTERED, _wrench_msg(out_w, u, ecs_lcm.wrench_t.KIND_FILTERED, raw_seq))
             force = float(np.linalg.norm(pipeline.history.after(0, 1)[-1][:3])) if len(pipeline.history) else 0.0
             # The state when the move ended (the action completed), then the settled state: the model's wrench input
             # is the last 4 filtered readings after the first (WrenchHistory.after), as in the runtime.
             utime_move_end = BASE_UTIME + int(obs.move_end_time_s * 1e6)
-            rec.write(utime_move_end, channels.ROBOT_STATE,
+            _log(rec, utime_move_end, channels.ROBOT_STATE,
                       _state_msg(obs.T_world_ee_at_move_end, obs.T_world_target, np.zeros(6), utime_move_end, index + 1))
-            rec.write(utime_end, channels.ROBOT_STATE,
+            _log(rec, utime_end, channels.ROBOT_STATE,
                       _state_msg(obs.T_world_ee, obs.T_world_target, obs.ee_twist, utime_end, index + 1))
-            rec.write(utime_end, channels.CAMERA_CLOUD, cloud_message(twin.camera_cloud(), index + 1,
+            _log(rec, utime_end, channels.CAMERA_CLOUD, cloud_message(twin.camera_cloud(), index + 1,
                                                                    ecs_lcm.point_cloud_t.SOURCE_CAMERA, "camera",
                                                                    utime_end))
             tip = twin.rigid_tip_world(obs.T_world_ee)
             h = cfg.scan_half_width_m
             box = (np.array([tip[0] - h, tip[1] - h, 0.0001]), np.array([tip[0] + h, tip[1] + h, cfg.scan_height_m]))
-            rec.write(utime_end, channels.SCANNER_CLOUD, cloud_message(twin.scan(box), index + 1,
+            _log(rec, utime_end, channels.SCANNER_CLOUD, cloud_message(twin.scan(box), index + 1,
                                                                     ecs_lcm.point_cloud_t.SOURCE_SCANNER, "base",
                                                                     utime_end))
-            rec.write(utime_end, channels.TWIN_CONTACT_TRUTH, _truth_msg(obs.truth, utime_end, index))
+            _log(rec, utime_end, channels.TWIN_CONTACT_TRUTH, _truth_msg(obs.truth, utime_end, index))
             in_contact += int(obs.truth.in_contact)
     finally:
         rec.close()
+    if rec.error is not None:  # an incomplete trajectory is not one: the .part file stays, the trajectory fails
+        raise OSError(rec.error)
     os.replace(part, out)
     sidecar = {"seed": seed, "spatula": spatula, "scene": "empty", "actions": cfg.actions_per_trajectory,
                "in_contact_steps": in_contact, "wall_s": round(time.monotonic() - t0, 2),

@@ -99,7 +99,7 @@ def random_contact_actions(twin: Twin, spatula: str, n: int, seed: int, max_tran
         obs_f = twin.ground_truth().normal_force_n
         T = twin.ee_pose() @ se3.exp6(a)
         T[:3, 3] += 0.3 * (home[:3, 3] - T[:3, 3]) * np.array([1, 1, 0])
-        T[2, 3] += np.clip((obs_f - target_force_n) / 600.0, -0.01, 0.01)
+        T[2, 3] += np.clip((obs_f - target_force_n) / twin.cell.arm.translational_stiffness_n_per_m, -0.01, 0.01)
         R_err = se3.matrix_to_rotvec(home[:3, :3] @ T[:3, :3].T)
         T[:3, :3] = se3.rotvec_to_matrix(0.3 * R_err) @ T[:3, :3]
         obs = twin.move_to(T)

@@ -60,7 +60,7 @@ def test_a_malformed_message_is_dropped_and_counted():
     client = ArmClient(bus, max_step_m=0.01, max_step_rad=0.05)
     deliver(bus, (channels.ROBOT_STATE, faulted_state()[:12]), (channels.FAULT, b"\x00" * 31))
     assert client.state is None and client.faults == []
-    assert client.malformed.counts == {channels.ROBOT_STATE: 1, channels.FAULT: 1}
+    assert client.mirror.malformed.counts == {channels.ROBOT_STATE: 1, channels.FAULT: 1}
 
 
 def test_a_replayed_state_or_fault_is_not_the_arm():
@@ -77,7 +77,7 @@ def test_a_replayed_state_or_fault_is_not_the_arm():
     old = ecs_lcm.fault_t.decode(fault(ecs_lcm.fault_t.FAULT_ARM_LINK_LOST, True, "an old run's fault"))
     old.utime = now - 60_000_000
     deliver(bus, (channels.FAULT, old.encode()))
-    assert client.faults == [] and client.gates[channels.ROBOT_STATE].dropped == 2
+    assert client.faults == [] and client.mirror.dropped(channels.ROBOT_STATE) == 2
 
 
 def test_a_target_is_answered_only_by_its_own_acceptance_or_rejection():

@@ -9,7 +9,8 @@ import pytest
 from ecs_runtime import files
 from ecs_runtime.config import ConfigError, EcsConfig, load_config
 from ecs_runtime.planning.goals import GoalError, GoalLimits, load_goal
-from ecs_runtime.runtime import SUMMARY_RESERVE_BYTES, Recorder, make_run_dir, reserve_room
+from ecs_runtime.recorder import Recorder
+from ecs_runtime.runtime import SUMMARY_RESERVE_BYTES, make_run_dir, reserve_room
 
 LIMITS = GoalLimits([0.2, -0.4, -0.05], [0.8, 0.4, 0.3], 0.0, 0.01, 0.01)
 

@@ -81,14 +81,17 @@ def test_every_decoder_raises_only_value_error(channel):
     print(f"\n{channel}: {INPUTS_PER_HANDLER} inputs (seed {SEED}), {decoded} decoded")
 
 
-def feed(handlers: dict, count: int = INPUTS_PER_HANDLER) -> None:
-    """Calls each LCM callback (channel -> callback(channel, data)) with count mutated inputs of its type."""
+def feed(handlers: dict, count: int = INPUTS_PER_HANDLER, after=None) -> None:
+    """Calls each LCM callback (channel -> callback(channel, data)) with count mutated inputs of its type, and
+    after(channel) after each (a read that decodes what the handler only kept)."""
     for channel, callback in handlers.items():
         rng = random.Random(f"{SEED}-handler-{channel}")
         samples = sample_messages(channels.MESSAGE_TYPES[channel])
         for data in mutations(rng, samples, count):
             try:
                 callback(channel, data)
+                if after is not None:
+                    after(channel)
             except Exception as exc:  # pragma: no cover
                 pytest.fail(f"ECS_FUZZ_SEED={SEED}: {type(exc).__name__} escaped a handler on {channel} for "
                             f"{data!r}: {exc}")
@@ -119,10 +122,10 @@ def test_the_twin_clock_handlers():
 def test_the_arm_client_handlers():
     from ecs_runtime.arm_client import ArmClient
     tap = TapBus()
-    client = ArmClient(tap, 0.01, 0.05)
+    client = ArmClient(tap, 0.01, 0.05, raw_wrenches=True)
     feed({c: tap.callbacks[c] for c in (channels.ROBOT_STATE, channels.FAULT, channels.WRENCH_RAW,
-                                         channels.CAMERA_CLOUD)})
-    assert client.malformed.total > 0
+                                         channels.CAMERA_CLOUD)}, after=client.mirror.latest)
+    assert client.mirror.malformed.total > 0
 
 
 def test_the_ft_node_handlers():
@@ -137,15 +140,22 @@ def test_the_ft_node_handlers():
 
 
 def test_the_runtime_input_handlers(tmp_path):
+    import logging
+
     from ecs_runtime.clock import WallClock
-    from ecs_runtime.runtime import Inputs, Recorder
+    from ecs_runtime.mirror import BusMirror
+    from ecs_runtime.recorder import Recorder
+    from ecs_runtime.runtime import Inputs
     tap = TapBus()
     clock = WallClock()
     recorder = Recorder(tmp_path / "run.lcmlog", clock)
-    Inputs(tap, recorder, clock)
+    mirror = BusMirror(tap, clock, channels.MalformedReport(logging.getLogger("fuzz")))
+    inputs = Inputs(mirror, recorder)
+    followed = (channels.WRENCH_FILTERED, channels.SCANNER_CLOUD, channels.TWIN_SCENE)
+    feed({c: tap.callbacks[c] for c in followed}, count=INPUTS_PER_HANDLER // 4,
+         after=lambda c: (mirror.latest(c), inputs.scene, inputs.wrench_time))
     catch_all = tap.callbacks[".*"]
-    feed({c: catch_all for c in (channels.WRENCH_FILTERED, channels.SCANNER_CLOUD, channels.TWIN_SCENE,
-                                 channels.FAULT)}, count=INPUTS_PER_HANDLER // 4)
+    feed({c: catch_all for c in (*followed, channels.FAULT)}, count=INPUTS_PER_HANDLER // 4)
 
 
 def test_the_twin_handlers():

@@ -2,6 +2,7 @@
 model and spatulas as package data, finds the bridge by its documented rule (here: on PATH), and runs ecs-doctor and
 a servoing run on the twin from a folder outside the checkout. The venv borrows the dependencies of this one (a path
 in a .pth, so none of this venv's editable hooks run): no index is needed, and only the wheel's files are ecs."""
+import importlib.util
 import json
 import shutil
 import subprocess
@@ -53,6 +54,13 @@ def installed(tmp_path_factory):
     return {"wheel": wheel, "venv": venv, "site": site, "cwd": elsewhere, "env": env}
 
 
+def load_tool_test(name: str):
+    spec = importlib.util.spec_from_file_location(f"ecs_install_{name}", REPO / "tests" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 def run(installed, *args, timeout=300):
     return subprocess.run([str(installed["venv"] / "bin" / args[0]), *args[1:]], cwd=installed["cwd"],
                           env=installed["env"], capture_output=True, text=True, timeout=timeout)
@@ -69,6 +77,17 @@ def test_ecs_runs_from_the_wheel_not_the_checkout(installed):
     code = "import ecs_runtime, ecs_twin; print(ecs_runtime.__file__); print(ecs_twin.__file__)"
     out = run(installed, "python", "-c", code).stdout.split()
     assert out and all(Path(p).is_relative_to(installed["site"]) for p in out), out
+
+
+def test_the_installed_robot_pc_package_imports_nothing_of_the_twin_or_training(installed):
+    """Every module of the installed ecs_runtime, with mujoco, torch, onnx, ecs_twin and ecs_train made unimportable
+    (this venv could reach them through its borrowed dependencies; the robot PC has none of them)."""
+    layout = load_tool_test("test_layout")
+    code = layout.BLOCKER.format(blocked=set(layout.NOT_ON_THE_ROBOT_PC))
+    proc = run(installed, "python", "-c", code)
+    assert proc.returncode == 0, proc.stderr
+    assert int(proc.stdout.split()[-1]) >= len([n for n in zipfile.ZipFile(installed["wheel"]).namelist()
+                                                if n.startswith("ecs_runtime/") and n.endswith(".py")]) - 1
 
 
 def test_ecs_doctor_from_the_wheel(installed):

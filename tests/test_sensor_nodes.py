@@ -119,7 +119,8 @@ def test_ft_node_filters_only_this_clocks_readings():
             pump(bus)
         outs.append([(m.utime, list(m.force_n)) for m in out])
         if replayed:
-            assert node.raw_gate.dropped == 2 * 300 and node.state_gate.dropped == 30
+            dropped = node.mirror.dropped
+            assert dropped(channels.WRENCH_RAW) == 2 * 300 and dropped(channels.ROBOT_STATE) == 30
     live, with_replay = outs
     assert live and with_replay == live
 

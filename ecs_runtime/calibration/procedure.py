@@ -82,7 +82,7 @@ def run(kind: str, config: EcsConfig, config_path: Path, overrides: list[str], o
     with Cell(config, config_path, overrides, need=("sim", "bridge"), extra_overrides=extra,
               process="ecs-calibrate", attach=attach) as cell:
         client = ArmClient(cell.bus, g.max_step_translation_m, g.max_step_rotation_rad, clock=cell.clock,
-                           check=cell.check, key=cell.auth_key)
+                           check=cell.check, key=cell.auth_key, raw_wrenches=kind == "ft")
         client.arm()
         try:
             if kind == "ft":

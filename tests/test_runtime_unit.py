@@ -1,0 +1,249 @@
+"""The runtime's loop without a process: Runtime against an in-process bus (memq://) and a simulated clock, with a
+scripted cell on the other side that speaks the bridge's, ecs-ft's and the camera's messages. One test per way a run
+ends; each takes well under a second."""
+import subprocess
+
+import numpy as np
+import pytest
+
+from ecs_runtime import channels, ecs_lcm, se3
+from ecs_runtime.bus import open_bus
+from ecs_runtime.clock import WallClock
+from ecs_runtime.config import EcsConfig, load_config
+from ecs_runtime.launcher import CellError
+from ecs_runtime.messages import cloud_message
+from ecs_runtime.model.rigid import RigidContactModel
+from ecs_runtime.planning.goals import Goal
+from ecs_runtime.planning.report import RunRecord
+from ecs_runtime.runtime import Recorder, Runtime
+from ecs_runtime.spatula import load_spatula
+
+FAULT = ecs_lcm.fault_t
+STATE = ecs_lcm.robot_state_t
+TICK_US = 5_000  # the simulated clock's step: one robot state per step
+QUICK = ["lcm.url=memq://", "runtime.mppi.num_samples=64", "runtime.mppi.iterations=1", "runtime.max_steps=4",
+         "runtime.measure_with_scanner=false", "runtime.settle_s=0.02"]
+
+
+class SimulatedClock(WallClock):
+    """Time that passes only while the runtime waits: each step is TICK_US, after which the cell answers."""
+
+    twin = True
+
+    def __init__(self):
+        self.utime = 1_700_000_000_000_000
+        self.cell = None
+
+    def now_s(self) -> float:
+        return self.utime * 1e-6
+
+    def now_utime(self) -> int:
+        return self.utime
+
+    def step(self, bus) -> None:
+        self.utime += TICK_US
+        self.cell.tick(self.utime)
+        while bus.handle_timeout(0) > 0:
+            pass
+
+
+class ScriptedCell:
+    """The bridge (arms, takes signed targets, reaches each at once), ecs-ft (a filtered wrench every 10 ms) and the
+    camera (a cloud of the table every 100 ms), on the runtime's bus. The knobs make each way of ending happen."""
+
+    def __init__(self, config: EcsConfig, bus, clock: SimulatedClock):
+        self.config, self.bus, self.clock = config, bus, clock
+        clock.cell = self
+        self.auth_key = b"k" * 32
+        self.session, self.accepted, self.rejected, self.guard = 0, 0, 0, STATE.GUARD_DISARMED
+        self.T = se3.make_pose(se3.rotvec_to_matrix([np.pi, 0, 0]), [0.5, 0.0, 0.2])
+        self.force_n = np.array([0.0, 0.0, 3.0])  # what the tool is pressed with: in contact
+        self.reject_targets = self.silent_wrench = self.latch_fault = False
+        self.dead: str | None = None
+        self.states_sent = 0
+        bus.subscribe(channels.EE_TARGET, self._on_target)
+        bus.subscribe(channels.BRIDGE_REQUEST, self._on_request)
+
+    # the Cell the runtime is given
+    def check(self) -> None:
+        if self.dead:
+            raise CellError(f"{self.dead} died")
+
+    def logs(self) -> dict:
+        return {}
+
+    def _on_request(self, _channel, data):
+        req = ecs_lcm.bridge_request_t.decode(data)
+        if req.request == req.REQUEST_ARM:
+            self.session, self.guard = req.session_id, STATE.GUARD_ARMED
+        elif req.request == req.REQUEST_DISARM:
+            self.guard = STATE.GUARD_DISARMED
+
+    def _on_target(self, _channel, data):
+        msg = ecs_lcm.ee_target_t.decode(data)
+        if self.reject_targets or msg.session_id != self.session:
+            self.rejected = msg.seq
+            return
+        self.accepted = msg.seq
+        self.T = se3.pose_from_pq(msg.position_m, msg.quaternion_wxyz)
+
+    def tick(self, utime: int) -> None:
+        if self.latch_fault and self.guard != STATE.GUARD_FAULT:
+            self.guard = STATE.GUARD_FAULT
+            self._fault(FAULT.FAULT_FORCE_LIMIT, True, "force 45.0 N above the tare (max_force_n = 30)")
+        s = STATE()
+        p, q = se3.pose_to_pq(self.T)
+        s.utime, s.session_id, s.guard_state = utime, self.session, self.guard
+        s.ee_position_m, s.ee_quaternion_wxyz = list(p), list(q)
+        s.target_position_m, s.target_quaternion_wxyz = list(p), list(q)
+        s.last_accepted_seq, s.last_rejected_seq, s.setpoint_at_target = self.accepted, self.rejected, True
+        self.bus.publish(channels.ROBOT_STATE, s.encode())
+        self.states_sent += 1
+        if utime % 10_000 == 0 and not self.silent_wrench:
+            w = ecs_lcm.wrench_t()
+            w.utime, w.kind = utime, w.KIND_FILTERED
+            w.force_n, w.torque_nm = list(self.force_n), [0.0, 0.0, 0.0]
+            self.bus.publish(channels.WRENCH_FILTERED, w.encode())
+        if utime % 100_000 == 0:
+            self.bus.publish(channels.CAMERA_CLOUD, self._table_cloud(utime).encode())
+
+    def _fault(self, code, latched, message):
+        f = ecs_lcm.fault_t()
+        f.utime, f.source, f.code, f.severity = self.clock.now_utime(), "firmware_bridge", code, FAULT.SEVERITY_ERROR
+        f.latched, f.message = latched, message
+        self.bus.publish(channels.FAULT, f.encode())
+
+    def _table_cloud(self, utime):
+        """The table around the tool, seen from a camera at the base frame's origin (calibration = identity)."""
+        x, y = np.meshgrid(np.linspace(-0.1, 0.2, 40), np.linspace(-0.12, 0.12, 40))
+        points = np.column_stack([x.ravel() + self.T[0, 3], y.ravel() + self.T[1, 3], np.full(x.size, 0.0)])
+        return cloud_message(points, utime // 100_000, ecs_lcm.point_cloud_t.SOURCE_CAMERA, "camera", utime)
+
+
+def goal(lines) -> Goal:
+    return Goal("unit", 0.008, np.asarray(lines, float), "empty", "unit.json")
+
+
+STRAIGHT = [[[0.55 + 0.01 * i, -0.04, 0.0], [0.55 + 0.01 * i, 0.04, 0.0]] for i in range(4)]
+
+
+@pytest.fixture(autouse=True)
+def no_process(monkeypatch):
+    """None of these starts a process: the launcher's way of starting one fails the test."""
+    def refuse(*args, **kwargs):
+        raise AssertionError(f"a process was started: {args[0] if args else kwargs}")
+    monkeypatch.setattr(subprocess, "Popen", refuse)
+
+
+@pytest.fixture
+def runtime(tmp_path):
+    def make(lines=STRAIGHT, *overrides, model=None):
+        config = load_config(EcsConfig, None, [*QUICK, *overrides])
+        bus, clock = open_bus("memq://"), SimulatedClock()
+        cell = ScriptedCell(config, bus, clock)
+        tool = load_spatula(config.cell.tool)
+        model = model or RigidContactModel(tool, config.cell.flange_to_tool_m, config.cell.table_height_m, 0.004)
+        g = goal(lines)
+        record = RunRecord(goal=g, model=model.name, config_path="unit", overrides=[])
+        rt = Runtime(config, g, model, cell, np.eye(4), config.cell.tool, record, Recorder(tmp_path / "run.lcmlog"))
+        return rt, cell
+    return make
+
+
+class NanModel(RigidContactModel):
+    name = "nan"
+
+    def current(self, state):
+        f = super().current(state)
+        return type(f)(f.probability, np.full_like(f.line_ee, np.nan), f.wrench)
+
+
+def test_a_goal_the_rigid_model_tracks_is_reached(runtime):
+    rt, cell = runtime([STRAIGHT[0], STRAIGHT[0]])  # the approach puts the blade on line 0, which is line 1 too
+    stop = rt.run()
+    assert (stop.reason, stop.code) == ("goal reached", FAULT.FAULT_CLEARED), stop.message
+    assert cell.accepted >= 2 and len(rt.record.plans) >= 1
+
+
+def test_max_steps(runtime):
+    rt, _ = runtime(STRAIGHT, "runtime.max_steps=1")
+    stop = rt.run()
+    assert stop.reason == "max steps" and "max_steps = 1" in stop.message
+    assert len(rt.record.plans) == 1
+
+
+def test_contact_lost(runtime):
+    rt, cell = runtime(STRAIGHT, "runtime.max_steps_without_contact=2")
+    cell.force_n = np.zeros(3)  # the F/T measures no contact
+    stop = rt.run()
+    assert (stop.reason, stop.code) == ("contact lost", FAULT.FAULT_CONTACT_LOST), stop.message
+
+
+def test_no_filtered_wrench_is_stale_input(runtime):
+    rt, cell = runtime()
+    cell.silent_wrench = True
+    stop = rt.run()
+    assert (stop.reason, stop.code) == ("stale input", FAULT.FAULT_STALE_INPUT)
+    assert "filtered wrench" in stop.message
+
+
+def test_a_non_finite_model_stops_the_run(runtime):
+    config = load_config(EcsConfig)
+    rt, _ = runtime(STRAIGHT, model=NanModel(load_spatula("train_a"), config.cell.flange_to_tool_m))
+    stop = rt.run()
+    assert (stop.reason, stop.code) == ("model not finite", FAULT.FAULT_MODEL_NOT_FINITE), stop.message
+
+
+def test_a_rejected_target_is_a_bridge_fault(runtime):
+    rt, cell = runtime()
+    cell.reject_targets = True
+    stop = rt.run()
+    assert (stop.reason, stop.code) == ("bridge fault", FAULT.FAULT_COMMAND_REJECTED), stop.message
+    assert cell.accepted == 0  # nothing moved
+
+
+def test_a_latched_guard_fault_names_its_reason(runtime):
+    rt, cell = runtime()
+    original_tick = cell.tick
+
+    def tick(utime):
+        if cell.accepted >= 1:
+            cell.latch_fault = True
+        original_tick(utime)
+    cell.tick = tick
+    stop = rt.run()
+    assert stop.reason == "bridge fault" and "force 45.0 N" in stop.message, stop.message
+
+
+def test_a_dead_process_ends_the_run(runtime):
+    rt, cell = runtime()
+    original_tick = cell.tick
+
+    def tick(utime):
+        if cell.accepted >= 1:
+            cell.dead = "ecs-ft"
+        original_tick(utime)
+    cell.tick = tick
+    stop = rt.run()
+    assert (stop.reason, stop.code) == ("process died", FAULT.FAULT_PROCESS_DIED) and "ecs-ft died" in stop.message
+
+
+def test_an_interrupt_ends_the_run_cleanly(runtime):
+    rt, cell = runtime()
+    original_tick = cell.tick
+
+    def tick(utime):
+        if cell.accepted >= 1:
+            rt.request_stop()
+        original_tick(utime)
+    cell.tick = tick
+    stop = rt.run()
+    assert (stop.reason, stop.code) == ("interrupted", FAULT.FAULT_CLEARED)
+
+
+def test_no_bridge_is_a_missing_device(runtime):
+    rt, cell = runtime()
+    cell.tick = lambda utime: None  # nothing answers
+    stop = rt.run()
+    assert (stop.reason, stop.code) == ("bridge fault", FAULT.FAULT_DEVICE_MISSING)
+    assert "robot state from firmware_bridge" in stop.message
