@@ -57,6 +57,8 @@ def _section_flags(prefix: str, section) -> list[str]:
     flags = []
     for field in dataclasses.fields(section):
         value, key = getattr(section, field.name), f"{prefix}.{field.name}"
+        if value is None:  # an optional key left unset is a flag not given
+            continue
         flags += _section_flags(key, value) if dataclasses.is_dataclass(value) else [f"--{key}={_value(value)}"]
     return flags
 

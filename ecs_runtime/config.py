@@ -140,7 +140,7 @@ def _in_reach(section: str, name: str, corner) -> None:
 
 
 def _port(section: str, obj, name: str) -> None:
-    _within(section, obj, name, 1, 65535, "a UDP port")
+    _within(section, obj, name, 1, 65535, "a port")
 
 
 def _priority(section: str, value: int) -> None:
@@ -206,14 +206,18 @@ class FtSimConfig:
     torque_noise_nm: float
     force_bias_n: Vec3  # constant offset, sensor frame (what F/T calibration must find)
     torque_bias_nm: Vec3
-    counts_per_force: float  # NetFT counts per N (the real box reports it over HTTP)
+    # The emulated box's calibration, reported on its configuration page (netftapi2.xml) as the real box does.
+    counts_per_force: float  # NetFT counts per N
     counts_per_torque: float  # NetFT counts per N*m
+    product_name: str
     rdt_rate_hz: float  # RDT records per second while streaming
     rdt_port: int  # UDP port the emulated box listens on, 127.0.0.1
+    http_port: int  # TCP port of its configuration page, 127.0.0.1
 
     def __post_init__(self):
         _positive("sim.ft", self, "counts_per_force", "counts_per_torque", "rdt_rate_hz")
         _port("sim.ft", self, "rdt_port")
+        _port("sim.ft", self, "http_port")
         if self.force_noise_n < 0 or self.torque_noise_nm < 0:
             raise ConfigError("sim.ft: noise must be >= 0")
 
@@ -306,15 +310,26 @@ class SimConfig:
 
 @dataclasses.dataclass(frozen=True)
 class NetFtConfig:
+    """The ATI NetFT box. Its calibration (counts per unit) is the box's: the bridge reads it from the box's
+    configuration page at start. Set both counts_per_* only to override a box that does not serve the page; where
+    the box does serve it, a different value is a fault."""
     host: str
-    port: int
-    counts_per_force: float
-    counts_per_torque: float
+    port: int  # RDT, UDP
+    http_port: int  # its configuration page, TCP (80 on the real box)
+    calibration_timeout_s: float  # how long the bridge asks for the page at start (the box may still be booting)
     silence_timeout_s: float
+    counts_per_force: float | None = None  # counts per N
+    counts_per_torque: float | None = None  # counts per N*m
 
     def __post_init__(self):
-        _positive("bridge.netft", self, "port", "counts_per_force", "counts_per_torque", "silence_timeout_s")
+        _positive("bridge.netft", self, "port", "http_port", "calibration_timeout_s", "silence_timeout_s")
         _port("bridge.netft", self, "port")
+        _port("bridge.netft", self, "http_port")
+        if (self.counts_per_force is None) != (self.counts_per_torque is None):
+            raise ConfigError("bridge.netft: set both counts_per_force and counts_per_torque, or neither (the box "
+                              "reports both)")
+        if self.counts_per_force is not None:
+            _positive("bridge.netft", self, "counts_per_force", "counts_per_torque")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -699,7 +714,8 @@ def apply_override(data: dict, path: list[str], value: Any) -> None:
 
 # Overrides that differ between stacks of one config (their bus, ports and key, and the start rule the launcher sets):
 # not part of what a stack is configured to do.
-STACK_KEYS = ("lcm.url", "sim.ft.rdt_port", "bridge.netft.port", "bridge.auth_key_file", "sim.start_held")
+STACK_KEYS = ("lcm.url", "sim.ft.rdt_port", "sim.ft.http_port", "bridge.netft.port", "bridge.netft.http_port",
+              "bridge.auth_key_file", "sim.start_held")
 # Sections only a job reads (the runtime, a calibration, collection): not what the stack's processes do.
 JOB_SECTIONS = ("runtime.", "calibrate.", "collect.", "dataset.")
 

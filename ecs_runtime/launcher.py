@@ -151,13 +151,14 @@ class Cell:
                 bus_port.close()
             else:
                 raise CellError("no free LCM port for a stack of its own")
-            netft = reserve_udp_port("127.0.0.1")
+            netft = reserve_udp_port("127.0.0.1", tcp_too=True)
         except PortError as exc:
             self._unlock()
             raise CellError(str(exc)) from None
         self.ports.append(netft)
         self.url = url
-        self.stack_overrides = [f"lcm.url={url}", f"sim.ft.rdt_port={netft.port}", f"bridge.netft.port={netft.port}"]
+        self.stack_overrides = [f"lcm.url={url}", f"sim.ft.rdt_port={netft.port}", f"bridge.netft.port={netft.port}",
+                                f"sim.ft.http_port={netft.port}", f"bridge.netft.http_port={netft.port}"]
         return True
 
     def __enter__(self):

@@ -60,8 +60,8 @@ class PortReservation:
         self.close()
 
 
-def _bindable(port: int, host: str) -> bool:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+def _bindable(port: int, host: str, kind: int = socket.SOCK_DGRAM) -> bool:
+    with socket.socket(socket.AF_INET, kind) as s:
         try:
             s.bind((host, port))
         except OSError as exc:
@@ -71,8 +71,10 @@ def _bindable(port: int, host: str) -> bool:
     return True
 
 
-def reserve_udp_port(host: str = "", tries: int = 200, rng: random.Random | None = None) -> PortReservation:
-    """A free UDP port on host ("" = every address) that no other ecs process holds."""
+def reserve_udp_port(host: str = "", tries: int = 200, rng: random.Random | None = None,
+                     tcp_too: bool = False) -> PortReservation:
+    """A free UDP port on host ("" = every address) that no other ecs process holds; with tcp_too, free for TCP as
+    well (a NetFT box: RDT over UDP, its configuration page over TCP, on one number)."""
     rng = rng or random.SystemRandom()
     ports = candidate_ports()
     for _ in range(tries):
@@ -83,7 +85,8 @@ def reserve_udp_port(host: str = "", tries: int = 200, rng: random.Random | None
         except BlockingIOError:
             lock.close()
             continue
-        if _bindable(port, host) and (host == "" or _bindable(port, "")):
+        if (_bindable(port, host) and (host == "" or _bindable(port, ""))
+                and (not tcp_too or _bindable(port, host, socket.SOCK_STREAM))):
             return PortReservation(port, lock)
         lock.close()
     raise PortError(f"no free UDP port in {ports.start}-{ports.stop - 1} after {tries} tries")

@@ -5,11 +5,17 @@ Protocol (ATI 9620-05-NET FT manual, "Raw Data Transfer"): the client sends an 8
 the box answers each sample with a 36-byte record
   uint32 rdt_sequence, uint32 ft_sequence, uint32 status, int32 Fx, Fy, Fz, Tx, Ty, Tz (counts), big-endian.
 Force = counts / counts_per_force; torque = counts / counts_per_torque.
+
+Like the real box it serves its configuration page, GET /netftapi2.xml over HTTP, where clients read the
+calibration: <prodname>, <cfgcpf> and <cfgcpt> (counts per force and torque unit), <scfgfu> and <scfgtu> (the units).
 """
 from __future__ import annotations
 
+import html
+import http.server
 import socket
 import struct
+import threading
 
 import numpy as np
 
@@ -60,20 +66,64 @@ def decode_record(packet: bytes, counts_per_force: float, counts_per_torque: flo
     return rdt, ft, status, np.asarray(counts, float) / scale
 
 
+CONFIGURATION_PAGE = "/netftapi2.xml"
+# The twin's box reports newtons and newton-metres (ATI boxes may be set to others: N-mm, lbf, ...).
+FORCE_UNIT, TORQUE_UNIT = "N", "N-m"
+
+
+def configuration_xml(product_name: str, counts_per_force: float, counts_per_torque: float) -> str:
+    return (f"<?xml version=\"1.0\"?>\n<netft><prodname>{html.escape(product_name)}</prodname>"
+            f"<cfgcpf>{counts_per_force:.17g}</cfgcpf><cfgcpt>{counts_per_torque:.17g}</cfgcpt>"
+            f"<scfgfu>{FORCE_UNIT}</scfgfu><scfgtu>{TORQUE_UNIT}</scfgtu></netft>\n")
+
+
+class _ConfigurationServer(http.server.ThreadingHTTPServer):
+    daemon_threads = True
+    page = b""
+
+
+class _ConfigurationHandler(http.server.BaseHTTPRequestHandler):
+    def do_GET(self):  # noqa: N802 (http.server's name)
+        if self.path.split("?")[0] != CONFIGURATION_PAGE:
+            self.send_error(404)
+            return
+        self.send_response(200)
+        self.send_header("Content-Type", "text/xml")
+        self.send_header("Content-Length", str(len(self.server.page)))
+        self.end_headers()
+        self.wfile.write(self.server.page)
+
+    def log_message(self, *args):  # a client's every request is not the twin's news
+        pass
+
+
 class NetFtEmulator:
-    """Serves RDT on a UDP socket. Call poll() often and publish(wrench) at the sensor rate.
+    """Serves RDT on a UDP socket and the configuration page on a TCP port (a thread of its own, so a client can read
+    the calibration while the twin is still loading). Call poll() often and publish(wrench) at the sensor rate.
 
     Streams to whoever sent the last start command, until a stop command or sample_count records.
     The software bias command zeroes the current reading, as the real box does.
     """
 
-    def __init__(self, port: int, counts_per_force: float, counts_per_torque: float, host: str = "127.0.0.1"):
+    def __init__(self, port: int, counts_per_force: float, counts_per_torque: float, host: str = "127.0.0.1",
+                 http_port: int | None = None, product_name: str = "ecs twin Net F/T"):
         self.cpf, self.cpt = counts_per_force, counts_per_torque
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         self.sock.bind((host, port))
         self.sock.setblocking(False)
         self.port = self.sock.getsockname()[1]
+        try:
+            self.http = _ConfigurationServer((host, self.port if http_port is None else http_port),
+                                             _ConfigurationHandler)
+        except OSError:
+            self.sock.close()
+            raise
+        self.http.page = configuration_xml(product_name, counts_per_force, counts_per_torque).encode()
+        self.http_port = self.http.server_address[1]
+        self._http_thread = threading.Thread(target=self.http.serve_forever, kwargs={"poll_interval": 0.2},
+                                             name="netft-http", daemon=True)
+        self._http_thread.start()
         self.client = None
         self.remaining = 0  # records left to send; -1 = unlimited
         self.rdt_sequence = 0
@@ -123,4 +173,6 @@ class NetFtEmulator:
             self.remaining -= 1
 
     def close(self) -> None:
+        self.http.shutdown()
+        self.http.server_close()
         self.sock.close()

@@ -7,7 +7,8 @@
     world; a bridge that stops answering and shows no sign of running for sim.liveness_timeout_s of wall time (or
     runs silent for sim.busy_timeout_s: ecs_runtime/liveness.py) is named in a fault.
 
-  - F/T: an emulated ATI NetFT box (RDT over UDP on 127.0.0.1, sim.ft.rdt_port), one record per sensor sample.
+  - F/T: an emulated ATI NetFT box (RDT over UDP on 127.0.0.1, sim.ft.rdt_port), one record per sensor sample, and
+    its configuration page with the calibration (HTTP, sim.ft.http_port).
   - Camera: point_cloud_t on ECS_CAMERA_CLOUD at sim.camera.rate_hz, optical frame, capture time in utime.
   - Scanner: one world-frame cloud on ECS_SCANNER_CLOUD per scan_request_t on ECS_SCANNER_REQUEST (its ROI only,
     when it names one).
@@ -75,9 +76,17 @@ class SimProcess:
         self.fingerprint = fingerprint  # config_fingerprint of what it was started with, in its heartbeat
         self.bus = bus
         self.wall = wall
-        self.twin = Twin(config)
+        # The box first: the bridge reads its configuration page while the twin still loads. A test's netft_port
+        # (0: any free one) takes any free port for the page too.
         self.netft = NetFtEmulator(self.cfg.ft.rdt_port if netft_port is None else netft_port,
-                                   self.cfg.ft.counts_per_force, self.cfg.ft.counts_per_torque)
+                                   self.cfg.ft.counts_per_force, self.cfg.ft.counts_per_torque,
+                                   http_port=self.cfg.ft.http_port if netft_port is None else 0,
+                                   product_name=self.cfg.ft.product_name)
+        try:
+            self.twin = Twin(config)
+        except BaseException:
+            self.netft.close()
+            raise
         self.epoch_utime = time.time_ns() // 1000
         self.tick = 0
         self.clock_every = int(round(1.0 / (self.cfg.clock_rate_hz * CONTROL_PERIOD_S)))

@@ -16,6 +16,7 @@ find_package(lcm 1.5 REQUIRED CONFIG)
 find_package(GTest REQUIRED)
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(OpenSSL REQUIRED)  # HMAC-SHA256 of the client's targets and requests (src/auth.cpp)
+find_package(Poco REQUIRED COMPONENTS Foundation Net XML)  # the NetFT box's configuration page (src/netft_box.cpp)
 option(ECS_WITH_LIBFRANKA "Build the libfranka (real Panda) backend; needs libfranka" OFF)
 
 # C++ message types, generated from the repository's lcmtypes/ into the build tree (never committed).
@@ -43,9 +44,9 @@ target_link_libraries(ecs_lcmtypes INTERFACE lcm)
 
 # Everything backend-independent, in a library the tests link.
 add_library(ecs_bridge_core STATIC src/pose.cpp src/guard.cpp src/interpolator.cpp src/netft.cpp src/config.cpp
-            src/twin_arm.cpp src/bridge.cpp src/process_watch.cpp src/auth.cpp)
+            src/twin_arm.cpp src/bridge.cpp src/process_watch.cpp src/auth.cpp src/netft_box.cpp)
 target_include_directories(ecs_bridge_core PUBLIC "${CMAKE_CURRENT_SOURCE_DIR}/include")
-target_link_libraries(ecs_bridge_core PUBLIC ecs_lcmtypes Eigen3::Eigen OpenSSL::Crypto)
+target_link_libraries(ecs_bridge_core PUBLIC ecs_lcmtypes Eigen3::Eigen OpenSSL::Crypto Poco::Net Poco::XML)
 
 add_executable(firmware_bridge src/main.cpp)
 target_link_libraries(firmware_bridge PRIVATE ecs_bridge_core)
@@ -63,7 +64,7 @@ endif()
 enable_testing()
 include(GoogleTest)
 foreach(test_name test_lcmtypes test_guard test_interpolator test_netft test_config test_silence_timer test_process_watch
-                  test_fuzz_handlers test_auth)
+                  test_fuzz_handlers test_auth test_netft_box)
   add_executable(${test_name} test/${test_name}.cpp)
   target_link_libraries(${test_name} PRIVATE ecs_bridge_core GTest::gtest_main)
   target_compile_definitions(${test_name} PRIVATE ECS_SOURCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}/.."

@@ -31,8 +31,9 @@ KEY = auth.read_key(KEY_FILE)
 
 
 def free_udp_port() -> int:
-    """A NetFT port on 127.0.0.1 that no other socket or test on this host will take."""
-    _RESERVED.append(reserve_udp_port("127.0.0.1"))
+    """A NetFT port on 127.0.0.1 (RDT over UDP, the configuration page over TCP) that no other socket or test on this
+    host will take."""
+    _RESERVED.append(reserve_udp_port("127.0.0.1", tcp_too=True))
     return _RESERVED[-1].port
 
 
@@ -161,9 +162,14 @@ class Processes:
                 proc.kill()
 
 
+def stack_sets(url: str, netft_port: int) -> list[str]:
+    """The --set values of a stack of its own: its bus and its box (RDT and configuration page on one number)."""
+    return [f"lcm.url={url}", f"sim.ft.rdt_port={netft_port}", f"bridge.netft.port={netft_port}",
+            f"sim.ft.http_port={netft_port}", f"bridge.netft.http_port={netft_port}"]
+
+
 def overrides(url: str, netft_port: int, extra=()) -> list[str]:
-    out = [f"lcm.url={url}", f"sim.ft.rdt_port={netft_port}", f"bridge.netft.port={netft_port}",
-           f"bridge.auth_key_file={KEY_FILE}", *extra]
+    out = [*stack_sets(url, netft_port), f"bridge.auth_key_file={KEY_FILE}", *extra]
     return [a for item in out for a in ("--set", item)]
 
 

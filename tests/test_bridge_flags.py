@@ -14,8 +14,9 @@ HARDWARE = REPO / "ecs_runtime" / "configs" / "hardware.toml"
 
 
 def leaves(section) -> int:
-    return sum(leaves(getattr(section, f.name)) if dataclasses.is_dataclass(getattr(section, f.name)) else 1
-               for f in dataclasses.fields(section))
+    """The settings set in a section (an optional one left unset, None, is no flag)."""
+    return sum(leaves(value) if dataclasses.is_dataclass(value) else value is not None
+               for value in (getattr(section, f.name) for f in dataclasses.fields(section)))
 
 
 def flags_of(path=None, overrides=()) -> dict:
@@ -39,6 +40,9 @@ def test_every_setting_the_bridge_reads_is_one_flag():
     flags = bridge_flags(config, "f" * 64)
     assert len(flags) == len(set(f.split("=")[0] for f in flags))
     assert len(flags) == 2 + leaves(config.bridge) + leaves(config.cell.arm)  # + lcm.url, fingerprint
+    overridden = bridge_flags(load_config(EcsConfig, None, ["bridge.netft.counts_per_force=5.0",
+                                                             "bridge.netft.counts_per_torque=7.0"]), "f" * 64)
+    assert set(overridden) - set(flags) == {"--bridge.netft.counts_per_force=5.0", "--bridge.netft.counts_per_torque=7.0"}
 
 
 def test_the_bridge_takes_the_twin_flags_and_stops_only_at_the_missing_key_file():

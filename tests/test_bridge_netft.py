@@ -1,7 +1,9 @@
-"""firmware_bridge against a fake NetFT box that speaks real RDT over UDP on 127.0.0.1 and misbehaves on request.
+"""firmware_bridge against a fake NetFT box that speaks real RDT over UDP on 127.0.0.1 and misbehaves on request,
+and serves its configuration page (netftapi2.xml) over HTTP on the same port number, as the real box does on port 80.
 
-The fake is written from the RDT layout here, independently of ecs_twin.netft.
+The fake is written from the RDT layout and the page's tags here, independently of ecs_twin.netft.
 """
+import http.server
 import signal
 import socket
 import struct
@@ -13,14 +15,35 @@ import pytest
 from bridge_harness import FakeTwin, Processes, Recorder, free_udp_port, output, private_lcm_url, start_bridge
 from ecs_runtime import channels, ecs_lcm
 
-CPF, CPT = 1_000_000.0, 2_000_000.0  # the twin config's scales, which the bridge reads
+CPF, CPT = 1_000_000.0, 2_000_000.0  # counts per N and per N*m
+# The box's page gives torque per N*mm, as many ATI boxes are set: the bridge must convert.
+PAGE = (f"<?xml version=\"1.0\"?><netft><prodname>Fake Net F/T</prodname><cfgcpf>{CPF:.0f}</cfgcpf>"
+        f"<cfgcpt>{CPT / 1000:.0f}</cfgcpt><scfgfu>N</scfgfu><scfgtu>N-mm</scfgtu></netft>").encode()
 F = ecs_lcm.fault_t
 
 
-class FakeNetFt:
-    """Streams 1 kHz records after a start command; `mode` picks the misbehaviour."""
+class _Page(http.server.BaseHTTPRequestHandler):
+    def do_GET(self):  # noqa: N802
+        if self.path != "/netftapi2.xml":
+            self.send_error(404)
+            return
+        self.send_response(200)
+        self.send_header("Content-Length", str(len(PAGE)))
+        self.end_headers()
+        self.wfile.write(PAGE)
 
-    def __init__(self, port):
+    def log_message(self, *args):
+        pass
+
+
+class FakeNetFt:
+    """Streams 1 kHz records after a start command; `mode` picks the misbehaviour. serve_page=False: a box without
+    its configuration page."""
+
+    def __init__(self, port, serve_page=True):
+        self.http = http.server.ThreadingHTTPServer(("127.0.0.1", port), _Page) if serve_page else None
+        if self.http:
+            threading.Thread(target=self.http.serve_forever, kwargs={"poll_interval": 0.1}, daemon=True).start()
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", port))
         self.sock.settimeout(0.0005)
@@ -70,6 +93,9 @@ class FakeNetFt:
         self._stop.set()
         self.thread.join(timeout=1)
         self.sock.close()
+        if self.http:
+            self.http.shutdown()
+            self.http.server_close()
 
 
 @pytest.fixture()
@@ -95,12 +121,56 @@ def faults(rec, code):
     return [m for _, m in rec.get(channels.FAULT) if m.code == code]
 
 
-def test_counts_are_scaled_by_the_configured_counts_per_unit(rig):
+def test_counts_are_scaled_by_the_boxs_own_calibration(rig):
     _, rec, _ = rig
     w = rec.latest(channels.WRENCH_RAW)
     assert w.force_n == pytest.approx([0.5, -0.25, 2.0])
     assert w.torque_nm == pytest.approx([0.01, 0.02, -0.03])
     assert w.kind == ecs_lcm.wrench_t.KIND_RAW and w.frame == "ft_sensor"
+    assert "calibration from the box (Fake Net F/T)" in output(rig[2])
+
+
+@pytest.fixture()
+def bare():
+    """A bus, a fake twin and the harness; the test starts its own box and bridge."""
+    url, port = private_lcm_url(), free_udp_port()
+    procs, rec, twin, boxes = Processes(), Recorder(url), FakeTwin(url), []
+    try:
+        yield url, port, procs, rec, boxes
+    finally:
+        procs.stop_all()
+        twin.close()
+        rec.close()
+        for box in boxes:
+            box.close()
+
+
+def test_an_override_the_box_contradicts_stops_the_bridge_before_it_streams(bare):
+    url, port, procs, rec, boxes = bare
+    boxes.append(FakeNetFt(port))
+    bridge = start_bridge(procs, url, port, ["bridge.netft.counts_per_force=1000000.0",
+                                             "bridge.netft.counts_per_torque=1000000.0"])  # the box says 2e6
+    assert bridge.wait(timeout=60) == 1, output(bridge)
+    assert "counts_per_torque = 1000000 in the config, but the box (Fake Net F/T) reports 2000000" in output(bridge)
+    rec.wait_for(lambda: faults(rec, F.FAULT_FT_STATUS), 5.0, "the refusal on the bus")
+    assert "NetFT calibration" in faults(rec, F.FAULT_FT_STATUS)[0].message
+    assert rec.get(channels.WRENCH_RAW) == [] and boxes[0].commands == []  # nothing streamed
+
+
+def test_a_box_without_its_page_needs_an_override(bare):
+    url, port, procs, rec, boxes = bare
+    boxes.append(FakeNetFt(port, serve_page=False))
+    bridge = start_bridge(procs, url, port, ["bridge.netft.calibration_timeout_s=0.5"])
+    assert bridge.wait(timeout=60) == 1, output(bridge)
+    assert "no NetFT calibration" in output(bridge) and "netftapi2.xml" in output(bridge)
+
+    bridge = start_bridge(procs, url, port, ["bridge.netft.calibration_timeout_s=0.5",
+                                             f"bridge.netft.counts_per_force={CPF / 2}",
+                                             f"bridge.netft.counts_per_torque={CPT / 2}"])
+    rec.wait_for(lambda: (w := rec.latest(channels.WRENCH_RAW)) is not None and w.sensor_status == 0, 20.0,
+                 "the bridge to stream")
+    assert rec.latest(channels.WRENCH_RAW).force_n == pytest.approx([1.0, -0.5, 4.0])  # the override's scale
+    assert "the config's override" in output(bridge)
 
 
 def test_silence_is_reported_and_streaming_is_requested_again(rig):

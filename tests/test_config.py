@@ -153,6 +153,17 @@ def test_a_limit_beyond_its_physical_bound_is_refused_before_anything_starts(ove
 HARDWARE = REPO / "ecs_runtime" / "configs" / "hardware.toml"
 
 
+def test_the_netft_calibration_is_the_boxs_and_an_override_sets_both():
+    assert load_config(EcsConfig).bridge.netft.counts_per_force is None  # the bridge reads the box's page
+    assert load_config(EcsConfig, HARDWARE).bridge.netft.counts_per_force is None
+    both = load_config(EcsConfig, None, ["bridge.netft.counts_per_force=5.0", "bridge.netft.counts_per_torque=7.0"])
+    assert (both.bridge.netft.counts_per_force, both.bridge.netft.counts_per_torque) == (5.0, 7.0)
+    with pytest.raises(ConfigError, match="bridge.netft: set both counts_per_force and counts_per_torque"):
+        load_config(EcsConfig, None, ["bridge.netft.counts_per_force=5.0"])
+    with pytest.raises(ConfigError, match="bridge.netft.counts_per_torque: must be > 0"):
+        load_config(EcsConfig, None, ["bridge.netft.counts_per_force=5.0", "bridge.netft.counts_per_torque=0.0"])
+
+
 def test_hardware_builds_on_the_cell_and_has_nothing_of_the_twin():
     hardware, twin = load_config(EcsConfig, HARDWARE), load_config(EcsConfig)
     assert hardware.sim is None and hardware.collect is None

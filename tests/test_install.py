@@ -15,7 +15,7 @@ import pytest
 
 pytest.importorskip("mujoco")
 
-from bridge_harness import free_udp_port, private_lcm_url  # noqa: E402
+from bridge_harness import free_udp_port, private_lcm_url, stack_sets  # noqa: E402
 from conftest import REPO  # noqa: E402
 from ecs_runtime.bridge_process import CHECKOUT_BUILD  # noqa: E402
 
@@ -101,8 +101,7 @@ def test_the_readme_run_from_the_wheel(installed):
     goal.parent.mkdir()
     shutil.copy(REPO / "goals" / "straight.json", goal)
     port = free_udp_port()
-    sets = [f"lcm.url={private_lcm_url()}", f"sim.ft.rdt_port={port}", f"bridge.netft.port={port}",
-            "sim.realtime_factor=0", "runtime.out_dir=runs"]
+    sets = [*stack_sets(private_lcm_url(), port), "sim.realtime_factor=0", "runtime.out_dir=runs"]
     proc = run(installed, "ecs-runtime", "--goal", "goals/straight.json", *[a for s in sets for a in ("--set", s)])
     assert proc.returncode == 0, proc.stdout + proc.stderr
     summary = json.loads(next((installed["cwd"] / "runs").glob("*/summary.json")).read_text())

@@ -10,7 +10,7 @@ import pytest
 
 pytest.importorskip("mujoco")
 
-from bridge_harness import free_udp_port, private_lcm_url  # noqa: E402
+from bridge_harness import free_udp_port, private_lcm_url, stack_sets  # noqa: E402
 from conftest import REPO  # noqa: E402
 from ecs_runtime import channels, ecs_lcm  # noqa: E402
 
@@ -28,8 +28,7 @@ def short_goal(tmp_path, lines=3, **extra):
 def run_runtime(tmp_path, goal, *sets, timeout=240):
     port = free_udp_port()
     args = [sys.executable, "-m", "ecs_runtime.runtime", "--goal", str(goal)]
-    for s in (f"lcm.url={private_lcm_url()}", f"sim.ft.rdt_port={port}", f"bridge.netft.port={port}",
-              f'runtime.out_dir="{tmp_path / "runs"}"', "sim.realtime_factor=0", *sets):
+    for s in (*stack_sets(private_lcm_url(), port), f'runtime.out_dir="{tmp_path / "runs"}"', "sim.realtime_factor=0", *sets):
         args += ["--set", s]
     proc = subprocess.run(args, capture_output=True, text=True, timeout=timeout, cwd=tmp_path)
     runs = sorted((tmp_path / "runs").glob("*")) if (tmp_path / "runs").exists() else []

@@ -270,3 +270,19 @@ def test_realtime_factor_paces_twin_time():
     stats = process.run(sim_duration_s=0.1)
     process.close()
     assert stats["wall_s"] >= 0.19  # 0.1 s of twin time at half real time
+
+
+def test_the_box_serves_its_configuration_page(sim):
+    import urllib.error
+    import urllib.request
+    import xml.etree.ElementTree as ET
+
+    process, _ = sim
+    base = f"http://127.0.0.1:{process.netft.http_port}"
+    page = ET.fromstring(urllib.request.urlopen(f"{base}/netftapi2.xml", timeout=5).read())
+    assert float(page.findtext("cfgcpf")) == process.cfg.ft.counts_per_force
+    assert float(page.findtext("cfgcpt")) == process.cfg.ft.counts_per_torque
+    assert (page.findtext("scfgfu"), page.findtext("scfgtu")) == ("N", "N-m")
+    assert page.findtext("prodname") == process.cfg.ft.product_name
+    with pytest.raises(urllib.error.HTTPError, match="404"):
+        urllib.request.urlopen(f"{base}/index.html", timeout=5)

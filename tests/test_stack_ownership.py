@@ -9,7 +9,7 @@ import pytest
 pytest.importorskip("mujoco")
 
 from bridge_harness import (KEY_FILE, Processes, Recorder, free_udp_port, overrides, private_lcm_url,  # noqa: E402
-                            start_bridge, start_sim)
+                            stack_sets, start_bridge, start_sim)
 from ecs_runtime import channels  # noqa: E402
 from test_runtime import short_goal  # noqa: E402
 
@@ -36,8 +36,8 @@ def hand_started(request):
 
 def runtime(tmp_path, stack, *args):
     cmd = [sys.executable, "-m", "ecs_runtime.runtime", "--goal", str(short_goal(tmp_path, lines=2)), *args]
-    for s in (f"lcm.url={stack['url']}", f"sim.ft.rdt_port={stack['port']}", f"bridge.netft.port={stack['port']}",
-              f"bridge.auth_key_file={KEY_FILE}", f'runtime.out_dir="{tmp_path / "runs"}"'):
+    for s in (*stack_sets(stack["url"], stack["port"]), f"bridge.auth_key_file={KEY_FILE}",
+              f'runtime.out_dir="{tmp_path / "runs"}"'):
         cmd += ["--set", s]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=240, cwd=tmp_path)
     runs = sorted((tmp_path / "runs").glob("*"))

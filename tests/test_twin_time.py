@@ -17,7 +17,7 @@ import pytest
 
 pytest.importorskip("mujoco")
 
-from bridge_harness import free_udp_port, private_lcm_url  # noqa: E402
+from bridge_harness import free_udp_port, private_lcm_url, stack_sets  # noqa: E402
 from ecs_runtime import channels, ecs_lcm  # noqa: E402
 from ecs_runtime.config import EcsConfig, load_config  # noqa: E402
 
@@ -43,7 +43,7 @@ class Run:
         own, self.url = [], None
         if private:
             port, self.url = free_udp_port(), private_lcm_url()
-            own = [f"lcm.url={self.url}", f"sim.ft.rdt_port={port}", f"bridge.netft.port={port}"]
+            own = stack_sets(self.url, port)
         self.out_dir = tmp_path / "runs"
         for s in (*own, f'runtime.out_dir="{self.out_dir}"', "sim.realtime_factor=0", *sets):
             args += ["--set", s]
@@ -171,8 +171,10 @@ def run_under_full_scans(run: Run) -> int:
 
 def test_a_twin_silent_while_it_works_is_held_up_not_gone(tmp_path):
     """A scan of the whole scene takes the twin ~0.25 s of CPU without a message: past limits of 0.1 s. Judged by
-    silence alone (the busy limit set to the liveness limit) that is a fault naming the twin; judged by whether it
-    runs, the run goes on to the goal."""
+    silence alone (the bridge's busy limit for the twin set to its link limit) that is a fault naming the twin; judged
+    by whether it runs, the run goes on to the goal. Only the bridge's judgement of the twin is made tight in the
+    control: with the runtime's limits tight too (sim.busy_timeout_s, which it holds every process it follows to), a
+    loaded host had ecs-ft lag 0.1 s behind twin time at the start and named it first."""
     tight = ["sim.liveness_timeout_s=0.1", "bridge.twin_link_timeout_s=0.1"]
     goal = goal_file(tmp_path, 4)
     (tmp_path / "watched").mkdir()
@@ -181,7 +183,7 @@ def test_a_twin_silent_while_it_works_is_held_up_not_gone(tmp_path):
     summary, _ = run.summary()
     assert summary["exit_reason"] == "goal reached"
     (tmp_path / "silence").mkdir()
-    control = Run(tmp_path / "silence", goal, *tight, "sim.busy_timeout_s=0.1", "bridge.twin_busy_timeout_s=0.1")
+    control = Run(tmp_path / "silence", goal, *tight, "bridge.twin_busy_timeout_s=0.1")
     assert run_under_full_scans(control) == 1, "the twin was never silent past the limit: this test shows nothing"
     line = control.result_line()
     if "the bridge's log says: " in line:

@@ -7,6 +7,7 @@
 #   libeigen3-dev           firmware_bridge math
 #   libgtest-dev            firmware_bridge tests
 #   libssl-dev              firmware_bridge checks the HMAC on every target and request (OpenSSL's libcrypto)
+#   libpoco-dev             firmware_bridge reads the NetFT box's configuration page (Poco Net, XML); libfranka
 #   iproute2, procps        `ip` and `sysctl` for the LCM loopback set-up
 set -euo pipefail
 
@@ -14,7 +15,7 @@ need=()
 have_pkg() { dpkg-query -W -f='${Status}' "$1" 2>/dev/null | grep -q "install ok installed"; }
 have_cmd() { command -v "$1" >/dev/null 2>&1; }
 
-for pkg in libusb-1.0-0 libgomp1 libglib2.0-0 libeigen3-dev libgtest-dev libssl-dev; do
+for pkg in libusb-1.0-0 libgomp1 libglib2.0-0 libeigen3-dev libgtest-dev libssl-dev libpoco-dev; do
   have_pkg "$pkg" || need+=("$pkg")
 done
 have_cmd javac && have_cmd jar || need+=(default-jdk-headless)

@@ -3,6 +3,7 @@
 #include <cerrno>
 #include <cmath>
 #include <cstdlib>
+#include <limits>
 #include <map>
 #include <sstream>
 
@@ -35,6 +36,10 @@ class Flags {
     return it->second;
   }
   double Number(const std::string& key) { return ParseNumber(key, String(key)); }
+  std::optional<double> OptionalNumber(const std::string& key) {
+    if (!values_.count(key)) return std::nullopt;
+    return Number(key);
+  }
   int Integer(const std::string& key) {
     const std::string text = String(key);
     errno = 0;
@@ -92,9 +97,15 @@ BridgeConfig ParseBridgeFlags(const std::vector<std::string>& args) {
   c.auth_key_file = f.String("bridge.auth_key_file");
   c.netft.host = f.String("bridge.netft.host");
   c.netft.port = f.Integer("bridge.netft.port");
-  c.netft.counts_per_force = f.Number("bridge.netft.counts_per_force");
-  c.netft.counts_per_torque = f.Number("bridge.netft.counts_per_torque");
+  c.netft.counts_per_force = c.netft.counts_per_torque = std::numeric_limits<double>::quiet_NaN();
   c.netft.silence_timeout_s = f.Number("bridge.netft.silence_timeout_s");
+  c.netft_box.http_port = f.Integer("bridge.netft.http_port");
+  c.netft_box.calibration_timeout_s = f.Number("bridge.netft.calibration_timeout_s");
+  c.netft_box.counts_per_force = f.OptionalNumber("bridge.netft.counts_per_force");
+  c.netft_box.counts_per_torque = f.OptionalNumber("bridge.netft.counts_per_torque");
+  if (c.netft_box.counts_per_force.has_value() != c.netft_box.counts_per_torque.has_value()) {
+    throw ConfigError("--bridge.netft.counts_per_force and --bridge.netft.counts_per_torque: both or neither");
+  }
   c.guard.max_command_age_s = f.Number("bridge.guard.max_command_age_s");
   c.guard.expire_s = f.Number("bridge.guard.expire_s");
   c.guard.max_step_translation_m = f.Number("bridge.guard.max_step_translation_m");

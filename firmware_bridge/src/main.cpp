@@ -3,9 +3,9 @@
 //   ecs-bridge --config ecs_runtime/configs/twin.toml [--set bridge.guard.max_force_n=20 ...]
 //
 // Started by ecs-bridge (ecs_runtime/bridge_process.py), which checks the config and hands it over as flags; reads
-// the key file and opens the bus and the F/T box before touching the arm, then runs one loop until SIGINT or SIGTERM,
-// when it sends the NetFT stop command and exits 0. On the Panda libfranka's 1 kHz
-// callback drives it, on the wall clock; on the twin each of the twin's arm states is one tick, on twin time.
+// the key file, opens the bus, reads the F/T box's calibration from its configuration page and opens the box before
+// touching the arm, then runs one loop until SIGINT or SIGTERM, when it sends the NetFT stop command and exits 0.
+// On the Panda libfranka's 1 kHz callback drives it, on the wall clock; on the twin each of the twin's arm states is one tick, on twin time.
 #include <poll.h>
 #include <sched.h>
 #include <time.h>
@@ -25,7 +25,9 @@
 #include "ecs_bridge/bridge.hpp"
 #include "ecs_bridge/channels.hpp"
 #include "ecs_bridge/config.hpp"
+#include "ecs_bridge/netft_box.hpp"
 #include "ecs_bridge/process_watch.hpp"
+#include "ecs_lcm/fault_t.hpp"
 #ifdef ECS_WITH_LIBFRANKA
 #include <franka/exception.h>
 
@@ -61,6 +63,20 @@ void UseRealtimePriority(int priority) {
 }
 #endif
 
+// A reason not to start, on the bus as well as in the log: whoever waits for this bridge hears why it went.
+void PublishStartFault(lcm::LCM& bus, int32_t code, const std::string& message) {
+  ecs_lcm::fault_t msg{};
+  msg.utime = std::chrono::duration_cast<std::chrono::microseconds>(
+                  std::chrono::system_clock::now().time_since_epoch()).count();
+  msg.source = "firmware_bridge";
+  msg.code = code;
+  msg.severity = ecs_lcm::fault_t::SEVERITY_ERROR;
+  msg.latched = true;
+  msg.message = message;
+  bus.publish(ecs_bridge::channels::kFault, &msg);
+  std::fprintf(stderr, "firmware_bridge: %s\n", message.c_str());
+}
+
 constexpr const char* kUsage = R"(usage: firmware_bridge --lcm.url=URL --bridge.KEY=VALUE ... (start it with ecs-bridge)
 
 The bridge between ecs and the hardware: the arm (the twin over its LCM arm link, or a Panda via libfranka) and
@@ -69,7 +85,8 @@ only when the bridge is armed for its session, its sequence number is new, it is
 inside the workspace, and the force is under the limit. Otherwise the arm holds and ECS_FAULT says why.
 
 Its settings are flags named by the config's keys, one per key of [lcm] url, [bridge] and [cell.arm], all
-required. `ecs-bridge --config FILE [--set KEY=VALUE ...]` checks the config and starts this binary with them;
+required but the NetFT counts per unit, which the box reports on its configuration page (netftapi2.xml) and the
+flags only override. `ecs-bridge --config FILE [--set KEY=VALUE ...]` checks the config and starts this binary with them;
 `ecs-bridge --print-flags` shows them.
   --help               this text
 )";
@@ -196,6 +213,22 @@ int DoMain(int argc, char** argv) {
   lcm::LCM bus(config.lcm_url);
   if (!bus.good()) {
     std::fprintf(stderr, "firmware_bridge: cannot open LCM at '%s'\n", config.lcm_url.c_str());
+    return 1;
+  }
+  // The box's calibration before anything streams: counts in the wrong scale would be believed forces.
+  std::string box_error;
+  const auto box = ecs_bridge::netft::ReadBoxCalibration(config.netft.host, config.netft_box.http_port,
+                                                         config.netft_box.calibration_timeout_s, SteadyNowS,
+                                                         &box_error);
+  try {
+    const auto counts = ecs_bridge::netft::ResolveCalibration(box, box_error, config.netft_box.counts_per_force,
+                                                              config.netft_box.counts_per_torque);
+    config.netft.counts_per_force = counts.force;
+    config.netft.counts_per_torque = counts.torque;
+    std::fprintf(stderr, "firmware_bridge: NetFT calibration from %s: %.17g counts per N, %.17g per N*m\n",
+                 counts.source.c_str(), counts.force, counts.torque);
+  } catch (const ecs_bridge::netft::BoxError& e) {
+    PublishStartFault(bus, ecs_lcm::fault_t::FAULT_FT_STATUS, std::string("NetFT calibration: ") + e.what());
     return 1;
   }
   std::unique_ptr<ecs_bridge::netft::Client> netft;

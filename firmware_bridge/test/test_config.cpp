@@ -14,7 +14,8 @@ TEST(Config, ParsesTheTwinConfigsFlags) {
   EXPECT_NE(c.lcm_url.find("ttl=0"), std::string::npos);
   EXPECT_GT(c.guard.max_force_n, 0);
   EXPECT_GE(c.state_rate_hz, 100);
-  EXPECT_NE(c.netft.counts_per_force, c.netft.counts_per_torque);
+  EXPECT_FALSE(c.netft_box.counts_per_force.has_value());  // the twin's box reports its own calibration
+  EXPECT_GT(c.netft_box.calibration_timeout_s, 0);
   EXPECT_EQ(c.realtime_priority, 0);  // the twin runs in lockstep: no real-time scheduling
   EXPECT_GT(c.twin_link_timeout_s, 0.5);
   EXPECT_LT(c.guard.workspace_min_m.z(), c.guard.workspace_max_m.z());
@@ -54,6 +55,15 @@ TEST(Config, ErrorsNameTheFlag) {
   auto twice = TwinFlags();
   twice.push_back(twice.back());
   ExpectError(twice, "given twice");
+}
+
+TEST(Config, TheNetFtCountsAreAnOverrideOfBothOrNeither) {
+  const BridgeConfig c = TwinConfig({"--bridge.netft.counts_per_force=1000", "--bridge.netft.counts_per_torque=2000"});
+  EXPECT_EQ(*c.netft_box.counts_per_force, 1000.0);
+  EXPECT_EQ(*c.netft_box.counts_per_torque, 2000.0);
+  ExpectError(TwinFlagsWith({"--bridge.netft.counts_per_force=1000"}), "both or neither");
+  ExpectError(TwinFlagsWith({"--bridge.netft.counts_per_force=x", "--bridge.netft.counts_per_torque=1"}),
+              "--bridge.netft.counts_per_force");
 }
 
 TEST(Config, EveryFlagIsRequired) {

@@ -71,7 +71,8 @@ TEST(Fuzz, NoDatagramEscapesTheBridgesHandlers) {
   std::printf("ECS_FUZZ_SEED=%u\n", seed);
   std::mt19937 rng(seed);
 
-  const auto config = TwinConfig({"--lcm.url=memq://"});
+  auto config = TwinConfig({"--lcm.url=memq://"});
+  config.netft.counts_per_force = config.netft.counts_per_torque = 1e6;  // no box here to read them from
   lcm::LCM bus("memq://");
   ASSERT_TRUE(bus.good());
   TwinArm arm(bus, channels::kTwinArmState, channels::kTwinArmSetpoint, channels::kHeartbeat);

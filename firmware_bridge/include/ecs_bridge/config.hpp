@@ -4,6 +4,7 @@
 // checks that every flag is known, present once and of its type.
 #pragma once
 
+#include <optional>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -28,6 +29,14 @@ struct FrankaConfig {
   double arm_link_timeout_s;  // wall time without a libfranka robot state -> latched fault
 };
 
+// Where the NetFT box's calibration comes from (netft_box.hpp): its configuration page, or an override.
+struct NetFtBoxConfig {
+  int http_port;
+  double calibration_timeout_s;  // wall time the page is asked for at start
+  std::optional<double> counts_per_force;   // override, counts per N; both or neither
+  std::optional<double> counts_per_torque;  // counts per N*m
+};
+
 struct BridgeConfig {
   std::string lcm_url;
   std::string backend;  // "twin" or "franka"
@@ -42,7 +51,8 @@ struct BridgeConfig {
   int realtime_priority;  // franka backend: SCHED_FIFO priority, 1-99; 0 keeps the default scheduler
   std::string auth_key_file;  // the key a client's targets and requests must carry an HMAC under (auth.hpp)
   std::string fingerprint;  // ecs_runtime.config.config_fingerprint of the file and overrides it was loaded from
-  netft::ClientOptions netft;
+  netft::ClientOptions netft;  // its counts_per_* are NaN until the box's calibration is resolved at start
+  NetFtBoxConfig netft_box;
   GuardLimits guard;
   MotionLimits motion;
   FrankaConfig franka;
