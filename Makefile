@@ -6,11 +6,12 @@ PY := $(VENV)/bin/python
 BUILD := build
 JAR := $(BUILD)/ecs_lcm.jar
 BRIDGE_BUILD := $(BUILD)/firmware_bridge
+FRANKA_BUILD := $(BUILD)/firmware_bridge_franka
 LCM_CMAKE_DIR = $(shell $(PY) -c 'import lcm, pathlib; print(pathlib.Path(lcm.__file__).parent.parent / "lib/lcm/cmake")')
 
-.PHONY: setup sysdeps loopback venv bridge jar demo test pytest ctest spy lcmtypes clean
+.PHONY: setup sysdeps loopback venv bridge franka jar demo test pytest ctest spy lcmtypes clean
 
-setup: sysdeps venv jar bridge loopback
+setup: sysdeps venv jar bridge franka loopback
 
 sysdeps:
 	@bash tools/install-system-deps.sh
@@ -31,6 +32,15 @@ bridge: $(VENV)/.installed
 	$(PY) -m ecs_runtime.bridge_process --print-flags > $(BRIDGE_BUILD)/twin.flags
 	cmake --build $(BRIDGE_BUILD) -j 2
 
+# The bridge a second time, with the franka backend against libfranka 0.9.2 (the system's, or the vendored one built
+# into build/libfranka), and that backend's tests against a fake FCI peer. The twin's bridge is the one above.
+franka: $(VENV)/.installed
+	@franka_dir=$$(bash tools/build-libfranka.sh $(BUILD)) && \
+	cmake -S firmware_bridge -B $(FRANKA_BUILD) -Dlcm_DIR=$(LCM_CMAKE_DIR) -DECS_WITH_LIBFRANKA=ON \
+	      -DFranka_DIR=$$franka_dir -DECS_TWIN_TESTS=OFF -DECS_LIBFRANKA_SOURCE_DIR=$(CURDIR)/$(BUILD)/libfranka-src \
+	      -DCMAKE_BUILD_TYPE=RelWithDebInfo > /dev/null
+	cmake --build $(FRANKA_BUILD) -j 2
+
 loopback:
 	@bash tools/setup-lcm-loopback.sh
 
@@ -50,6 +60,7 @@ pytest:
 
 ctest:
 	ctest --test-dir $(BRIDGE_BUILD) --output-on-failure
+	ctest --test-dir $(FRANKA_BUILD) --output-on-failure
 
 spy: setup
 	tools/lcm-spy

@@ -20,28 +20,32 @@ from ecs_runtime.config import EcsConfig, add_config_args, config_fingerprint, c
 
 PROCESS = "firmware_bridge"
 BRIDGE_BIN_ENV = "ECS_BRIDGE_BIN"
-# Where `make setup` builds it when this package runs from a checkout (an editable install).
-CHECKOUT_BUILD = Path(__file__).resolve().parents[1] / "build" / "firmware_bridge" / "firmware_bridge"
+# Where `make setup` builds it when this package runs from a checkout (an editable install), per backend: the twin's
+# build, and the build against libfranka.
+CHECKOUT_BUILDS = {backend: Path(__file__).resolve().parents[1] / "build" / folder / "firmware_bridge"
+                   for backend, folder in (("twin", "firmware_bridge"), ("franka", "firmware_bridge_franka"))}
 
 
 class BridgeNotFound(RuntimeError):
     pass
 
 
-def bridge_binary() -> Path:
-    """The bridge this process starts, first found of: $ECS_BRIDGE_BIN; the checkout's build; `firmware_bridge` on
-    PATH (`cmake --install build/firmware_bridge` puts it in /usr/local/bin)."""
+def bridge_binary(backend: str = "twin") -> Path:
+    """The bridge this process starts, first found of: $ECS_BRIDGE_BIN; the checkout's build for the backend;
+    `firmware_bridge` on PATH (`cmake --install build/firmware_bridge_franka` on a robot PC puts it in
+    /usr/local/bin; the franka build runs the twin backend as well)."""
     if BRIDGE_BIN_ENV in os.environ:
         path = Path(os.environ[BRIDGE_BIN_ENV])
         if not path.is_file():
             raise BridgeNotFound(f"firmware_bridge not found at {path} (${BRIDGE_BIN_ENV})")
         return path
-    if CHECKOUT_BUILD.is_file():
-        return CHECKOUT_BUILD
+    build = CHECKOUT_BUILDS[backend]
+    if build.is_file():
+        return build
     on_path = shutil.which("firmware_bridge")
     if on_path:
         return Path(on_path)
-    raise BridgeNotFound(f"firmware_bridge not found: not at ${BRIDGE_BIN_ENV}, {CHECKOUT_BUILD} or on PATH "
+    raise BridgeNotFound(f"firmware_bridge not found: not at ${BRIDGE_BIN_ENV}, {build} or on PATH "
                          f"(run `make setup` in a checkout, or install the bridge)")
 
 
@@ -81,7 +85,7 @@ def main(argv=None) -> int:
         print("\n".join(flags))
         return 0
     try:
-        binary = bridge_binary()
+        binary = bridge_binary(config.bridge.backend)
     except BridgeNotFound as exc:
         print(f"{PROCESS}: {exc}", file=sys.stderr)
         return 1

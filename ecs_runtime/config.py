@@ -372,6 +372,10 @@ class FrankaConfig:
     collision_torque_threshold_nm: float
     collision_force_threshold_n: float
     arm_link_timeout_s: float  # wall time without a robot state from libfranka -> latched fault
+    # libfranka's RealtimeConfig: "enforce" (a real-time kernel is required; the real cell) or "ignore" (libfranka's
+    # FCI mock in the tests, a non-RT development machine). libfranka 0.9.2 reads /sys/kernel/realtime into an
+    # uninitialised bool when the file is missing, so "enforce" off an RT kernel is undefined, not refused.
+    realtime_config: Literal["enforce", "ignore"]
 
     def __post_init__(self):
         _positive("bridge.franka", self, "collision_torque_threshold_nm", "collision_force_threshold_n", "arm_link_timeout_s")

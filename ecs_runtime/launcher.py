@@ -199,7 +199,7 @@ class Cell:
                             " (on hardware, start them first; only the twin is brought up automatically)")
         if "bridge" in missing:
             try:
-                bridge_binary()  # said now, not as a child that dies at once
+                bridge_binary(self.config.bridge.backend)  # said now, not as a child that dies at once
             except BridgeNotFound as exc:
                 self._unlock()
                 raise CellError(str(exc)) from None

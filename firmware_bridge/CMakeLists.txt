@@ -17,7 +17,7 @@ find_package(GTest REQUIRED)
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(OpenSSL REQUIRED)  # HMAC-SHA256 of the client's targets and requests (src/auth.cpp)
 find_package(Poco REQUIRED COMPONENTS Foundation Net XML)  # the NetFT box's configuration page (src/netft_box.cpp)
-option(ECS_WITH_LIBFRANKA "Build the libfranka (real Panda) backend; needs libfranka" OFF)
+option(ECS_WITH_LIBFRANKA "Build the libfranka (real Panda) backend; needs libfranka 0.9 (-DFranka_DIR=...)" OFF)
 
 # C++ message types, generated from the repository's lcmtypes/ into the build tree (never committed).
 set(ECS_LCMTYPES_DIR "${CMAKE_CURRENT_SOURCE_DIR}/../lcmtypes")
@@ -54,20 +54,48 @@ target_link_libraries(firmware_bridge PRIVATE ecs_bridge_core)
 install(TARGETS firmware_bridge RUNTIME DESTINATION bin)
 
 if(ECS_WITH_LIBFRANKA)
-  # Never configured here: no libfranka on this machine. See README, "What never ran on real hardware".
-  find_package(Franka REQUIRED)
-  target_sources(firmware_bridge PRIVATE src/franka_arm.cpp)
-  target_link_libraries(firmware_bridge PRIVATE Franka::Franka)
+  # `make setup` configures a second build (build/firmware_bridge_franka) against libfranka 0.9.2: the system's, or
+  # the vendored one (tools/build-libfranka.sh). 0.10+ speak to the Franka Research 3 only.
+  find_package(Franka 0.9 REQUIRED)
+  if(NOT Franka_VERSION VERSION_LESS 0.10)
+    message(FATAL_ERROR "libfranka ${Franka_VERSION} found; the Panda needs 0.9.x (set Franka_DIR)")
+  endif()
+  add_library(ecs_franka_arm STATIC src/franka_arm.cpp)
+  target_link_libraries(ecs_franka_arm PUBLIC ecs_bridge_core Franka::Franka)
+  target_link_libraries(firmware_bridge PRIVATE ecs_franka_arm)
   target_compile_definitions(firmware_bridge PRIVATE ECS_WITH_LIBFRANKA=1)
 endif()
+option(ECS_TWIN_TESTS "Build the backend-independent and twin tests" ON)
+# libfranka's source tree (tools/build-libfranka.sh extracts it): its protocol headers for the fake FCI peer
+set(ECS_LIBFRANKA_SOURCE_DIR "" CACHE PATH "libfranka source tree, for the franka backend's tests")
 
 enable_testing()
 include(GoogleTest)
+if(ECS_TWIN_TESTS)
 foreach(test_name test_lcmtypes test_guard test_interpolator test_netft test_config test_silence_timer test_process_watch
-                  test_fuzz_handlers test_auth test_netft_box)
+                  test_fuzz_handlers test_auth test_netft_box test_arm_error)
   add_executable(${test_name} test/${test_name}.cpp)
   target_link_libraries(${test_name} PRIVATE ecs_bridge_core GTest::gtest_main)
   target_compile_definitions(${test_name} PRIVATE ECS_SOURCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}/.."
                              ECS_TWIN_FLAGS="${CMAKE_CURRENT_BINARY_DIR}/twin.flags")
   gtest_discover_tests(${test_name})
 endforeach()
+endif()
+
+# The franka backend against a fake FCI peer speaking libfranka's protocol (test/franka/): run one at a time, as
+# each takes the FCI command port 1337 on 127.0.0.1.
+if(ECS_WITH_LIBFRANKA AND ECS_LIBFRANKA_SOURCE_DIR)
+  add_library(ecs_fake_fcimodels SHARED test/franka/fake_fcimodels.cpp)
+  target_include_directories(ecs_fake_fcimodels PRIVATE "${ECS_LIBFRANKA_SOURCE_DIR}/src")
+  add_library(ecs_fake_fci STATIC test/franka/fake_fci.cpp)
+  target_include_directories(ecs_fake_fci PUBLIC test/franka "${ECS_LIBFRANKA_SOURCE_DIR}/common/include")
+  target_link_libraries(ecs_fake_fci PUBLIC Eigen3::Eigen Poco::Net)
+  add_executable(test_franka_arm test/franka/test_franka_arm.cpp)
+  add_dependencies(test_franka_arm ecs_fake_fcimodels)
+  target_link_libraries(test_franka_arm PRIVATE ecs_franka_arm ecs_fake_fci GTest::gtest_main)
+  target_compile_definitions(test_franka_arm PRIVATE ECS_FAKE_FCIMODELS="$<TARGET_FILE:ecs_fake_fcimodels>")
+  gtest_discover_tests(test_franka_arm PROPERTIES RUN_SERIAL TRUE)
+  add_executable(fake_fci_server test/franka/fake_fci_server.cpp)  # tests/test_franka_bridge.py
+  add_dependencies(fake_fci_server ecs_fake_fcimodels)
+  target_link_libraries(fake_fci_server PRIVATE ecs_fake_fci)
+endif()

@@ -1,8 +1,11 @@
 """Runs firmware_bridge and ecs-sim as real processes on a private LCM port on loopback, for integration tests."""
 from __future__ import annotations
 
+import http.server
 import select
 import signal
+import socket
+import struct
 import subprocess
 import sys
 import tempfile
@@ -109,6 +112,89 @@ class Recorder:
     def close(self):
         self._stop.set()
         self.thread.join(timeout=1)
+
+
+# --- A fake NetFT box, written from the RDT layout and the configuration page's tags, independently of ecs_twin.netft.
+CPF, CPT = 1_000_000.0, 2_000_000.0  # counts per N and per N*m
+# The box's page gives torque per N*mm, as many ATI boxes are set: the bridge must convert.
+PAGE = (f"<?xml version=\"1.0\"?><netft><prodname>Fake Net F/T</prodname><cfgcpf>{CPF:.0f}</cfgcpf>"
+        f"<cfgcpt>{CPT / 1000:.0f}</cfgcpt><scfgfu>N</scfgfu><scfgtu>N-mm</scfgtu></netft>").encode()
+
+
+class _Page(http.server.BaseHTTPRequestHandler):
+    def do_GET(self):  # noqa: N802
+        if self.path != "/netftapi2.xml":
+            self.send_error(404)
+            return
+        self.send_response(200)
+        self.send_header("Content-Length", str(len(PAGE)))
+        self.end_headers()
+        self.wfile.write(PAGE)
+
+    def log_message(self, *args):
+        pass
+
+
+class FakeNetFt:
+    """Streams 1 kHz records after a start command; `mode` picks the misbehaviour. serve_page=False: a box without
+    its configuration page."""
+
+    def __init__(self, port, serve_page=True):
+        self.http = http.server.ThreadingHTTPServer(("127.0.0.1", port), _Page) if serve_page else None
+        if self.http:
+            threading.Thread(target=self.http.serve_forever, kwargs={"poll_interval": 0.1}, daemon=True).start()
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", port))
+        self.sock.settimeout(0.0005)
+        self.client = None
+        self.commands = []
+        self.mode = "normal"
+        self.seq = 1000
+        self.sent = 0
+        self._stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def record(self, seq, status=0, force=(0.5, -0.25, 2.0), torque=(0.01, 0.02, -0.03)):
+        counts = [round(f * CPF) for f in force] + [round(t * CPT) for t in torque]
+        return struct.pack("!3I6i", seq % 2**32, seq % 2**32, status, *counts)
+
+    def _run(self):
+        next_send = time.monotonic()
+        while not self._stop.is_set():
+            try:
+                packet, addr = self.sock.recvfrom(64)
+                header, command, _count = struct.unpack("!HHI", packet)
+                if header == 0x1234:
+                    self.commands.append(command)
+                    if command == 0x0002:
+                        self.client = addr
+                    elif command == 0x0000:
+                        self.client = None
+            except (socket.timeout, struct.error):
+                pass
+            now = time.monotonic()
+            if self.client is None or now < next_send:
+                continue
+            next_send += 0.001
+            if self.mode == "silent":
+                continue
+            self.seq += 1
+            if self.mode == "skip" and self.seq % 100 == 0:
+                self.seq += 5  # five records never sent
+            packet = self.record(self.seq, status=0x80000000 if self.mode == "bad_status" else 0)
+            if self.mode == "short" and self.seq % 50 == 0:
+                packet = packet[:20]
+            self.sock.sendto(packet, self.client)
+            self.sent += 1
+
+    def close(self):
+        self._stop.set()
+        self.thread.join(timeout=1)
+        self.sock.close()
+        if self.http:
+            self.http.shutdown()
+            self.http.server_close()
 
 
 class FakeTwin:

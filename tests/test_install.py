@@ -17,7 +17,7 @@ pytest.importorskip("mujoco")
 
 from bridge_harness import free_udp_port, private_lcm_url, stack_sets  # noqa: E402
 from conftest import REPO  # noqa: E402
-from ecs_runtime.bridge_process import CHECKOUT_BUILD  # noqa: E402
+from ecs_runtime.bridge_process import CHECKOUT_BUILDS  # noqa: E402
 
 PACKAGE_DATA = ["ecs_runtime/configs/cell.toml", "ecs_runtime/configs/twin.toml", "ecs_runtime/configs/hardware.toml",
                 "ecs_runtime/configs/calib/twin_ft.toml", "ecs_runtime/configs/calib/twin_camera.toml",
@@ -28,7 +28,7 @@ PACKAGE_DATA = ["ecs_runtime/configs/cell.toml", "ecs_runtime/configs/twin.toml"
 
 @pytest.fixture(scope="module")
 def installed(tmp_path_factory):
-    if not CHECKOUT_BUILD.is_file():
+    if not CHECKOUT_BUILDS["twin"].is_file():
         pytest.skip("firmware_bridge is not built (make setup)")
     tmp = tmp_path_factory.mktemp("install")
     src = tmp / "src"
@@ -50,7 +50,7 @@ def installed(tmp_path_factory):
     (site / "borrowed_dependencies.pth").write_text(sysconfig.get_paths()["purelib"] + "\n")
     elsewhere = tmp / "elsewhere"
     elsewhere.mkdir()
-    env = {"PATH": f"{venv / 'bin'}:{CHECKOUT_BUILD.parent}:/usr/bin:/bin", "HOME": str(tmp)}
+    env = {"PATH": f"{venv / 'bin'}:{CHECKOUT_BUILDS['twin'].parent}:/usr/bin:/bin", "HOME": str(tmp)}
     return {"wheel": wheel, "venv": venv, "site": site, "cwd": elsewhere, "env": env}
 
 

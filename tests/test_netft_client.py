@@ -1,5 +1,7 @@
 """A third-party NetFT client (pynetft, from the package index) against the twin's box, with its defaults: it reads
 the calibration from the box's configuration page (netftapi2.xml) as it does from a real box, then streams RDT."""
+import time
+
 import numpy as np
 import pytest
 
@@ -19,8 +21,11 @@ def sim():
     process.close()
 
 
-def test_pynetft_reads_the_boxs_calibration_and_streams_the_twins_forces(sim):
-    sent = {}  # rdt_sequence -> (the reading the box encoded, the twin's noise-free wrench + the sensor's bias)
+def stream(sim, sim_duration_s: float, settle_s: float = 0.0):
+    """pynetft with its defaults against the twin's box while the twin runs paced. -> (samples after settle_s of
+    twin time, {rdt_sequence: (the reading the box encoded, the twin's true wrench + the sensor's bias)}, wall s of
+    the samples' window)."""
+    sent = {}
     bias = np.concatenate([sim.cfg.ft.force_bias_n, sim.cfg.ft.torque_bias_nm])
     publish = sim.netft.publish
 
@@ -32,10 +37,18 @@ def test_pynetft_reads_the_boxs_calibration_and_streams_the_twins_forces(sim):
     sim.netft.publish = spy
     samples = []
     config = pynetft.Config(sensor_host="127.0.0.1", rdt_port=sim.netft.port, http_port=sim.netft.http_port)
-    with pynetft.Client(config, callback=samples.append) as client:
-        sim.run(sim_duration_s=1.0, paced=True)
-        health = client.health()
-    assert len(samples) > 100, f"{len(samples)} samples; health {health}"
+    with pynetft.Client(config, callback=samples.append):
+        if settle_s:
+            sim.run(sim_duration_s=settle_s, paced=True)
+        first, t0 = len(samples), time.monotonic()
+        sim.run(sim_duration_s=sim_duration_s, paced=True)
+        wall_s = time.monotonic() - t0
+    return samples[first:], sent, wall_s
+
+
+def test_pynetft_reads_the_boxs_calibration_and_streams_the_twins_forces(sim):
+    samples, sent, _ = stream(sim, 1.0)
+    assert len(samples) > 100, f"{len(samples)} samples"
     first = samples[0]
     assert (first.force_unit, first.torque_unit) == (pynetft.ForceUnit.NEWTON, pynetft.TorqueUnit.NEWTON_METER)
     matched = [(s, sent[s.rdt_sequence]) for s in samples if s.rdt_sequence in sent]

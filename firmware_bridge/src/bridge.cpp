@@ -117,20 +117,22 @@ void Bridge::OnRequest(const lcm::ReceiveBuffer* rbuf, const std::string& channe
   }
   if (msg.request == ecs_lcm::bridge_request_t::REQUEST_ARM) {
     const bool link_ok = arm_.state().valid && !link_lost_reported_;
+    const bool arm_ok = arm_.state().error.empty();  // a reflex is cleared by REQUEST_RECOVER first
     // Tare: the mean of the recent raw forces; the guard limits the force above it.
     Eigen::Vector3d sum = Eigen::Vector3d::Zero();
     for (const auto& f : recent_forces_) sum += f;
     const bool ft_ok = have_wrench_ && netft_.status() == netft::SensorStatus::kOk && !recent_forces_.empty();
     if (ft_ok) tare_force_n_ = sum / static_cast<double>(recent_forces_.size());
     const double force = ft_ok ? ForceAboveTare() : std::numeric_limits<double>::infinity();
-    if (link_ok && ft_ok && guard_.Arm(msg.session_id, force, now_steady_s_)) {
+    if (link_ok && arm_ok && ft_ok && guard_.Arm(msg.session_id, force, now_steady_s_)) {
       HoldAtMeasured();
       PublishFault(fault_t::FAULT_CLEARED, fault_t::SEVERITY_INFO, false,
                    "armed for session " + std::to_string(msg.session_id) + " (" + msg.reason + ")", now_wall_utime_);
     } else {
       PublishFault(fault_t::FAULT_COMMAND_REJECTED, fault_t::SEVERITY_WARNING, false,
                    std::string("arm refused: ") +
-                       (!link_ok ? "no arm link" : !ft_ok ? "F/T not live" :
+                       (!link_ok ? "no arm link" : !arm_ok ? "the arm is in error (" + arm_.state().error + ")" :
+                        !ft_ok ? "F/T not live" :
                         msg.session_id <= 0 ? "session id must be > 0" :
                         guard_.SessionUsed(msg.session_id) && msg.session_id != guard_.session_id()
                             ? "session " + std::to_string(msg.session_id) + " was armed before (a replayed request?)"
@@ -239,6 +241,22 @@ void Bridge::CheckArmLink(double now_steady_s, int64_t now_utime) {
   }
 }
 
+void Bridge::CheckArmError(int64_t now_utime) {
+  const std::string& error = arm_.state().error;
+  if (error == reported_arm_error_) return;
+  if (!error.empty()) {
+    // The arm stopped itself (a reflex): nothing moves until an operator's REQUEST_RECOVER and a new arming.
+    guard_.LatchFault();
+    PublishFault(fault_t::FAULT_ARM_REFLEX, fault_t::SEVERITY_ERROR, true,
+                 "the arm stopped: " + error + "; send REQUEST_RECOVER, then re-arm", now_utime);
+  } else {
+    if (arm_.state().valid) interpolator_.Reset(arm_.state().pose);  // start again from where the arm is
+    PublishFault(fault_t::FAULT_CLEARED, fault_t::SEVERITY_INFO, false,
+                 "the arm recovered from: " + reported_arm_error_ + "; re-arm to move", now_utime);
+  }
+  reported_arm_error_ = error;
+}
+
 void Bridge::SetArmLinkLost(bool lost, const std::string& why, int64_t now_utime) {
   if (lost && !link_lost_reported_) {
     guard_.LatchFault();
@@ -258,6 +276,7 @@ void Bridge::Tick(double now_steady_s, int64_t now_wall_utime) {
   now_wall_utime_ = now_wall_utime;
   PollNetFt(now_steady_s, now_wall_utime);
   CheckArmLink(now_steady_s, now_wall_utime);
+  CheckArmError(now_wall_utime);
 
   const GuardState before = guard_.state();
   if (guard_.Tick(Inputs(now_steady_s, now_wall_utime))) {

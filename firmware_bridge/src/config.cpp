@@ -120,6 +120,11 @@ BridgeConfig ParseBridgeFlags(const std::vector<std::string>& args) {
   c.franka.collision_torque_threshold_nm = f.Number("bridge.franka.collision_torque_threshold_nm");
   c.franka.collision_force_threshold_n = f.Number("bridge.franka.collision_force_threshold_n");
   c.franka.arm_link_timeout_s = f.Number("bridge.franka.arm_link_timeout_s");
+  const std::string realtime = f.String("bridge.franka.realtime_config");
+  if (realtime != "enforce" && realtime != "ignore") {
+    throw ConfigError("bad value for --bridge.franka.realtime_config: expected enforce or ignore");
+  }
+  c.franka.enforce_realtime = realtime == "enforce";
   f.Finish();
   return c;
 }

@@ -101,22 +101,30 @@ int RunFranka(const ecs_bridge::BridgeConfig& config, lcm::LCM& bus, ecs_bridge:
   options.rotational_stiffness_nm_per_rad = config.franka.rotational_stiffness_nm_per_rad;
   options.collision_torque_threshold_nm = config.franka.collision_torque_threshold_nm;
   options.collision_force_threshold_n = config.franka.collision_force_threshold_n;
+  options.enforce_realtime = config.franka.enforce_realtime;
+  std::unique_ptr<ecs_bridge::FrankaArm> arm;
   try {
-    ecs_bridge::FrankaArm arm(options);
-    ecs_bridge::Bridge bridge(config, bus, arm, netft, auth_key);
-    netft.StartStreaming(SteadyNowS());
-    arm.Run([&] {
+    arm = std::make_unique<ecs_bridge::FrankaArm>(options);
+  } catch (const franka::Exception& e) {  // libfranka's messages name themselves ("libfranka: ...")
+    PublishStartFault(bus, ecs_lcm::fault_t::FAULT_ARM_LINK_LOST,
+                      "cannot start the Panda at " + config.robot_ip + ": " + e.what());
+    return 1;
+  }
+  ecs_bridge::Bridge bridge(config, bus, *arm, netft, auth_key);
+  netft.StartStreaming(SteadyNowS());
+  try {
+    arm->Run([&] {
       while (bus.handleTimeout(0) > 0) {
       }
       bridge.Tick(SteadyNowS(), WallNowUtime());
       return !g_stop.load();
     });
+  } catch (const franka::Exception& e) {  // the connection is gone: a reflex does not end Run
+    bridge.SetArmLinkLost(true, e.what(), WallNowUtime());
     bridge.Shutdown(WallNowUtime());
-  } catch (const franka::Exception& e) {
-    netft.StopStreaming();
-    std::fprintf(stderr, "firmware_bridge: libfranka: %s\n", e.what());
     return 1;
   }
+  bridge.Shutdown(WallNowUtime());
   return 0;
 }
 #endif

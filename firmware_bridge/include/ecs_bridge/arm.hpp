@@ -4,6 +4,7 @@
 #pragma once
 
 #include <functional>
+#include <string>
 #include <utility>
 
 #include <Eigen/Core>
@@ -23,6 +24,8 @@ struct ArmState {
   int8_t robot_mode = 0;           // ecs_lcm::robot_state_t::MODE_*
   float command_success_rate = 1.0f;
   double receipt_steady_s = 0.0;
+  // Non-empty while the arm is stopped by an error of its own (a libfranka reflex: why), until Recover() clears it.
+  std::string error;
 };
 
 class ArmBackend {

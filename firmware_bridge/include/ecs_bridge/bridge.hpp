@@ -49,6 +49,7 @@ class Bridge {
   void OnRequest(const lcm::ReceiveBuffer* rbuf, const std::string& channel);
   void PollNetFt(double now_steady_s, int64_t now_wall_utime);
   void CheckArmLink(double now_steady_s, int64_t now_wall_utime);
+  void CheckArmError(int64_t now_wall_utime);
   void PublishState(int64_t now_wall_utime);
   void PublishFault(int32_t code, int8_t severity, bool latched, const std::string& message, int64_t utime);
   void HoldAtMeasured();
@@ -69,6 +70,7 @@ class Bridge {
 
   bool interpolator_ready_ = false;
   bool link_lost_reported_ = false;
+  std::string reported_arm_error_;
   SilenceTimer arm_silence_{kMaxCountedCheckGapS};
   double last_arm_receipt_s_ = -1.0;
   // Not streaming yet is not a fault: "F/T streaming" is said when the first record comes, silence after that.

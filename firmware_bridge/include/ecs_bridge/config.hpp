@@ -27,6 +27,7 @@ struct FrankaConfig {
   double collision_torque_threshold_nm;
   double collision_force_threshold_n;
   double arm_link_timeout_s;  // wall time without a libfranka robot state -> latched fault
+  bool enforce_realtime;  // libfranka RealtimeConfig::kEnforce (else kIgnore)
 };
 
 // Where the NetFT box's calibration comes from (netft_box.hpp): its configuration page, or an override.

@@ -1,6 +1,8 @@
-// The Panda via libfranka. Built only with -DECS_WITH_LIBFRANKA=ON where libfranka is installed; it has never
-// been compiled or run here (no libfranka, no arm). Deliberately thin: libfranka's 1 kHz torque callback runs
+// The Panda via libfranka 0.9 (the last release for the Panda). Built with -DECS_WITH_LIBFRANKA=ON (make setup
+// builds the vendored libfranka, or finds the system's). Deliberately thin: libfranka's 1 kHz torque callback runs
 // the same Bridge::Tick the twin backend runs, then renders a Cartesian impedance toward the bridge's setpoint.
+// A reflex ends libfranka's control loop with a ControlException; the arm then reports it (ArmState::error) and
+// keeps ticking on read-only states until Recover() (an operator's REQUEST_RECOVER) runs automaticErrorRecovery.
 #pragma once
 
 #include <array>
@@ -21,6 +23,7 @@ struct FrankaOptions {
   double rotational_stiffness_nm_per_rad;
   double collision_torque_threshold_nm;  // every joint, lower = upper (the reflex threshold)
   double collision_force_threshold_n;  // every Cartesian axis
+  bool enforce_realtime;  // RealtimeConfig::kEnforce (the real cell) or kIgnore (the mock, a non-RT machine)
 };
 
 class FrankaArm final : public ArmBackend {
@@ -34,12 +37,14 @@ class FrankaArm final : public ArmBackend {
   int64_t rejected_states() const override { return 0; }
 
   // Runs libfranka's control loop; `tick` is called once per 1 kHz cycle (handle LCM, Bridge::Tick) and returns
-  // false to stop. Throws franka::Exception on a reflex or a communication error.
+  // false to stop. A reflex does not end it (see above); a lost connection does: throws franka::NetworkException.
   void Run(const std::function<bool()>& tick);
 
  private:
-  void Update(const franka::RobotState& s, double steady_now_s);
+  void Update(const franka::RobotState& s);
   franka::Torques Torques(const franka::RobotState& s) const;
+  // Ticks on states read without control until `tick` says stop or a recovery is asked for; false on stop.
+  bool WaitForRecovery(const std::function<bool()>& tick);
 
   FrankaOptions options_;
   std::unique_ptr<franka::Robot> robot_;
