@@ -25,8 +25,9 @@ const Eigen::Vector3d kStart(0.4, 0.0, 0.3);
 FrankaOptions Options() {
   FrankaOptions o;
   o.robot_ip = "127.0.0.1";
-  o.translational_stiffness_n_per_m = 600.0;
-  o.rotational_stiffness_nm_per_rad = 30.0;
+  // The toy arm's own impedance (the cell's is cell.arm, read from config): only the law is under test here.
+  o.translational_stiffness_n_per_m = 500.0;
+  o.rotational_stiffness_nm_per_rad = 25.0;
   o.collision_torque_threshold_nm = 20.0;
   o.collision_force_threshold_n = 25.0;
   o.enforce_realtime = false;  // the fake runs on no real-time kernel
@@ -86,7 +87,7 @@ TEST(FrankaArm, TheTorqueLoopTakesTheArmToTheSetpointUnderTheRateLimiter) {
   const auto counts = fci.counts();
   EXPECT_EQ(counts.moves, 1);
   EXPECT_EQ(counts.finished_motions, 1);
-  // 18 N was asked at once; libfranka's limiter spreads it at 1000 N*m/s (1 per 1 ms command).
+  // 15 N was asked at once; libfranka's limiter spreads it at 1000 N*m/s (1 per 1 ms command).
   EXPECT_LE(counts.max_torque_step_nm, 1.0);
   EXPECT_GT(counts.max_torque_step_nm, 0.9);
 }
