@@ -94,9 +94,7 @@ def netft(rep: Report, seconds: float) -> None:
         window, sent, wall_s = stream(sim, seconds, settle_s=0.5)  # the first 0.5 s: connecting
     finally:
         sim.close()
-    rate = len(window) / wall_s
-    seqs = np.array([s.rdt_sequence for s in window], np.int64)
-    gaps = int(np.sum(np.diff(seqs) > 1)) if len(seqs) > 1 else 0
+    rate, lost, dropped = box_rate(seconds)
     matched = [(np.array(s.wrench), sent[s.rdt_sequence]) for s in window if s.rdt_sequence in sent]
     scale = np.array([cfg.sim.ft.counts_per_force] * 3 + [cfg.sim.ft.counts_per_torque] * 3)
     noise = np.array([cfg.sim.ft.force_noise_n] * 3 + [cfg.sim.ft.torque_noise_nm] * 3)
@@ -104,13 +102,44 @@ def netft(rep: Report, seconds: float) -> None:
     sigmas_off = max((np.abs(w - t) / noise).max() for w, (_, t) in matched) if matched else np.inf
     unit = window[0].force_unit.value + ", " + window[0].torque_unit.value if window else "-"
     rep.row("calibration read from the box's page (units)", unit, "N, N-m", unit == "N, N-m")
-    rep.row("records/s, streaming (wall time of a paced twin)", f"{rate:.0f}", ">= 990", rate >= 990)
-    rep.row("sequence gaps in the window", str(gaps), "(figure)", None)
+    rep.row("records/s pynetft receives from ecs-sim (its own process)", f"{rate:.0f}", ">= 990", rate >= 990)
+    rep.row("  records lost on the way (pynetft's sequence gaps)", str(lost), "(figure)", None)
+    rep.row("  samples pynetft's one-deep Python queue dropped", str(dropped), "(figure)", None)
     rep.row("samples that are records the box sent", f"{len(matched)} of {len(window)}", "all",
             bool(window) and len(matched) == len(window))
     rep.row("  largest difference from the record, counts", f"{counts_off:.2f}", "<= 0.5", counts_off <= 0.5 + 1e-6)
     rep.row("  largest difference from the twin's true wrench, sigma", f"{sigmas_off:.1f}", "< 6 (the noise)",
             sigmas_off < 6)
+
+
+def box_rate(seconds: float) -> tuple[float, int, int]:
+    """pynetft against ecs-sim as its own process (as the box is hardware of its own), from pynetft's own counters:
+    records/s its receiver took, records lost on the way (sequence gaps), samples its one-deep Python queue dropped
+    (its default; a consumer late by a millisecond loses one)."""
+    import pynetft
+
+    from ecs_runtime.ports import reserve_udp_port
+
+    with reserve_udp_port("127.0.0.1", tcp_too=True) as port:
+        sim = subprocess.Popen([sys.executable, "-m", "ecs_twin.process", "--set", "lcm.url=memq://",
+                                "--set", f"sim.ft.rdt_port={port.port}", "--set", f"sim.ft.http_port={port.port}"],
+                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        try:
+            config = pynetft.Config(sensor_host="127.0.0.1", rdt_port=port.port, http_port=port.port,
+                                    configuration_timeout=30.0, configuration_connect_timeout=30.0)
+            with pynetft.Client(config, callback=lambda sample: None) as client:
+                deadline = time.monotonic() + 60
+                while client.health().received_count == 0 and time.monotonic() < deadline:
+                    time.sleep(0.05)
+                time.sleep(0.5)  # past the start
+                before, t0 = client.health(), time.monotonic()
+                time.sleep(seconds)
+                after, wall_s = client.health(), time.monotonic() - t0
+        finally:
+            sim.terminate()
+            sim.wait(timeout=30)
+    return ((after.received_count - before.received_count) / wall_s, after.lost_count - before.lost_count,
+            after.python_queue_dropped_count - before.python_queue_dropped_count)
 
 
 def guard(rep: Report) -> None:
