@@ -175,6 +175,14 @@ class TwinClock(WallClock):
         # Stamped within a second of this twin's time: a replayed log's messages are not of it.
         return self.clock is None or abs(utime - self.clock.utime) <= 1_000_000
 
+    def _on_grid(self, utime: int) -> int:
+        """The period boundary at or before utime, counted from this twin's tick 0, where the twin publishes its
+        clock: every holder's periods end on the same instants. A twin that waits (for the bridge, say) repeats its
+        clock at whatever tick it stands on; a period counted from there ended where no follower's ever would, and
+        the owner waited for a follower that waited for the owner (30 s, then 'hung')."""
+        epoch = self.clock.utime - self.clock.tick * 1000
+        return epoch + (utime - epoch) // self.period_us * self.period_us
+
     def _publish_hold(self, processed_utime: int, until_utime: int) -> None:
         msg = ecs_lcm.twin_hold_t()
         msg.utime, msg.process, msg.pid = processed_utime, self.process, self.pid
@@ -186,7 +194,7 @@ class TwinClock(WallClock):
         """Waits for the twin's clock (and for the followed processes to hold it); from here time is held."""
         self._wait(lambda: self.clock is not None and all(p in self.followed for p in self.follow),
                    self._stall_message(None))
-        self.boundary_utime = self.clock.utime
+        self.boundary_utime = self._on_grid(self.clock.utime)
         self._until = self.boundary_utime
         if self.holding:
             self._publish_hold(self.boundary_utime, self._until)
@@ -200,7 +208,8 @@ class TwinClock(WallClock):
         if self.holding:
             self._publish_hold(self.boundary_utime, target)
         self._wait(lambda: self._through(target), self._stall_message(target))
-        self.boundary_utime = max(target, min([self.clock.utime] + [self.followed[p] for p in self.follow]))
+        through = min([self.clock.utime] + [self.followed[p] for p in self.follow])
+        self.boundary_utime = max(target, self._on_grid(through))
 
     def _through(self, target: int) -> bool:
         return self.clock.utime >= target and all(self.followed.get(p, -1) >= target for p in self.follow)

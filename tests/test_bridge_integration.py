@@ -235,8 +235,10 @@ def test_replaying_a_log_while_armed_moves_nothing(cell, tmp_path):
         rec.wait_for(lambda: rec.latest(channels.ROBOT_STATE).last_accepted_seq == 5, 3.0, "five targets")
         time.sleep(0.3)  # the logger's flush interval is 0.1 s
     finally:
+        # It writes out what it has queued before it exits: beside a loaded suite that took over 10 s once. The
+        # bound only ends a hang, as every wall-time bound here.
         logger.send_signal(signal.SIGINT)
-        logger.wait(timeout=10)
+        logger.wait(timeout=60)
     recorded = [e for e in lcm.EventLog(str(log_path), "r") if e.channel == channels.EE_TARGET]
     assert recorded, "lcm-logger recorded none of the targets"
     time.sleep(0.5)

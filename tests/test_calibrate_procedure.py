@@ -7,7 +7,7 @@ import pytest
 
 pytest.importorskip("mujoco")
 
-from bridge_harness import free_udp_port, private_lcm_url  # noqa: E402
+from bridge_harness import free_udp_port, private_lcm_url, stack_sets  # noqa: E402
 from ecs_runtime.calibration.files import load_camera, load_ft  # noqa: E402
 from ecs_runtime.config import EcsConfig, load_config  # noqa: E402
 from ecs_twin.camera import look_at  # noqa: E402
@@ -17,7 +17,7 @@ QUICK = ["sim.realtime_factor=0", "calibrate.settle_s=0.5", "calibrate.ft_sample
 
 def calibrate(kind, out, extra=()):
     port = free_udp_port()
-    sets = [f"lcm.url={private_lcm_url()}", f"sim.ft.rdt_port={port}", f"bridge.netft.port={port}", *QUICK, *extra]
+    sets = [*stack_sets(private_lcm_url(), port), *QUICK, *extra]
     args = [sys.executable, "-m", "ecs_runtime.calibration.procedure", kind, "--out", str(out)]
     for s in sets:
         args += ["--set", s]

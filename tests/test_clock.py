@@ -82,6 +82,28 @@ def test_a_period_ends_only_when_a_followed_holder_is_through_it(bus):
     assert clock.boundary_utime == EPOCH + PERIOD_US
 
 
+def test_periods_end_on_the_twins_grid_even_from_a_clock_repeated_off_it(bus):
+    """The twin stood at tick 7 (waiting for the bridge) and repeated its clock there when this process started; the
+    follower's periods end at ticks 5, 10, 15. Counted from 7, this one's first period would end at 12, which the
+    follower reports only once it is through 15, which the twin reaches only after this period ends."""
+    reported = []
+
+    def twin_and_ft():
+        # The follower is through each of its periods once the twin's clock has passed it.
+        if clock.clock is not None and clock.clock.tick >= 10 and not reported:
+            bus.publish(channels.TWIN_HOLD, hold_msg("ecs-ft", 10, 15))
+            reported.append(10)
+        elif clock.boundary_utime is not None and not reported:
+            bus.publish(channels.TWIN_CLOCK, clock_msg(10))  # the twin runs to this holder's until
+    clock = make_clock(bus, check=twin_and_ft, follow=("ecs-ft",))
+    bus.publish(channels.TWIN_HOLD, hold_msg("ecs-ft", 5, 10))
+    bus.publish(channels.TWIN_CLOCK, clock_msg(7, waiting_for="firmware_bridge"))
+    clock.start()
+    assert clock.boundary_utime == EPOCH + 5000  # tick 5: the grid's, not the repeated clock's tick 7
+    clock.step()
+    assert clock.boundary_utime == EPOCH + 10000 and reported == [10]
+
+
 @pytest.mark.parametrize("case, named", [("silent", "ecs-sim"), ("waiting", "firmware_bridge"),
                                          ("lagging", "ecs-ft")])
 def test_a_stopped_process_is_named(bus, case, named):

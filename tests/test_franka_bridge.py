@@ -1,6 +1,7 @@
 """firmware_bridge built against libfranka 0.9.2 (make franka), its franka backend pointed at a fake FCI peer that
 speaks libfranka's protocol on 127.0.0.1 (firmware_bridge/test/franka/), with a fake NetFT box: the guard's limits hold
 on that path as on the twin's. Skipped where the franka build is missing."""
+import signal
 import subprocess
 import time
 
@@ -39,7 +40,7 @@ def panda(monkeypatch):
         rec.wait_for(lambda: (w := rec.latest(channels.WRENCH_RAW)) is not None and w.sensor_status == 0, 10.0,
                      "F/T stream")
         time.sleep(0.2)  # the tare buffer
-        yield rec, bridge
+        yield rec, bridge, fci
     except AssertionError:
         raise AssertionError("start-up failed:\n" + output(bridge)) from None
     finally:
@@ -55,7 +56,7 @@ def position(rec):
 
 
 def test_the_franka_bridge_moves_on_a_good_target_and_refuses_one_outside_the_workspace(panda):
-    rec, bridge = panda
+    rec, bridge, _ = panda
     arm(rec, SESSION)
     q = list(rec.latest(channels.ROBOT_STATE).ee_quaternion_wxyz)
     start = position(rec)
@@ -75,3 +76,44 @@ def test_the_franka_bridge_moves_on_a_good_target_and_refuses_one_outside_the_wo
     time.sleep(0.3)
     assert np.linalg.norm(position(rec) - here) < 1e-3  # nothing moved
     assert bridge.poll() is None, output(bridge)
+
+
+def faults(rec, code):
+    return [m for _, m in rec.get(channels.FAULT) if m.code == code]
+
+
+def request(rec, kind):
+    msg = ecs_lcm.bridge_request_t()
+    msg.utime, msg.session_id, msg.request, msg.reason = twin_utime(rec), SESSION, kind, "test"
+    rec.publish(channels.BRIDGE_REQUEST, msg)
+
+
+def test_a_reflex_is_a_latched_fault_until_recovered_then_the_arm_moves_again(panda):
+    rec, bridge, fci = panda
+    arm(rec, SESSION)
+    fci.send_signal(signal.SIGUSR1)  # the robot stops itself
+    rec.wait_for(lambda: faults(rec, ecs_lcm.fault_t.FAULT_ARM_REFLEX), 10.0, "a reflex fault")
+    reflex = faults(rec, ecs_lcm.fault_t.FAULT_ARM_REFLEX)[0]
+    assert reflex.latched and "cartesian_reflex" in reflex.message, reflex.message
+    rec.wait_for(lambda: rec.latest(channels.ROBOT_STATE).guard_state == R.GUARD_FAULT, 5.0, "the guard in FAULT")
+    q = list(rec.latest(channels.ROBOT_STATE).ee_quaternion_wxyz)
+    here = position(rec)
+    rec.publish(channels.EE_TARGET, target(SESSION, 1, here + [0.003, 0, 0], q, twin_utime(rec)))
+    time.sleep(0.3)
+    assert rec.latest(channels.ROBOT_STATE).last_accepted_seq == 0  # nothing moves in a reflex
+    request(rec, ecs_lcm.bridge_request_t.REQUEST_RECOVER)
+    rec.wait_for(lambda: any(m.code == ecs_lcm.fault_t.FAULT_CLEARED and "recovered" in m.message
+                             for _, m in rec.get(channels.FAULT)), 10.0, "the recovery")
+    arm(rec, SESSION + 1)
+    goal = position(rec) + [0.003, 0, 0]
+    rec.publish(channels.EE_TARGET, target(SESSION + 1, 1, goal, q, twin_utime(rec)))
+    rec.wait_for(lambda: np.linalg.norm(position(rec) - goal) < 1e-3, 10.0, "a new motion after recovery")
+    assert bridge.poll() is None, output(bridge)
+
+
+def test_a_lost_robot_is_a_latched_link_fault_and_the_bridge_exits(panda):
+    rec, bridge, fci = panda
+    fci.kill()  # the robot's end of the connection is gone at once
+    rec.wait_for(lambda: faults(rec, ecs_lcm.fault_t.FAULT_ARM_LINK_LOST), 20.0, "a link fault")
+    assert faults(rec, ecs_lcm.fault_t.FAULT_ARM_LINK_LOST)[0].latched
+    assert bridge.wait(timeout=30) == 1, output(bridge)
