@@ -248,6 +248,13 @@ class Processes:
                 proc.kill()
 
 
+def lcm_tool(name: str) -> str:
+    """The lcm wheel's native tool (lcm-logger, lcm-logplayer), not its Python wrapper in .venv/bin: the wrapper runs
+    the tool as a child, so a signal reaches only the wrapper, and a wrapper started with SIGINT ignored (every job a
+    non-interactive shell puts in the background) ignores it for good while the tool runs on."""
+    return str(Path(lcm.LCM_BIN_DIR).resolve() / name)
+
+
 def stack_sets(url: str, netft_port: int) -> list[str]:
     """The --set values of a stack of its own: its bus and its box (RDT and configuration page on one number)."""
     return [f"lcm.url={url}", f"sim.ft.rdt_port={netft_port}", f"bridge.netft.port={netft_port}",

@@ -11,8 +11,8 @@ import pytest
 
 pytest.importorskip("mujoco")
 
-from bridge_harness import (CONFIG, REPO, Processes, Recorder, arm, free_udp_port, output, private_lcm_url,  # noqa: E402
-                            start_bridge, start_sim, target, twin_utime)
+from bridge_harness import (CONFIG, Processes, Recorder, arm, free_udp_port, lcm_tool, output,  # noqa: E402
+                            private_lcm_url, start_bridge, start_sim, target, twin_utime)
 from ecs_runtime import channels, ecs_lcm  # noqa: E402
 from ecs_runtime.config import EcsConfig, config_fingerprint, load_config  # noqa: E402
 
@@ -222,7 +222,7 @@ def test_replaying_a_log_while_armed_moves_nothing(cell, tmp_path):
     log_path = tmp_path / "earlier.lcmlog"
     # An earlier run, recorded by lcm-logger as a user would (every channel). A recorder in this test's Python
     # thread fell behind the 1 kHz streams on a loaded host and lost some of the targets it was to record.
-    logger = subprocess.Popen([str(REPO / ".venv" / "bin" / "lcm-logger"), f"--lcm-url={url}", "-f", str(log_path)],
+    logger = subprocess.Popen([lcm_tool("lcm-logger"), f"--lcm-url={url}", "-f", str(log_path)],
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         rec.wait_for(lambda: log_path.exists(), 10.0, "lcm-logger to start")
@@ -235,10 +235,8 @@ def test_replaying_a_log_while_armed_moves_nothing(cell, tmp_path):
         rec.wait_for(lambda: rec.latest(channels.ROBOT_STATE).last_accepted_seq == 5, 3.0, "five targets")
         time.sleep(0.3)  # the logger's flush interval is 0.1 s
     finally:
-        # It writes out what it has queued before it exits: beside a loaded suite that took over 10 s once. The
-        # bound only ends a hang, as every wall-time bound here.
         logger.send_signal(signal.SIGINT)
-        logger.wait(timeout=60)
+        logger.wait(timeout=10)
     recorded = [e for e in lcm.EventLog(str(log_path), "r") if e.channel == channels.EE_TARGET]
     assert recorded, "lcm-logger recorded none of the targets"
     time.sleep(0.5)
@@ -247,7 +245,7 @@ def test_replaying_a_log_while_armed_moves_nothing(cell, tmp_path):
     rejected = rec.latest(channels.ROBOT_STATE).num_rejected
     # The commands of that run (its arm requests and targets): a replay of every channel doubles the bus's traffic for
     # its length. Replayed arm states and whole runs are the campaign's and test_twin_time's.
-    subprocess.run([str(REPO / ".venv" / "bin" / "lcm-logplayer"), f"--lcm-url={url}", "-e",
+    subprocess.run([lcm_tool("lcm-logplayer"), f"--lcm-url={url}", "-e",
                     f"^({channels.EE_TARGET}|{channels.BRIDGE_REQUEST})$", str(log_path)], timeout=60,
                    check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     # Judged on the bridge's clock: the replayed targets are in its socket when the replay ends, and it handles what

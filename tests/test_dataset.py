@@ -8,6 +8,7 @@ import lcm
 import numpy as np
 import pytest
 
+from bridge_harness import lcm_tool
 from conftest import REPO
 from ecs_runtime import channels, se3
 from ecs_runtime.config import EcsConfig, load_config
@@ -117,8 +118,8 @@ def test_collected_logs_decode_and_have_sidecars(collected):
     assert seen == builder.STEP_CHANNELS
     side = json.loads(logs[0].with_suffix(".json").read_text())
     assert side["spatula"] == "train_a" and side["status"] == "complete" and side["actions"] == 8
-    player = REPO / ".venv" / "bin" / "lcm-logplayer"
-    proc = subprocess.run([str(player), "--lcm-url=memq://", str(logs[0])], capture_output=True, timeout=60)
+    proc = subprocess.run([lcm_tool("lcm-logplayer"), "--lcm-url=memq://", str(logs[0])], capture_output=True,
+                          timeout=60)
     assert proc.returncode == 0
 
 

@@ -17,7 +17,7 @@ import pytest
 
 pytest.importorskip("mujoco")
 
-from bridge_harness import free_udp_port, private_lcm_url, stack_sets  # noqa: E402
+from bridge_harness import free_udp_port, lcm_tool, private_lcm_url, stack_sets  # noqa: E402
 from ecs_runtime import channels, ecs_lcm  # noqa: E402
 from ecs_runtime.config import EcsConfig, load_config  # noqa: E402
 
@@ -238,7 +238,7 @@ def test_a_run_log_replayed_onto_the_bus_changes_nothing(tmp_path):
 
     def replay():
         while not stop.is_set():
-            player = subprocess.Popen([str(Path(sys.executable).parent / "lcm-logplayer"), "-l", second.url,
+            player = subprocess.Popen([lcm_tool("lcm-logplayer"), "-l", second.url,
                                        str(dir_a / "run.lcmlog")], stdout=subprocess.DEVNULL,
                                       stderr=subprocess.DEVNULL)
             while player.poll() is None and not stop.is_set():
