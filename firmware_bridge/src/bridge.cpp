@@ -362,7 +362,8 @@ void Bridge::PublishHeartbeat(int64_t now_wall_utime) {
   bus_.publish(channels::kHeartbeat, &msg);
 }
 
-void Bridge::PublishFault(int32_t code, int8_t severity, bool latched, const std::string& message, int64_t utime) {
+void PublishFault(lcm::LCM& bus, int32_t code, int8_t severity, bool latched, const std::string& message,
+                  int64_t utime) {
   ecs_lcm::fault_t msg{};
   msg.utime = utime;
   msg.source = "firmware_bridge";
@@ -370,8 +371,12 @@ void Bridge::PublishFault(int32_t code, int8_t severity, bool latched, const std
   msg.severity = severity;
   msg.latched = latched;
   msg.message = message;
-  bus_.publish(channels::kFault, &msg);
+  bus.publish(channels::kFault, &msg);
   std::fprintf(stderr, "firmware_bridge: %s\n", message.c_str());
+}
+
+void Bridge::PublishFault(int32_t code, int8_t severity, bool latched, const std::string& message, int64_t utime) {
+  ecs_bridge::PublishFault(bus_, code, severity, latched, message, utime);
 }
 
 void Bridge::Shutdown(int64_t now_wall_utime) {

@@ -65,16 +65,9 @@ void UseRealtimePriority(int priority) {
 
 // A reason not to start, on the bus as well as in the log: whoever waits for this bridge hears why it went.
 void PublishStartFault(lcm::LCM& bus, int32_t code, const std::string& message) {
-  ecs_lcm::fault_t msg{};
-  msg.utime = std::chrono::duration_cast<std::chrono::microseconds>(
-                  std::chrono::system_clock::now().time_since_epoch()).count();
-  msg.source = "firmware_bridge";
-  msg.code = code;
-  msg.severity = ecs_lcm::fault_t::SEVERITY_ERROR;
-  msg.latched = true;
-  msg.message = message;
-  bus.publish(ecs_bridge::channels::kFault, &msg);
-  std::fprintf(stderr, "firmware_bridge: %s\n", message.c_str());
+  const int64_t now_utime = std::chrono::duration_cast<std::chrono::microseconds>(
+                                std::chrono::system_clock::now().time_since_epoch()).count();
+  ecs_bridge::PublishFault(bus, code, ecs_lcm::fault_t::SEVERITY_ERROR, true, message, now_utime);
 }
 
 constexpr const char* kUsage = R"(usage: firmware_bridge --lcm.url=URL --bridge.KEY=VALUE ... (start it with ecs-bridge)

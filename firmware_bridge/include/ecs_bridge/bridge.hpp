@@ -26,6 +26,10 @@ struct BridgeStats {
   int64_t malformed_messages = 0;
 };
 
+// One fault_t from firmware_bridge on ECS_FAULT, also written to stderr: the bridge's faults and its refusals to start.
+void PublishFault(lcm::LCM& bus, int32_t code, int8_t severity, bool latched, const std::string& message,
+                  int64_t utime);
+
 class Bridge {
  public:
   // auth_key: what every target and request must carry an HMAC under (auth.hpp).
