@@ -1,6 +1,7 @@
 """ecs-camera: a RealSense D435 (pyrealsense2, the [camera] extra) publishing point_cloud_t on ECS_CAMERA_CLOUD,
 the same messages as the twin's camera: depth -> points with the device intrinsics, decimated, cropped to a box
-in the camera frame, stamped with the frame's capture time. Exits 1 with a clear message when no device is there.
+in the camera frame, stamped with the frame's capture time; at camera_node.rate_hz, and at once for each
+camera_request_t (the device's next frame). Exits 1 with a clear message when no device is there.
 Never run against a real camera here (README)."""
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ import numpy as np
 
 from ecs_runtime import channels, ecs_lcm
 from ecs_runtime.bus import BusError, now_utime, open_bus
+from ecs_runtime.clock import handle_pending
 from ecs_runtime.config import CameraNodeConfig, EcsConfig, add_config_args, config_from_args
 from ecs_runtime.messages import cloud_message
 
@@ -60,24 +62,44 @@ def main(argv=None) -> int:
     except (RuntimeError, BusError) as exc:
         print(f"ecs-camera: {exc}", file=sys.stderr)
         return 1
-    seq, period = 0, 1.0 / cfg.rate_hz
     try:
-        while True:
-            start = time.monotonic()
-            frames = pipeline.wait_for_frames()
-            depth = frames.get_depth_frame()
-            # The frame's own timestamp (ms, host-synchronised) is the capture time.
-            utime = int(depth.get_timestamp() * 1000) or now_utime()
-            points = depth_to_points(np.asanyarray(depth.get_data()) * scale, intr.fx, intr.fy, intr.ppx, intr.ppy,
-                                     cfg.decimation, cfg.roi_min_m, cfg.roi_max_m)
-            seq += 1
-            bus.publish(channels.CAMERA_CLOUD,
-                        cloud_message(points, seq, ecs_lcm.point_cloud_t.SOURCE_CAMERA, "camera", utime).encode())
-            time.sleep(max(0.0, period - (time.monotonic() - start)))
+        stream(pipeline, scale, intr, cfg, bus)
     except KeyboardInterrupt:
         return 0
     finally:
         pipeline.stop()
+    return 0
+
+
+def stream(pipeline, scale: float, intr, cfg: CameraNodeConfig, bus, max_frames: int | None = None) -> int:
+    """Publishes a frame every 1 / rate_hz, and the next frame the device captures after each camera_request_t
+    (the runtime asks when the arm has settled). Returns the frames published (max_frames: stop after as many)."""
+    requested = []
+
+    def on_request(channel, data):
+        try:
+            channels.decode_as(ecs_lcm.camera_request_t, data, channel)
+        except ValueError as exc:
+            print(f"ecs-camera: dropped a request: {exc}", file=sys.stderr)
+            return
+        requested.append(True)
+    bus.subscribe(channels.CAMERA_REQUEST, on_request)
+    seq, period = 0, 1.0 / cfg.rate_hz
+    while max_frames is None or seq < max_frames:
+        deadline = time.monotonic() + period
+        frames = pipeline.wait_for_frames()
+        depth = frames.get_depth_frame()
+        # The frame's own timestamp (ms, host-synchronised) is the capture time.
+        utime = int(depth.get_timestamp() * 1000) or now_utime()
+        points = depth_to_points(np.asanyarray(depth.get_data()) * scale, intr.fx, intr.fy, intr.ppx, intr.ppy,
+                                 cfg.decimation, cfg.roi_min_m, cfg.roi_max_m)
+        seq += 1
+        bus.publish(channels.CAMERA_CLOUD,
+                    cloud_message(points, seq, ecs_lcm.point_cloud_t.SOURCE_CAMERA, "camera", utime).encode())
+        requested.clear()
+        while not requested and (left := deadline - time.monotonic()) > 0:
+            handle_pending(bus, min(left, 0.01))
+    return seq
 
 
 if __name__ == "__main__":

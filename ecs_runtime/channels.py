@@ -21,6 +21,7 @@ WRENCH_FILTERED = "ECS_WRENCH_FILTERED"  # ecs-ft node
 
 # Vision.
 CAMERA_CLOUD = "ECS_CAMERA_CLOUD"  # camera node or the twin's depth camera
+CAMERA_REQUEST = "ECS_CAMERA_REQUEST"  # a frame now, besides the periodic stream
 SCANNER_CLOUD = "ECS_SCANNER_CLOUD"  # high-fidelity scanner (labels and evaluation only)
 SCANNER_REQUEST = "ECS_SCANNER_REQUEST"  # one scan per request
 
@@ -49,6 +50,7 @@ MESSAGE_TYPES = MappingProxyType({
     WRENCH_RAW: ecs_lcm.wrench_t,
     WRENCH_FILTERED: ecs_lcm.wrench_t,
     CAMERA_CLOUD: ecs_lcm.point_cloud_t,
+    CAMERA_REQUEST: ecs_lcm.camera_request_t,
     SCANNER_CLOUD: ecs_lcm.point_cloud_t,
     SCANNER_REQUEST: ecs_lcm.scan_request_t,
     TWIN_ARM_SETPOINT: ecs_lcm.arm_setpoint_t,

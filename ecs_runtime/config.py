@@ -248,6 +248,11 @@ class DepthCameraConfig:
 
 
 @dataclasses.dataclass(frozen=True)
+class TwinCameraConfig(DepthCameraConfig):
+    answers_requests: bool  # a frame at the next tick for each camera_request_t (false: a camera that only streams)
+
+
+@dataclasses.dataclass(frozen=True)
 class SceneLayoutConfig:
     target_center_m: tuple[float, float]  # world x, y of the material patch centre
     target_size_m: tuple[float, float]
@@ -287,7 +292,7 @@ class SimConfig:
     start_held: bool  # time stands at 0 until the job's owner holds the clock (the launcher sets it: seeded runs)
     arm: ArmSimConfig
     ft: FtSimConfig
-    camera: DepthCameraConfig
+    camera: TwinCameraConfig
     scanner: DepthCameraConfig
     layout: SceneLayoutConfig
     calibration_sphere: CalibrationSphereConfig
@@ -587,6 +592,7 @@ class ModelConfig:
     kind: Literal["onnx", "rigid"]
     onnx_dir: ConfigPath  # exported model (metadata.json + graphs)
     threads: int  # onnxruntime intra-op threads; 0 = its default
+    planner_graph: bool  # MPPI's samples through the model's planner graph (no wrench head, its checked precision)
     rigid_point_spacing_m: float  # the rigid baseline's sampling of the blade
 
 
@@ -600,7 +606,9 @@ class RuntimeConfig:
     max_state_age_s: float
     step_timeout_s: float  # target sent -> reached and settled
     settle_speed_m_per_s: float  # settled = EE speed below this ...
-    settle_s: float  # ... then wait this long
+    # ... and, when > 0, the model's last 4 filtered forces since then within this band of each other (per axis) ...
+    settle_force_band_n: float
+    settle_s: float  # ... and at least this long after the speed criterion held
     contact_force_n: float  # measured contact by F/T when the scanner is not used
     approach_height_m: float  # start above the first goal line by this much ...
     approach_depth_m: float  # ... then press the blade edge this far below the table plane (commanded)
@@ -619,6 +627,9 @@ class RuntimeConfig:
     def __post_init__(self):
         _positive("runtime", self, "max_steps", "max_steps_without_contact", "max_cloud_age_s", "max_wrench_age_s",
                   "max_state_age_s", "step_timeout_s", "settle_speed_m_per_s", "scanner_timeout_s")
+        for name in ("settle_s", "settle_force_band_n"):
+            if not getattr(self, name) >= 0:
+                raise ConfigError(f"runtime.{name}: must be >= 0, got {getattr(self, name)}")
         _within("runtime", self, "approach_depth_m", -MAX_APPROACH_HEIGHT_M, MAX_APPROACH_DEPTH_M,
                 "m below the table; negative: above it")
 

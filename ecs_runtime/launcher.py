@@ -98,11 +98,14 @@ def exit_description(code: int) -> str:
 
 
 class Cell:
-    """Context manager: the processes in `need` are live inside the block, on `bus`, with the job's `clock`."""
+    """Context manager: the processes in `need` are live inside the block, on `bus`, with the job's `clock`.
+
+    Each child's output goes to <log_dir>/<process>.log (kept: a run keeps its stack's logs), or without a log_dir to
+    a temporary file that is removed when the block ends without an error (an error's message names the file)."""
 
     def __init__(self, config: EcsConfig, config_path: Path, overrides: list[str], need=("sim", "bridge"),
                  extra_overrides: list[str] = (), process: str = "ecs-job", follow: tuple[str, ...] = (),
-                 attach: bool = False):
+                 attach: bool = False, log_dir: Path | None = None):
         self.config, self.config_path = config, Path(config_path)
         # The job's own overrides first, so that what the user set on the command line wins.
         self.overrides = list(extra_overrides) + list(overrides)
@@ -118,6 +121,7 @@ class Cell:
         self.ports: list[PortReservation] = []
         self.auth_key: bytes | None = None  # the arm key of the stack's bridge (auth.py), for the job's ArmClient
         self._key_dir: str | None = None
+        self.log_dir = None if log_dir is None else Path(log_dir)
 
     def _args(self):
         out = ["--config", str(self.config_path)]
@@ -225,7 +229,8 @@ class Cell:
         mirror, seen = heartbeats(self.bus)
         try:
             for key in missing:  # a child that cannot start stops the ones started before it (the except below)
-                log_file = tempfile.NamedTemporaryFile("w", prefix=f"ecs-{key}-", suffix=".log", delete=False)
+                log_file = (open(self.log_dir / f"{PROCESS_NAMES[key]}.log", "w") if self.log_dir is not None else
+                            tempfile.NamedTemporaryFile("w", prefix=f"ecs-{key}-", suffix=".log", delete=False))
                 proc = subprocess.Popen(self._command(key), stdout=log_file, stderr=subprocess.STDOUT,
                                         start_new_session=True, preexec_fn=_die_with_parent)
                 proc.ecs_name, proc.log_path = PROCESS_NAMES[key], log_file.name
@@ -292,6 +297,9 @@ class Cell:
                 proc.wait(timeout=10)
             except subprocess.TimeoutExpired:
                 proc.kill()
+        if exc[0] is None and self.log_dir is None:
+            for proc in self.children:
+                Path(proc.log_path).unlink(missing_ok=True)
         self.children.clear()
         self._unlock()
         return False

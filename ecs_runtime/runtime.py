@@ -68,7 +68,7 @@ def build_model(config: EcsConfig, config_path: Path, spatula_name: str):
                                  mc.rigid_point_spacing_m)
     cloud = dataclasses.asdict(config.dataset.cloud)
     return OnnxContactModel(Path(mc.onnx_dir), rc.mppi.horizon, config.dataset.cloud.num_points,
-                            cloud_settings=cloud, threads=mc.threads)
+                            cloud_settings=cloud, threads=mc.threads, planner_graph=mc.planner_graph)
 
 
 class Inputs:
@@ -101,6 +101,34 @@ class Inputs:
 
 # Room kept in every run folder while the run lasts, given back for the summary if the log fills the disk.
 SUMMARY_RESERVE_BYTES = 1 << 20
+
+
+@dataclasses.dataclass(frozen=True)
+class Planned:
+    """Runtime.plan's result, published and recorded only by Runtime.commit (a run that ends first executes it
+    not)."""
+    action: np.ndarray
+    plan: object  # planning.mppi.Plan
+    roll: object  # the chosen sequence's full rollout
+    world: np.ndarray  # its predicted lines in the world (1, T, 2, 3)
+    now: object  # the encoded features at t = 0
+    now_world: np.ndarray
+    planning_ms: float
+    inputs: tuple  # what the planner saw (RunRecord.add_planner_input)
+
+
+class Phases:
+    """Wall time of each part of one action, in ms (summary.json: plans[i].phases_ms and the medians): where an
+    action's time goes beyond the arm's move and settle."""
+
+    def __init__(self):
+        self.ms: dict[str, float] = {}
+        self._last = time.perf_counter()
+
+    def mark(self, name: str) -> None:
+        now = time.perf_counter()
+        self.ms[name] = round(self.ms.get(name, 0.0) + 1e3 * (now - self._last), 2)
+        self._last = now
 
 
 def reserve_room(run_dir: Path) -> Path | None:
@@ -150,11 +178,11 @@ class Runtime:
         self.spatula = load_spatula(spatula_name)
         self.rigid = RigidContactModel(self.spatula, config.cell.flange_to_tool_m, config.cell.table_height_m, 0.01)
         self.mppi = Mppi(self.rc.mppi)
-        # A margin inside the bridge's box, so the arm's compliance cannot carry a target over its edge.
-        self.workspace = (np.asarray(g.workspace_min_m) + 0.005, np.asarray(g.workspace_max_m) - 0.005)
+        self.workspace = eq3.planner_workspace(g)
         self.goal_index = 1  # g_0 is where the approach puts the blade; the planner tracks g_1 first
         self.without_contact = 0
         self.scan_id = random.randint(1, 2**62)  # scan ids of this run, not the first ones of an earlier run
+        self.camera_request_id = 0
         self._stop_requested = False
 
     # ---------------------------------------------------------------------------------------------------------
@@ -189,21 +217,42 @@ class Runtime:
         msg.severity, msg.latched, msg.message = FAULT.SEVERITY_ERROR, False, message
         self.bus.publish(channels.FAULT, msg.encode())
 
-    def execute(self, T_target: np.ndarray, what: str) -> float:
+    def execute(self, T_target: np.ndarray, what: str, phases: Phases | None = None) -> float:
         """Sends one target, waits until it is reached and the arm has settled; returns the move-end utime."""
+        phases = phases or Phases()
         try:
             self.arm.send_and_confirm(T_target)
         except ArmClientError as exc:
             raise Stop(FAULT.FAULT_COMMAND_REJECTED, f"{what}: {exc}", "bridge fault") from None
+        phases.mark("send")
         if not self.arm.reached(self.rc.step_timeout_s):
             raise Stop(FAULT.FAULT_COMMAND_EXPIRED, f"{what}: target not reached in {self.rc.step_timeout_s} s",
                        "bridge fault")
         move_end = self.clock.now_utime()
+        phases.mark("move")
         if not self.arm.stopped(self.rc.settle_speed_m_per_s, self.rc.step_timeout_s):
             raise Stop(FAULT.FAULT_COMMAND_EXPIRED, f"{what}: the arm did not settle in {self.rc.step_timeout_s} s",
                        "bridge fault")
-        self.spin_until(lambda: False, self.rc.settle_s)
+        stopped_utime = self.clock.now_utime()
+        phases.mark("settle")
+        if self.rc.settle_force_band_n > 0 and self.spin_until(lambda: self.force_settled(stopped_utime),
+                                                               self.rc.step_timeout_s) is None:
+            raise Stop(FAULT.FAULT_COMMAND_EXPIRED, f"{what}: the contact force did not settle within "
+                       f"{self.rc.settle_force_band_n} N in {self.rc.step_timeout_s} s", "bridge fault")
+        left_s = self.rc.settle_s - (self.clock.now_utime() - stopped_utime) * 1e-6
+        if left_s > 0:
+            self.spin_until(lambda: False, left_s)
+        phases.mark("dwell")
         return move_end
+
+    def force_settled(self, since_utime: int) -> bool:
+        """The model's wrench input has stopped changing: its last readings since since_utime lie within
+        settle_force_band_n of each other on every force axis."""
+        try:
+            recent = self.inputs.wrenches.after(since_utime, MODEL_WRENCH_HISTORY)
+        except LookupError:
+            return False
+        return float(np.ptp(recent[:, :3], axis=0).max()) <= self.rc.settle_force_band_n
 
     def stale_check(self) -> None:
         now = self.clock.now_s()
@@ -231,7 +280,12 @@ class Runtime:
         return ready()
 
     def fresh_cloud(self, settled_utime: int) -> np.ndarray:
-        """The first camera cloud captured (by its own stamp) after the arm settled."""
+        """The first camera cloud captured (by its own stamp) after the arm settled. The camera is asked for a frame
+        now; one that does not answer requests still streams, and its next frame serves."""
+        self.camera_request_id += 1
+        req = ecs_lcm.camera_request_t()
+        req.utime, req.request_id = self.clock.now_utime(), self.camera_request_id
+        self.bus.publish(channels.CAMERA_REQUEST, req.encode())
         if not self.spin_until(lambda: self.arm.cloud is not None and self.arm.cloud.utime > settled_utime,
                                self.rc.max_cloud_age_s):
             cloud = self.arm.cloud
@@ -240,10 +294,12 @@ class Runtime:
                        f"old (max_cloud_age_s = {self.rc.max_cloud_age_s})", "stale input")
         return cloud_points(self.arm.cloud)
 
-    def measure(self, T_world_ee: np.ndarray, force_n: float) -> tuple[bool, np.ndarray | None]:
-        """The realized contact: scanner + labeler (as when labelling the data set), else the F/T threshold."""
+    def request_scan(self, T_world_ee: np.ndarray) -> tuple[int, int] | None:
+        """Asks the scanner for the realized contact (evaluation only); (id, utime) of the request, or None when
+        the run does not measure with the scanner. The answer is collected by measure() after planning: the
+        scanner works while this process plans."""
         if not self.rc.measure_with_scanner:
-            return force_n > self.rc.contact_force_n, None
+            return None
         # Scan only around the blade's low edge, where contact can be: scanner time grows with the rays cast, and
         # the twin's scanner shares a loop with its arm link.
         blade = se3.transform_points(T_world_ee, self.rigid.points_ee)
@@ -252,11 +308,18 @@ class Runtime:
         self.scan_id += 1
         req = ecs_lcm.scan_request_t()
         req.utime, req.request_id, req.use_roi = self.clock.now_utime(), self.scan_id, True
-        requested_utime = req.utime
         req.roi_min_m = [blade[:, 0].min() - margin, blade[:, 1].min() - margin, self.cfg.cell.table_height_m + 1e-4]
         req.roi_max_m = [blade[:, 0].max() + margin, blade[:, 1].max() + margin, self.cfg.cell.table_height_m + 0.02]
         self.bus.publish(channels.SCANNER_REQUEST, req.encode())
-        sid = self.scan_id
+        return self.scan_id, req.utime
+
+    def measure(self, request: tuple[int, int] | None, T_world_ee: np.ndarray,
+                force_n: float) -> tuple[bool, np.ndarray | None]:
+        """The realized contact: the scan asked for by request_scan + the labeler (as when labelling the data set),
+        else the F/T threshold."""
+        if request is None:
+            return force_n > self.rc.contact_force_n, None
+        sid, requested_utime = request
         # The answer to this request: its id (this run's, not counted from 1 as an earlier run's were) and taken
         # after it was asked for.
         answer = lambda: (scan := self.inputs.scans.get(sid)) is not None and scan.utime >= requested_utime
@@ -325,12 +388,27 @@ class Runtime:
         try:
             move_end = self.approach()
             for index in range(rc.max_steps + 1):
+                phases = Phases()
                 cloud_camera = self.fresh_cloud(self.clock.now_utime())
+                phases.mark("cloud")
                 self.stale_check()
                 T_world_ee = self.arm.pose()
                 history = self.wrench_history(move_end)
+                phases.mark("wrench")
                 force = float(np.linalg.norm(history[-1, :3]))
-                in_contact, line = self.measure(T_world_ee, force)
+                scan = self.request_scan(T_world_ee)
+                # Planning need not wait for the scan (it only scores the run and ends one that lost contact); a
+                # run at its last goal line or step plans nothing. A plan that cannot be made ends the run once
+                # this state's measurement is recorded, as when the measurement came first.
+                planned = refused = None
+                if self.goal_index < len(self.goal.lines) and index < rc.max_steps:
+                    try:
+                        planned = self.plan(cloud_camera, history, T_world_ee)
+                    except Stop as stop:
+                        refused = stop
+                phases.mark("plan")
+                in_contact, line = self.measure(scan, T_world_ee, force)
+                phases.mark("measure")
                 record.add_measurement(index, T_world_ee, in_contact, line, force, self.inputs.scene)
                 self.publish_contact(channels.CONTACT_MEASURED, ecs_lcm.contact_state_t.SOURCE_MEASURED, "labeler",
                                      index, [1.0 if in_contact else 0.0],
@@ -344,11 +422,15 @@ class Runtime:
                 if index == rc.max_steps:
                     raise Stop(FAULT.FAULT_CLEARED, f"max_steps = {rc.max_steps} actions without reaching the last "
                                f"goal line (at {self.goal_index}/{len(self.goal.lines)})", "max steps")
-                action, planning_ms, plan_cost = self.plan_step(index, cloud_camera, history, T_world_ee)
+                if refused is not None:
+                    raise refused
+                action, planning_ms, plan_cost = self.commit(index, planned)
                 T_target = T_world_ee @ se3.exp6(action)
-                move_end = self.execute(T_target, f"action {index}")
+                move_end = self.execute(T_target, f"action {index}", phases)
                 self.publish_status(index, plan_cost, planning_ms, action, ecs_lcm.planner_status_t.SAFETY_OK, "")
                 self.mppi.shift()
+                phases.mark("publish")
+                record.plans[-1]["phases_ms"] = phases.ms
         except Stop as stop:
             return stop
         except ArmClientError as exc:  # the bridge stopped answering (no state, no arm): it holds the arm
@@ -356,7 +438,8 @@ class Runtime:
         except (ClockStalled, CellError) as exc:  # a process of the stack is gone; the arm holds its last setpoint
             return Stop(FAULT.FAULT_PROCESS_DIED, str(exc), "process died")
 
-    def plan_step(self, index: int, cloud_camera: np.ndarray, history: np.ndarray, T_world_ee: np.ndarray):
+    def plan(self, cloud_camera: np.ndarray, history: np.ndarray, T_world_ee: np.ndarray) -> Planned:
+        """The next action from this state; nothing is published or recorded until commit()."""
         rc = self.rc
         t0 = time.perf_counter()
         try:
@@ -369,9 +452,10 @@ class Runtime:
             raise Stop(FAULT.FAULT_MODEL_NOT_FINITE, f"{self.model.name} encoded a non-finite contact state",
                        "model not finite")
         goals = eq3.goal_window(self.goal.lines, self.goal_index, rc.mppi.horizon)
+        warm_start = self.mppi.mean.copy()
         try:
             plan = self.mppi.plan(lambda A: eq3.rollout_cost(self.model, state, T_world_ee, A, goals, rc.cost,
-                                                             self.workspace)[0])
+                                                             self.workspace, full=False)[0])
         except CostNotFinite:
             raise Stop(FAULT.FAULT_MODEL_NOT_FINITE, f"{self.model.name}: no usable action sequence (every sample's "
                        "predictions are non-finite or its targets leave the workspace)", "model not finite") from None
@@ -383,17 +467,24 @@ class Runtime:
         if rc.wrench_compensation and np.all(np.isfinite(roll.wrench[0, 0])):
             action = action + eq3.wrench_compensation(history[-1], roll.wrench[0, 0], self.cfg.cell.arm.stiffness())
             action = np.clip(action, -np.asarray(rc.mppi.action_max), np.asarray(rc.mppi.action_max))
-        planning_ms = 1000.0 * (time.perf_counter() - t0)
-        now_world = eq3.lines_to_world(T_world_ee, now.line_ee)
+        return Planned(action, plan, roll, world, now, eq3.lines_to_world(T_world_ee, now.line_ee),
+                       1000.0 * (time.perf_counter() - t0),
+                       (cloud_ee, history, T_world_ee, goals, warm_start, plan.action))
+
+    def commit(self, index: int, planned: Planned):
+        """Publishes, records and follows the plan about to be executed; -> (action, planning ms, cost)."""
+        p = planned
         self.publish_contact(channels.CONTACT_PREDICTED, ecs_lcm.contact_state_t.SOURCE_PREDICTED, self.model.name,
-                             index, [float(now.probability)] + list(roll.probability[0]),
-                             [now_world] + list(world[0]), [now.wrench] + list(roll.wrench[0]))
+                             index, [float(p.now.probability)] + list(p.roll.probability[0]),
+                             [p.now_world] + list(p.world[0]), [p.now.wrench] + list(p.roll.wrench[0]))
         tracked = self.goal_index
-        self.goal_index = eq3.advance_goal(world[0, 0], self.goal.lines, self.goal_index, self.goal.epsilon_m)
-        self.record.add_plan(index, action, plan.cost, planning_ms, tracked, world[0, 0], float(roll.probability[0, 0]))
+        self.goal_index = eq3.advance_goal(p.world[0, 0], self.goal.lines, self.goal_index, self.goal.epsilon_m)
+        self.record.add_plan(index, p.action, p.plan.cost, p.planning_ms, tracked, p.world[0, 0],
+                             float(p.roll.probability[0, 0]))
+        self.record.add_planner_input(*p.inputs)
         log.info("action %d: goal %d/%d, cost %.4f, p(contact) %.2f, planned in %.0f ms", index, tracked,
-                 len(self.goal.lines) - 1, plan.cost, roll.probability[0, 0], planning_ms)
-        return action, planning_ms, plan.cost
+                 len(self.goal.lines) - 1, p.plan.cost, p.roll.probability[0, 0], p.planning_ms)
+        return p.action, p.planning_ms, p.plan.cost
 
     def request_stop(self, *_):
         self._stop_requested = True
@@ -452,7 +543,7 @@ def main(argv: list[str] | None = None) -> int:
         with Cell(config, config_path, args.overrides, need=("sim", "bridge", "ft"),
                   extra_overrides=[f"sim.scene={goal.scene}"] if config.sim and goal.scene != config.sim.scene else [],
                   process=PROCESS, follow=("ecs-ft",),
-                  attach=args.attach) as cell:
+                  attach=args.attach, log_dir=run_dir) as cell:
             log.info("LCM bus %s; run folder %s", cell.url, run_dir)
             twin_start = cell.clock.now_s()
             runtime = Runtime(config, goal, model, cell, camera_T, spatula_name, record, recorder)

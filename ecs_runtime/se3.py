@@ -9,6 +9,8 @@ Conventions used across ecs:
 """
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 _EPS = 1e-12
@@ -26,14 +28,25 @@ def skew(v: np.ndarray) -> np.ndarray:
 
 def rotvec_to_matrix(rotvec: np.ndarray) -> np.ndarray:
     """Rodrigues' formula. (..., 3) -> (..., 3, 3)."""
-    rotvec = np.asarray(rotvec, float)
-    theta = np.linalg.norm(rotvec, axis=-1)[..., None, None]
-    k = skew(rotvec)
-    small = theta < 1e-8
-    safe = np.where(small, 1.0, theta)
-    a = np.where(small, 1.0 - theta**2 / 6.0, np.sin(safe) / safe)
-    b = np.where(small, 0.5 - theta**2 / 24.0, (1.0 - np.cos(safe)) / safe**2)
-    return np.eye(3) + a * k + b * (k @ k)
+    R = _rodrigues_components(np.moveaxis(np.asarray(rotvec, float), -1, 0))
+    return np.moveaxis(R, (0, 1), (-2, -1))
+
+
+def _rodrigues_components(v: np.ndarray) -> np.ndarray:
+    """Component-major Rodrigues: v (3, ...) -> R (3, 3, ...). R = cos I + sin/theta [v]x + (1 - cos)/theta^2 v v^T,
+    written out per entry: on batches of small matrices this is several times faster than stacked 3x3 products."""
+    x, y, z = v
+    theta2 = x * x + y * y + z * z
+    small = theta2 < 1e-16
+    theta = np.sqrt(np.where(small, 1.0, theta2))
+    a = np.where(small, 1.0 - theta2 / 6.0, np.sin(theta) / theta)
+    b = np.where(small, 0.5 - theta2 / 24.0, (1.0 - np.cos(theta)) / (theta * theta))
+    c = 1.0 - b * theta2
+    bx, by, bz, ax, ay, az = b * x, b * y, b * z, a * x, a * y, a * z
+    bxy, bxz, byz = bx * y, bx * z, by * z
+    return np.array([[c + bx * x, bxy - az, bxz + ay],
+                     [bxy + az, c + by * y, byz - ax],
+                     [bxz - ay, byz + ax, c + bz * z]])
 
 
 def matrix_to_quat(R: np.ndarray) -> np.ndarray:
@@ -145,14 +158,37 @@ def propagate_frames(T0: np.ndarray, actions: np.ndarray, offsets: np.ndarray | 
     """EE frames along a rollout: T_t = T_{t-1} exp6(a_t) exp6(delta a_t), t = 1..T (paper Sec. 3.2).
 
     T0 (4, 4) or (K, 4, 4); actions and offsets (K, T, 6) -> (K, T, 4, 4)."""
-    actions = np.asarray(actions, float)
-    step = exp6(actions)
-    if offsets is not None:
-        step = step @ exp6(offsets)
-    K, T = actions.shape[:2]
-    out = np.empty((K, T, 4, 4))
-    frame = np.broadcast_to(np.asarray(T0, float), (K, 4, 4))
+    path = propagate(T0, actions, offsets)
+    return make_pose(np.moveaxis(path.R, (0, 1, 2, 3), (1, 2, 3, 0)), np.moveaxis(path.p, (0, 1, 2), (1, 2, 0)))
+
+
+@dataclasses.dataclass(frozen=True)
+class Path:
+    """A batch of rollouts' frames, component-major (step, component(s), sample): R (T, 3, 3, K) and p (T, 3, K) of
+    T_t = T_{t-1} exp6(a_t) exp6(delta a_t), and commanded (T, 3, K), the position of T_{t-1} exp6(a_t): where the
+    arm is sent at step t, before the contact carries it by the offset."""
+    R: np.ndarray
+    p: np.ndarray
+    commanded: np.ndarray
+
+
+def propagate(T0: np.ndarray, actions: np.ndarray, offsets: np.ndarray | None = None) -> Path:
+    """The frames of propagate_frames and the commanded positions in one pass, in the layout the planner's cost
+    takes: T0 (4, 4) or (K, 4, 4); actions and offsets (K, T, 6)."""
+    a = np.asarray(actions, float).transpose(1, 2, 0)  # (T, 6, K)
+    T, _, K = a.shape
+    R_action = _rodrigues_components(a[:, 3:].transpose(1, 0, 2))  # (3, 3, T, K)
+    o = None if offsets is None else np.asarray(offsets, float).transpose(1, 2, 0)
+    R_offset = None if o is None else _rodrigues_components(o[:, 3:].transpose(1, 0, 2))
+    T0 = np.asarray(T0, float)
+    R = np.broadcast_to(T0[:3, :3, None], (3, 3, K)) if T0.ndim == 2 else T0[:, :3, :3].transpose(1, 2, 0)
+    p = np.broadcast_to(T0[:3, 3, None], (3, K)) if T0.ndim == 2 else T0[:, :3, 3].T
+    Rs, ps, commanded = np.empty((T, 3, 3, K)), np.empty((T, 3, K)), np.empty((T, 3, K))
     for t in range(T):
-        frame = frame @ step[:, t]
-        out[:, t] = frame
-    return out
+        commanded[t] = p = p + (R * a[t, None, :3]).sum(axis=1)
+        R = (R[:, :, None] * R_action[None, :, :, t]).sum(axis=1)
+        if o is not None:
+            p = p + (R * o[t, None, :3]).sum(axis=1)
+            R = (R[:, :, None] * R_offset[None, :, :, t]).sum(axis=1)
+        Rs[t], ps[t] = R, p
+    return Path(Rs, ps, commanded)

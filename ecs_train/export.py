@@ -1,14 +1,17 @@
 """Trained network -> the ONNX graphs and metadata file the runtime loads (ecs_runtime.model.onnx_model)."""
 from __future__ import annotations
 
+import dataclasses
 import subprocess
 import warnings
 from pathlib import Path
 
 import torch
 
+from ecs_runtime.config import EcsConfig, load_config
 from ecs_runtime.model import metadata as md
 from ecs_train.network import ContactDynamics, EncoderGraph, RolloutGraph
+from ecs_train.planner import make_planner
 
 OPSET = 17
 
@@ -56,4 +59,6 @@ def export_model(net: ContactDynamics, out_dir: Path, *, variant: str, num_point
                             normalization=normalization, cloud=cloud, dataset_manifest_sha256=manifest_sha256,
                             git_commit=git_commit(), evaluation=evaluation or {}, training=training or {})
     meta.write(out_dir / "metadata.json")
-    return meta
+    # Planner graphs in fp32 (exact); tools/make_planner.py checks reduced precisions on states the robot recorded.
+    planner = make_planner(out_dir, load_config(EcsConfig), precision="fp32", repeats=3, log=lambda _: None)
+    return dataclasses.replace(meta, planner=planner)

@@ -9,7 +9,8 @@
 
   - F/T: an emulated ATI NetFT box (RDT over UDP on 127.0.0.1, sim.ft.rdt_port), one record per sensor sample, and
     its configuration page with the calibration (HTTP, sim.ft.http_port).
-  - Camera: point_cloud_t on ECS_CAMERA_CLOUD at sim.camera.rate_hz, optical frame, capture time in utime.
+  - Camera: point_cloud_t on ECS_CAMERA_CLOUD at sim.camera.rate_hz, optical frame, capture time in utime; and one
+    frame at the next tick for each camera_request_t on ECS_CAMERA_REQUEST.
   - Scanner: one world-frame cloud on ECS_SCANNER_CLOUD per scan_request_t on ECS_SCANNER_REQUEST (its ROI only,
     when it names one).
   - Scene: twin_scene_t on ECS_TWIN_SCENE with each camera frame (scrape scores, obstacle contact; evaluation only).
@@ -103,6 +104,7 @@ class SimProcess:
         self.claimed = not self.cfg.start_held
         self.waited_s = {"firmware_bridge": 0.0, "holders": 0.0}
         self.scan_requests: list[ecs_lcm.scan_request_t] = []
+        self.camera_requested = False
         self.obstacle_touched = False
         self.camera_seq = 0
         self.heartbeat_seq = 0
@@ -111,6 +113,7 @@ class SimProcess:
         self._deadline = None  # run()'s end in wall time, if it has one
         self.bus.subscribe(channels.TWIN_ARM_SETPOINT, self._on_setpoint)
         self.bus.subscribe(channels.SCANNER_REQUEST, self._on_scan_request)
+        self.bus.subscribe(channels.CAMERA_REQUEST, self._on_camera_request)
         self.bus.subscribe(channels.TWIN_HOLD, self._on_hold).set_queue_capacity(1000)
         self.bridge_watch = ProcessWatch("firmware_bridge")
         self.bus.subscribe(channels.HEARTBEAT, self._on_heartbeat)
@@ -161,6 +164,17 @@ class SimProcess:
             self._reject(channel, str(exc))
             return
         self.scan_requests.append(msg)
+
+    def _on_camera_request(self, channel: str, data: bytes) -> None:
+        try:
+            msg = channels.decode_as(ecs_lcm.camera_request_t, data, channel)
+            if abs(msg.utime - self.utime()) > 1_000_000:  # a render is not free either: as for scans
+                raise ValueError(f"camera request stamped {msg.utime}, not a recent instant of this twin "
+                                 f"({self.utime()})")
+        except ValueError as exc:
+            self._reject(channel, str(exc))
+            return
+        self.camera_requested = self.cfg.camera.answers_requests
 
     def _on_heartbeat(self, channel: str, data: bytes) -> None:
         try:
@@ -269,6 +283,16 @@ class SimProcess:
         (log.error if severity == msg.SEVERITY_ERROR else log.warning)("%s", message)
 
     # -- waiting: the world pauses, nothing faults; a process that is gone is named
+    def _serve_scans(self) -> None:
+        """Scans of the world as it stands at this tick: served at each tick and while the twin waits, so a job
+        that asks and then thinks while holding the clock (the runtime plans) finds the scan there."""
+        while self.scan_requests:
+            request = self.scan_requests.pop(0)
+            box = (np.array(request.roi_min_m), np.array(request.roi_max_m)) if request.use_roi else None
+            self.bus.publish(channels.SCANNER_CLOUD, cloud_message(
+                self.twin.scan(box), request.request_id, ecs_lcm.point_cloud_t.SOURCE_SCANNER, "base",
+                self.utime()).encode())
+
     def _wait(self, done, waiting_for, on_silence, until_wall: float | None = None) -> float:
         """Handles messages until done() (or until_wall), repeating this tick's state and clock meanwhile;
         on_silence(now_wall) runs the watchdogs. Returns the wall time waited."""
@@ -281,6 +305,7 @@ class SimProcess:
                 break
             timeout = KEEPALIVE_S if until_wall is None else min(KEEPALIVE_S, until_wall - now)
             handle_pending(self.bus, max(0.0, min(timeout, 0.01)))
+            self._serve_scans()
             now = self.wall()
             if now - last_keepalive >= KEEPALIVE_S:
                 last_keepalive = now
@@ -362,14 +387,10 @@ class SimProcess:
             if self.tick > 0 and self.tick % ft_every == 0:
                 self.netft.publish(tw.ft_reading())
             self.bus.publish(channels.TWIN_ARM_STATE, self._arm_state().encode())
-            if self.tick > 0 and self.tick % cam_every == 0:
+            if (self.tick > 0 and self.tick % cam_every == 0) or self.camera_requested:
+                self.camera_requested = False
                 self._publish_camera()
-            while self.scan_requests:
-                request = self.scan_requests.pop(0)
-                box = (np.array(request.roi_min_m), np.array(request.roi_max_m)) if request.use_roi else None
-                self.bus.publish(channels.SCANNER_CLOUD, cloud_message(
-                    tw.scan(box), request.request_id, ecs_lcm.point_cloud_t.SOURCE_SCANNER, "base",
-                    self.utime()).encode())
+            self._serve_scans()
             # Each second of twin time, and each second of wall time when twin time runs slower: ">= 1 Hz".
             if self.tick % hb_every == 0 or self.wall() - self.last_heartbeat_wall >= 1.0:
                 self._publish_heartbeat()

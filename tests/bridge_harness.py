@@ -228,12 +228,14 @@ class FakeTwin:
 class Processes:
     def __init__(self):
         self.procs: list[subprocess.Popen] = []
+        self._logs = tempfile.TemporaryDirectory(prefix="ecs-test-logs-")  # removed with the processes
 
     def start(self, args, name):
         # Output goes to a file: a pipe nobody reads would block the process once full.
-        log = tempfile.NamedTemporaryFile("w+", prefix=f"{name}-", suffix=".log", delete=False)
-        proc = subprocess.Popen(args, stdout=log, stderr=subprocess.STDOUT, text=True, start_new_session=True)
-        proc.name, proc.log_path = name, log.name
+        path = Path(self._logs.name) / f"{len(self.procs)}-{name}.log"
+        with open(path, "w") as log:
+            proc = subprocess.Popen(args, stdout=log, stderr=subprocess.STDOUT, text=True, start_new_session=True)
+        proc.name, proc.log_path = name, str(path)
         self.procs.append(proc)
         return proc
 
@@ -246,6 +248,8 @@ class Processes:
                 proc.wait(timeout=5)
             except subprocess.TimeoutExpired:
                 proc.kill()
+                proc.wait()
+        self._logs.cleanup()
 
 
 def lcm_tool(name: str) -> str:

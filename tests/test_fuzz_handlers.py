@@ -167,7 +167,7 @@ def test_the_twin_handlers():
     try:
         before = np.array(process.twin.ee_pose())
         feed({c: tap.callbacks[c] for c in (channels.TWIN_ARM_SETPOINT, channels.SCANNER_REQUEST,
-                                             channels.TWIN_HOLD, channels.HEARTBEAT)})
+                                             channels.CAMERA_REQUEST, channels.TWIN_HOLD, channels.HEARTBEAT)})
         assert process.malformed.total > 0
         np.testing.assert_allclose(process.twin.ee_pose(), before)
     finally:

@@ -108,14 +108,54 @@ def test_se3_propagation_matches_scipy():
     actions = np.concatenate([rng.normal(0, 0.02, (K, T, 3)), rng.normal(0, 0.3, (K, T, 3))], axis=-1)
     offsets = np.concatenate([rng.normal(0, 0.005, (K, T, 3)), rng.normal(0, 0.1, (K, T, 3))], axis=-1)
     frames = se3.propagate_frames(T0, actions, offsets)
+    path = se3.propagate(T0, actions, offsets)
     for k in range(K):
         R, p = Rotation.from_matrix(T0[:3, :3]), T0[:3, 3].copy()
         for t in range(T):
+            commanded = p + R.apply(actions[k, t, :3])  # T_{t-1} exp(a_t): where the arm is sent
             for step in (actions[k, t], offsets[k, t]):
                 p = p + R.apply(step[:3])
                 R = R * Rotation.from_rotvec(step[3:])
             np.testing.assert_allclose(frames[k, t, :3, :3], R.as_matrix(), atol=1e-12)
             np.testing.assert_allclose(frames[k, t, :3, 3], p, atol=1e-12)
+            np.testing.assert_allclose(path.commanded[t, :, k], commanded, atol=1e-12)
+            np.testing.assert_allclose(path.R[t, :, :, k], R.as_matrix(), atol=1e-12)
+
+
+def test_se3_propagation_from_one_start_per_sample_and_tiny_rotations():
+    rng = np.random.default_rng(2)
+    starts = np.stack([se3.make_pose(Rotation.random(random_state=s).as_matrix(), rng.normal(size=3))
+                       for s in range(4)])
+    actions = np.concatenate([rng.normal(0, 0.02, (4, 3, 3)), rng.normal(0, 1e-9, (4, 3, 3))], axis=-1)
+    frames = se3.propagate_frames(starts, actions)
+    for k in range(4):
+        np.testing.assert_allclose(frames[k], se3.propagate_frames(starts[k], actions[k:k + 1])[0], atol=1e-15)
+        expected = starts[k]
+        for t in range(3):
+            expected = expected @ se3.make_pose(Rotation.from_rotvec(actions[k, t, 3:]).as_matrix(),
+                                                actions[k, t, :3])
+        np.testing.assert_allclose(frames[k, -1], expected, atol=1e-12)
+
+
+def test_the_workspace_check_judges_where_the_arm_is_sent_after_the_predicted_offset():
+    """The commanded target of step t is the predicted frame of step t - 1 moved by a_t, as the runtime sends it
+    relative to the measured pose: an offset that carries the tool towards the box's edge makes the next action's
+    target leave it."""
+    class Drifting:  # predicts a 3 cm drift along x at every step, no contact change
+        def rollout(self, state, actions):
+            from ecs_runtime.model.base import Rollout
+            K, T = actions.shape[:2]
+            offset = np.zeros((K, T, 6))
+            offset[..., 0] = 0.03
+            return Rollout(np.ones((K, T)), np.zeros((K, T, 2, 3)), np.zeros((K, T, 6)), offset)
+    T0 = se3.make_pose(np.eye(3), [0.5, 0.0, 0.3])
+    box = (np.array([0.2, -0.4, 0.03]), np.array([0.55, 0.4, 0.6]))
+    actions = np.zeros((1, 3, 6))
+    costs, _, _ = eq3.rollout_cost(Drifting(), None, T0, actions, np.zeros((3, 2, 3)), CostConfig(0.45, 0.05), box)
+    assert costs[0] == np.inf  # step 2's target: 0.5 + 0.03 + 0.03 > 0.55
+    costs, _, _ = eq3.rollout_cost(Drifting(), None, T0, actions[:, :2], np.zeros((2, 2, 3)), CostConfig(0.45, 0.05),
+                                   box)
+    assert np.isfinite(costs[0])  # two steps: the last target sent is at 0.53
 
 
 def test_tracking_cost_known_numbers():

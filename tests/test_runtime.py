@@ -6,6 +6,7 @@ import subprocess
 import sys
 
 import lcm
+import numpy as np
 import pytest
 
 pytest.importorskip("mujoco")
@@ -74,6 +75,15 @@ def test_a_short_goal_runs_to_the_end(tmp_path):
     assert [m.seq for m in targets] == sorted(m.seq for m in targets)  # sequence numbers only go up
     measured = [m for c, m in log if c == channels.CONTACT_MEASURED]
     assert len(measured) == summary["steps"] + 1 and measured[0].producer == "labeler"
+    # The stack's own logs and what the planner saw stay with the run.
+    assert all((run / f"{name}.log").is_file() for name in ("ecs-sim", "firmware_bridge", "ecs-ft"))
+    assert "firmware_bridge: running" in (run / "firmware_bridge.log").read_text()
+    with np.load(run / "planner_inputs.npz") as inputs:
+        assert len(inputs["action"]) == summary["steps"]
+    assert summary["actions_per_s"] > 0 and "plan" in summary["action_phases_ms_median"]
+    # Each action's cloud was asked for once the arm had settled: one request per cloud the runtime used.
+    requests = [m for c, m in log if c == channels.CAMERA_REQUEST]
+    assert len(requests) == summary["steps"] + 1
 
 
 def test_malformed_goal_exits_2_and_nothing_moves(tmp_path):
@@ -88,7 +98,8 @@ def test_malformed_goal_exits_2_and_nothing_moves(tmp_path):
 
 
 def test_stale_cloud_stops_the_run(tmp_path):
-    proc, run = run_runtime(tmp_path, short_goal(tmp_path), "sim.camera.rate_hz=0.5", "runtime.max_cloud_age_s=0.5")
+    proc, run = run_runtime(tmp_path, short_goal(tmp_path), "sim.camera.rate_hz=0.5",
+                            "sim.camera.answers_requests=false", "runtime.max_cloud_age_s=0.5")
     assert_stopped(proc, run, "stale input", FAULT.FAULT_STALE_INPUT, "no camera cloud since the arm settled")
 
 

@@ -1,6 +1,7 @@
 """The runtime's loop without a process: Runtime against an in-process bus (memq://) and a simulated clock, with a
 scripted cell on the other side that speaks the bridge's, ecs-ft's and the camera's messages. One test per way a run
 ends; each takes well under a second."""
+import json
 import subprocess
 
 import numpy as np
@@ -14,7 +15,11 @@ from ecs_runtime.launcher import CellError
 from ecs_runtime.messages import cloud_message
 from ecs_runtime.model.rigid import RigidContactModel
 from ecs_runtime.planning.goals import Goal
-from ecs_runtime.planning.report import RunRecord
+from ecs_runtime.model.base import ModelInput
+from ecs_runtime.planning import cost as eq3
+from ecs_runtime.planning.mppi import Mppi
+from ecs_runtime.planning.report import (PLANNER_INPUT_FIELDS, PLANNER_INPUTS, RunRecord, action_phases,
+                                         write_report)
 from ecs_runtime.runtime import Recorder, Runtime
 from ecs_runtime.spatula import load_spatula
 
@@ -59,6 +64,8 @@ class ScriptedCell:
         self.T = se3.make_pose(se3.rotvec_to_matrix([np.pi, 0, 0]), [0.5, 0.0, 0.2])
         self.force_n = np.array([0.0, 0.0, 3.0])  # what the tool is pressed with: in contact
         self.reject_targets = self.silent_wrench = self.latch_fault = False
+        # After each target the contact force rings: +-ring_n on z, alternating reading by reading, for ring_us.
+        self.ring_n, self.ring_us, self.target_utime = 0.0, 0, 0
         self.dead: str | None = None
         self.states_sent = 0
         bus.subscribe(channels.EE_TARGET, self._on_target)
@@ -86,6 +93,7 @@ class ScriptedCell:
             return
         self.accepted = msg.seq
         self.T = se3.pose_from_pq(msg.position_m, msg.quaternion_wxyz)
+        self.target_utime = self.clock.utime
 
     def tick(self, utime: int) -> None:
         if self.latch_fault and self.guard != STATE.GUARD_FAULT:
@@ -102,7 +110,9 @@ class ScriptedCell:
         if utime % 10_000 == 0 and not self.silent_wrench:
             w = ecs_lcm.wrench_t()
             w.utime, w.kind = utime, w.KIND_FILTERED
-            w.force_n, w.torque_nm = list(self.force_n), [0.0, 0.0, 0.0]
+            ringing = utime - self.target_utime < self.ring_us
+            w.force_n = list(self.force_n + [0.0, 0.0, self.ring_n * (-1) ** (utime // 10_000) * ringing])
+            w.torque_nm = [0.0, 0.0, 0.0]
             self.bus.publish(channels.WRENCH_FILTERED, w.encode())
         if utime % 100_000 == 0:
             self.bus.publish(channels.CAMERA_CLOUD, self._table_cloud(utime).encode())
@@ -165,6 +175,68 @@ def test_a_goal_the_rigid_model_tracks_is_reached(runtime):
     assert cell.accepted >= 2 and len(rt.record.plans) >= 1
 
 
+def test_the_planner_inputs_recorded_replay_the_decision(runtime, tmp_path):
+    """planner_inputs.npz holds what the planner saw at each action: planned again from it, with the run's seed and
+    warm start, the first action comes out as the run chose it (what ecs_train.planner's check relies on)."""
+    rt, _ = runtime(STRAIGHT, "runtime.max_steps=2")
+    rt.run()
+    write_report(rt.record, tmp_path, "max steps", "", 1.0, 0)
+    with np.load(tmp_path / PLANNER_INPUTS) as d:
+        inputs = {name: d[name] for name in PLANNER_INPUT_FIELDS}
+    n, P, T = len(rt.record.plans), rt.cfg.dataset.cloud.num_points, rt.rc.mppi.horizon
+    assert n == 2 and inputs["cloud_ee"].shape == (n, P, 3) and inputs["goal_window"].shape == (n, T, 2, 3)
+    assert inputs["warm_start"].shape == (n, T, 6) and not inputs["warm_start"][0].any()
+    mppi = Mppi(rt.rc.mppi)
+    mppi.mean = inputs["warm_start"][0]
+    T0 = inputs["T_world_ee"][0]
+    state = rt.model.encode(ModelInput(inputs["cloud_ee"][0], inputs["wrench_history"][0], T0))
+    plan = mppi.plan(lambda A: eq3.rollout_cost(rt.model, state, T0, A, inputs["goal_window"][0], rt.rc.cost,
+                                                rt.workspace, full=False)[0])
+    np.testing.assert_allclose(plan.action, inputs["action"][0], atol=1e-12)
+    np.testing.assert_allclose(inputs["action"][0], rt.record.plans[0]["action"], atol=1e-6)
+
+
+def test_each_executed_action_says_where_its_time_went(runtime, tmp_path):
+    rt, _ = runtime(STRAIGHT, "runtime.max_steps=2")
+    rt.run()
+    for plan in rt.record.plans:
+        assert list(plan["phases_ms"]) == ["cloud", "wrench", "plan", "measure", "send", "move", "settle", "dwell",
+                                           "publish"]
+        assert all(v >= 0 for v in plan["phases_ms"].values())
+    summary = json.loads(write_report(rt.record, tmp_path, "max steps", "", 1.0, 0)[0].read_text())
+    assert set(summary["action_phases_ms_median"]) == set(rt.record.plans[0]["phases_ms"])
+    assert summary["actions_per_s"] > 0
+
+
+@pytest.mark.parametrize("band_n", [0.0, 0.2])
+def test_the_force_criterion_waits_for_a_ringing_contact(runtime, band_n):
+    """With settle_force_band_n, the model's wrench input is taken once the force has stopped ringing; without it
+    (0), the fixed dwell alone lets the ringing through."""
+    rt, cell = runtime(STRAIGHT, "runtime.max_steps=2", f"runtime.settle_force_band_n={band_n}", "runtime.settle_s=0")
+    cell.ring_n, cell.ring_us = 1.0, 300_000
+    rt.run()
+    spread = [np.ptp(history[:, 2]) for history in (r[1] for r in rt.record.planner_inputs[1:])]
+    assert len(spread) == 1
+    assert (spread[0] <= band_n) if band_n else (spread[0] == pytest.approx(2.0))
+
+
+def test_a_contact_that_never_settles_ends_the_run_saying_so(runtime):
+    rt, cell = runtime(STRAIGHT, "runtime.settle_force_band_n=0.2", "runtime.step_timeout_s=0.5")
+    cell.ring_n, cell.ring_us = 1.0, 10**12
+    stop = rt.run()
+    assert stop.reason == "bridge fault" and "contact force did not settle within 0.2 N in 0.5 s" in stop.message
+
+
+def test_action_phases_known_numbers():
+    plans = [{"phases_ms": {"cloud": 10.0, "move": 40.0, "settle": 200.0, "plan": 50.0}},
+             {"phases_ms": {"cloud": 30.0, "move": 60.0, "settle": 240.0, "plan": 70.0}}, {"index": 2}]
+    figures = action_phases(plans)
+    assert figures["action_phases_ms_median"] == {"cloud": 20.0, "move": 50.0, "settle": 220.0, "plan": 60.0}
+    assert figures["action_overhead_ms_median"] == 80.0  # (60 + 100) / 2: everything but move and settle
+    assert figures["actions_per_s"] == round(2 / 0.7, 3)  # 2 actions in 300 + 400 ms
+    assert action_phases([{"index": 0}]) == {}
+
+
 def test_max_steps(runtime):
     rt, _ = runtime(STRAIGHT, "runtime.max_steps=1")
     stop = rt.run()
@@ -192,6 +264,8 @@ def test_a_non_finite_model_stops_the_run(runtime):
     rt, _ = runtime(STRAIGHT, model=NanModel(load_spatula("train_a"), config.cell.flange_to_tool_m))
     stop = rt.run()
     assert (stop.reason, stop.code) == ("model not finite", FAULT.FAULT_MODEL_NOT_FINITE), stop.message
+    # The state it could not plan from was measured and recorded all the same; nothing was planned or sent.
+    assert [m["index"] for m in rt.record.measurements] == [0] and rt.record.plans == []
 
 
 def test_a_rejected_target_is_a_bridge_fault(runtime):

@@ -1,6 +1,8 @@
 """ecs-ft and ecs-camera as I/O shells over the pure pieces; calibration files."""
 import subprocess
 import sys
+import threading
+import types
 from pathlib import Path
 
 import numpy as np
@@ -11,7 +13,7 @@ from ecs_runtime.bus import open_bus
 from ecs_runtime.calibration.camera import CameraSolution
 from ecs_runtime.calibration.files import CalibrationFileError, load_camera, load_ft, write_camera, write_ft
 from ecs_runtime.calibration.ft import FtSolution
-from ecs_runtime.camera_node import depth_to_points
+from ecs_runtime.camera_node import depth_to_points, stream
 from ecs_runtime.clock import WallClock
 from ecs_runtime.config import EcsConfig, load_config
 from ecs_runtime.ft_filter import FtCalibration
@@ -134,6 +136,44 @@ def test_depth_to_points_uses_the_intrinsics_decimation_and_roi():
     np.testing.assert_allclose(sorted(set(np.round(pts[:, 0], 6))), [-1.5, -0.5, 0.5, 1.5])  # (u - cx) z / fx
     cropped = depth_to_points(depth, 4.0, 4.0, 3.5, 3.5, 2, [0.0, -10, 0], [10, 10, 10])
     assert np.all(cropped[:, 0] >= 0) and len(cropped) == 8
+
+
+class FakeDepthCamera:
+    """pyrealsense2's pipeline as stream() uses it: each wait_for_frames gives the device's next frame."""
+
+    def __init__(self):
+        self.frames = 0
+
+    def wait_for_frames(self):
+        self.frames += 1
+        frame = types.SimpleNamespace(get_timestamp=lambda n=self.frames: 1000.0 * n,
+                                      get_data=lambda: np.full((8, 8), 1000, np.uint16))
+        return types.SimpleNamespace(get_depth_frame=lambda: frame)
+
+
+def test_the_camera_node_answers_a_request_with_the_next_frame_not_the_next_period():
+    config = load_config(EcsConfig, None, ["camera_node.rate_hz=0.001", "camera_node.decimation=1",
+                                           "camera_node.roi_min_m=[-5, -5, 0]"])
+    bus = open_bus("memq://")
+    clouds = []
+
+    def on_cloud(_channel, data):  # as the runtime does once the arm has settled: ask for the next frame
+        clouds.append(ecs_lcm.point_cloud_t.decode(data))
+        req = ecs_lcm.camera_request_t()
+        req.utime, req.request_id = clouds[-1].utime, len(clouds)
+        bus.publish(channels.CAMERA_REQUEST, req.encode())
+    bus.subscribe(channels.CAMERA_CLOUD, on_cloud)
+    bus.publish(channels.CAMERA_REQUEST, b"not a request")  # dropped with a line, not a frame
+    intr = types.SimpleNamespace(fx=4.0, fy=4.0, ppx=3.5, ppy=3.5)
+    # A period of 1000 s: only requests can make three frames come; the thread's join bounds a hang, nothing else.
+    done = []
+    worker = threading.Thread(target=lambda: done.append(stream(FakeDepthCamera(), 0.001, intr, config.camera_node,
+                                                                bus, 3)), daemon=True)
+    worker.start()
+    worker.join(30.0)
+    assert done == [3] and [c.seq for c in clouds] == [1, 2, 3]
+    assert [c.utime for c in clouds] == [1_000_000, 2_000_000, 3_000_000]  # each frame's own capture time
+    assert all(c.num_points == 64 for c in clouds)
 
 
 def test_camera_node_without_a_device_says_so_and_exits_nonzero():

@@ -145,12 +145,37 @@ def test_camera_clouds_scans_and_truth_are_published(sim):
     assert truth and truth[-1].source == ecs_lcm.contact_state_t.SOURCE_GROUND_TRUTH
 
 
+def test_a_camera_request_is_answered_at_the_next_tick_besides_the_stream(sim):
+    process, bus = sim
+    clouds = collect(bus, channels.CAMERA_CLOUD)
+    period_us = int(round(1e6 / process.cfg.camera.rate_hz))
+    process.run(sim_duration_s=0.3 * period_us * 1e-6, paced=False)  # before the stream's first frame
+    request = ecs_lcm.camera_request_t()
+    request.utime, request.request_id = process.utime(), 1
+    asked_at = process.utime()
+    bus.publish(channels.CAMERA_REQUEST, request.encode())
+    process.run(sim_duration_s=0.005, paced=False)
+    while bus.handle_timeout(0) > 0:
+        pass
+    assert len(clouds) == 1 and 0 < clouds[0].utime - asked_at <= 2_000  # within two 1 ms ticks of the request
+    process.run(sim_duration_s=period_us * 1e-6, paced=False)
+    while bus.handle_timeout(0) > 0:
+        pass
+    assert len(clouds) == 2 and (clouds[1].utime - process.utime(0)) % period_us == 0  # the stream's own slot
+    stale = ecs_lcm.camera_request_t()
+    stale.utime = process.utime() - 5_000_000  # replayed from a log: not a request of this twin
+    bus.publish(channels.CAMERA_REQUEST, stale.encode())
+    stats = process.run(sim_duration_s=0.005, paced=False)
+    assert stats["rejected"] == {channels.CAMERA_REQUEST: 1}
+
+
 @pytest.mark.parametrize("channel, payload", [
     (channels.TWIN_ARM_SETPOINT, b"garbage"),
     (channels.TWIN_ARM_SETPOINT, "nan"),
     (channels.TWIN_ARM_SETPOINT, "bad_quaternion"),
     (channels.TWIN_ARM_SETPOINT, "stale"),
     (channels.SCANNER_REQUEST, b"\x00" * 20),
+    (channels.CAMERA_REQUEST, b"\x00" * 20),
 ])
 def test_malformed_messages_are_counted_and_the_twin_keeps_running(sim, channel, payload):
     process, bus = sim

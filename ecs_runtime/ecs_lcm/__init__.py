@@ -7,6 +7,7 @@ lcm-gen 1.5.3
 from .arm_setpoint_t import arm_setpoint_t as arm_setpoint_t
 from .arm_state_t import arm_state_t as arm_state_t
 from .bridge_request_t import bridge_request_t as bridge_request_t
+from .camera_request_t import camera_request_t as camera_request_t
 from .contact_state_t import contact_state_t as contact_state_t
 from .ee_target_t import ee_target_t as ee_target_t
 from .fault_t import fault_t as fault_t

@@ -41,3 +41,7 @@ class ContactModel(Protocol):
 
     def rollout(self, state, actions: np.ndarray) -> Rollout:
         """actions (K, T, 6), EE-frame pose deltas -> predicted features for each sample and step."""
+
+    def plan_rollout(self, state, actions: np.ndarray) -> Rollout:
+        """rollout, but only what the planner's cost reads (probability, line, offset) and as fast as the model can:
+        the wrench may be NaN."""

@@ -22,6 +22,9 @@ VISION_ONLY_ENCODER_INPUTS = ("cloud",)  # the Vision-Only variant's encoder tak
 ENCODER_OUTPUTS = ("z", "contact_probability", "contact_line", "ee_wrench")
 ROLLOUT_INPUTS = ("z0", "actions")
 ROLLOUT_OUTPUTS = ("contact_probability", "contact_line", "ee_wrench", "action_offset")
+# The planner graph: the rollout less what Eq. 3 never reads (the wrench head), at the precision its check chose.
+PLANNER_OUTPUTS = ("contact_probability", "contact_line", "action_offset")
+PRECISIONS = ("fp32", "int8", "int8-per-channel")
 
 
 class ModelMetadataError(ValueError):
@@ -113,6 +116,20 @@ class GraphSpec:
 
 
 @dataclasses.dataclass(frozen=True)
+class Planner:
+    """The graphs MPPI's samples go through (ecs_train.planner builds them from the rollout graphs): one per
+    horizon, the precision chosen, and the check that chose it (speed and decisions against fp32, measured)."""
+    precision: str
+    graphs: dict[int, GraphSpec]
+    check: dict
+
+    def to_dict(self) -> dict:
+        return {"precision": self.precision,
+                "graphs": {str(t): dataclasses.asdict(g) for t, g in sorted(self.graphs.items())},
+                "check": self.check}
+
+
+@dataclasses.dataclass(frozen=True)
 class ModelMetadata:
     variant: str
     latent_size: int
@@ -127,6 +144,7 @@ class ModelMetadata:
     git_commit: str
     evaluation: dict
     training: dict = dataclasses.field(default_factory=dict)  # how it was trained: time, epochs, data size
+    planner: Planner | None = None  # without one, MPPI's samples go through the rollout graphs
 
     def to_dict(self) -> dict:
         return {
@@ -137,6 +155,7 @@ class ModelMetadata:
             "normalization": self.normalization.to_dict(), "cloud": self.cloud,
             "dataset_manifest_sha256": self.dataset_manifest_sha256, "git_commit": self.git_commit,
             "evaluation": self.evaluation, "training": self.training,
+            **({"planner": self.planner.to_dict()} if self.planner is not None else {}),
         }
 
     def write(self, path: Path) -> None:
@@ -156,6 +175,18 @@ def _graph(data, where: str, inputs: tuple[str, ...], outputs: tuple[str, ...],
                                      f"{list(got) if isinstance(got, dict) else got!r}")
     return GraphSpec(data["file"], {k: list(v) for k, v in data["inputs"].items()},
                      {k: list(v) for k, v in data["outputs"].items()})
+
+
+def _planner(data, where: str) -> Planner:
+    if not isinstance(data, dict) or not isinstance(data.get("graphs"), dict) or not data["graphs"]:
+        raise ModelMetadataError(f"{where}: expected a table with 'precision', 'graphs' and 'check'")
+    if data.get("precision") not in PRECISIONS:
+        raise ModelMetadataError(f"{where}.precision: {data.get('precision')!r}, expected one of {list(PRECISIONS)}")
+    if not all(isinstance(t, str) and t.isdigit() for t in data["graphs"]):
+        raise ModelMetadataError(f"{where}.graphs: keys must be horizons (integers)")
+    graphs = {int(t): _graph(g, f"{where}.graphs.{t}", ROLLOUT_INPUTS, PLANNER_OUTPUTS)
+              for t, g in data["graphs"].items()}
+    return Planner(data["precision"], graphs, data.get("check") or {})
 
 
 def read_metadata(path: Path) -> ModelMetadata:
@@ -186,6 +217,7 @@ def read_metadata(path: Path) -> ModelMetadata:
     except ValueError:
         raise ModelMetadataError(f"{path}: rollout keys must be horizons (integers)") from None
     return ModelMetadata(
+        planner=_planner(data.get("planner"), f"{path}: planner") if "planner" in data else None,
         variant=str(data.get("variant")), latent_size=data["latent_size"], num_points=data["num_points"],
         trained_horizon=data["trained_horizon"], predicts_offset=bool(data.get("predicts_offset")),
         encoder=_graph(data.get("encoder"), f"{path}: encoder", ENCODER_INPUTS, ENCODER_OUTPUTS,

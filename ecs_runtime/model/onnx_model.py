@@ -21,7 +21,7 @@ class LatentState:
     features: Features
 
 
-def _session(path: Path, threads: int) -> ort.InferenceSession:
+def open_session(path: Path, threads: int) -> ort.InferenceSession:
     opts = ort.SessionOptions()
     if threads:
         opts.intra_op_num_threads = threads
@@ -48,7 +48,7 @@ def _check_graph(session: ort.InferenceSession, spec: md.GraphSpec, where: str) 
 
 class OnnxContactModel:
     def __init__(self, model_dir: Path, horizon: int, num_points: int, cloud_settings: dict | None = None,
-                 threads: int = 0):
+                 threads: int = 0, planner_graph: bool = True):
         model_dir = Path(model_dir)
         self.meta = md.read_metadata(model_dir / "metadata.json")
         self.name = f"onnx:{self.meta.variant}"
@@ -66,10 +66,10 @@ class OnnxContactModel:
             raise md.ModelMetadataError(f"{where}: no rollout graph for horizon T = {horizon} "
                                         f"(has {sorted(self.meta.rollouts)})")
         self.horizon = horizon
-        self.encoder = _session(model_dir / self.meta.encoder.file, threads)
+        self.encoder = open_session(model_dir / self.meta.encoder.file, threads)
         _check_graph(self.encoder, self.meta.encoder, f"{where}: {self.meta.encoder.file}")
         spec = self.meta.rollouts[horizon]
-        self.rollout_session = _session(model_dir / spec.file, threads)
+        self.rollout_session = open_session(model_dir / spec.file, threads)
         _check_graph(self.rollout_session, spec, f"{where}: {spec.file}")
         z = self.meta.latent_size
         if spec.inputs["z0"][-1] != z or self.meta.encoder.outputs["z"][-1] != z:
@@ -77,6 +77,19 @@ class OnnxContactModel:
         if spec.inputs["actions"][1] != horizon:
             raise md.ModelMetadataError(f"{where}: {spec.file} takes T = {spec.inputs['actions'][1]}, not {horizon}")
         self.norm = self.meta.normalization
+        # MPPI's samples go through the planner graph where the model has one for this horizon; the chosen sequence
+        # through the full rollout (its wrench feeds the compensation and the published prediction).
+        self.planner_session = None
+        self.planner_precision = "fp32 (rollout graph)"
+        planner = self.meta.planner
+        if planner_graph and planner is not None and horizon in planner.graphs:
+            pspec = planner.graphs[horizon]
+            self.planner_session = open_session(model_dir / pspec.file, threads)
+            _check_graph(self.planner_session, pspec, f"{where}: {pspec.file}")
+            if pspec.inputs != spec.inputs:
+                raise md.ModelMetadataError(f"{where}: {pspec.file} takes {pspec.inputs}, the rollout graph "
+                                            f"{spec.inputs}")
+            self.planner_precision = planner.precision
 
     def encode_batch(self, cloud_ee: np.ndarray, wrench_history: np.ndarray) -> tuple[np.ndarray, Features]:
         """(B, P, 3), (B, 4, 6) -> z (B, latent) and the features at t = 0."""
@@ -109,3 +122,18 @@ class OnnxContactModel:
 
     def rollout(self, state: LatentState, actions: np.ndarray) -> Rollout:
         return self.rollout_batch(state.z, actions)
+
+    def plan_rollout(self, state: LatentState, actions: np.ndarray) -> Rollout:
+        """What Eq. 3 reads, for MPPI's samples: probability, line and offset (wrench NaN), through the planner
+        graph when there is one."""
+        if self.planner_session is None:
+            return self.rollout(state, actions)
+        actions = np.asarray(actions)
+        K = len(actions)
+        z0 = np.ascontiguousarray(np.broadcast_to(state.z, (K, state.z.shape[-1])), dtype=np.float32)
+        prob, line, offset = self.planner_session.run(None, {"z0": z0, "actions": self.norm.action(actions)})
+        T = actions.shape[1]
+        return Rollout(prob.astype(float), self.norm.line_out(line.astype(float)).reshape(K, T, 2, 3),
+                       np.full((K, T, 6), np.nan),
+                       self.norm.offset_out(offset.astype(float)) if self.meta.predicts_offset
+                       else np.zeros((K, T, 6)))

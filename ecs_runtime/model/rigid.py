@@ -46,3 +46,5 @@ class RigidContactModel:
         """state: one pose (4, 4) for every sample, or one per sample (K, 4, 4); actions (K, T, 6)."""
         f = self.features_at(se3.propagate_frames(state, actions))
         return Rollout(f.probability, f.line_ee, f.wrench, np.zeros(np.shape(actions)))
+
+    plan_rollout = rollout  # it computes nothing the cost does not read

@@ -33,26 +33,40 @@ def lines_to_world(frames: np.ndarray, line_ee: np.ndarray) -> np.ndarray:
 
 
 def tracking_cost(line_world: np.ndarray, probability: np.ndarray, goals: np.ndarray, cfg: CostConfig) -> np.ndarray:
-    """line_world (K, T, 2, 3), probability (K, T), goals (T, 2, 3) -> (K,)."""
-    distance = line_distance(line_world, goals[None])
-    penalty = cfg.phi * np.clip(cfg.psi - probability, 0.0, None)
-    return (distance + penalty).sum(axis=1)
+    """line_world (K, T, 2, 3), probability (K, T), goals (T, 2, 3) -> (K,): the sum over steps of d (the mean
+    endpoint distance, endpoints matched the cheaper way round, as geometry.line_distance) and the contact penalty.
+    Computed component-major (T, 2, 3, K): a view of the array rollout_cost builds, and several times faster."""
+    world = np.asarray(line_world, float).transpose(1, 2, 3, 0)
+    g = np.asarray(goals, float)[:, :, :, None]
+    direct = np.sqrt(np.square(world - g).sum(axis=2)).mean(axis=1)
+    swapped = np.sqrt(np.square(world - g[:, ::-1]).sum(axis=2)).mean(axis=1)
+    distance = np.minimum(direct, swapped).sum(axis=0)
+    return distance + (cfg.phi * np.clip(cfg.psi - probability, 0.0, None)).sum(axis=1)
 
 
 def rollout_cost(model, state, T_world_ee: np.ndarray, actions: np.ndarray, goals: np.ndarray,
-                 cfg: CostConfig, workspace: tuple[np.ndarray, np.ndarray] | None = None):
+                 cfg: CostConfig, workspace: tuple[np.ndarray, np.ndarray] | None = None, *, full: bool = True):
     """Scores sampled sequences with a ContactModel: frames T_t = T_{t-1} exp(a_t) exp(delta a_t).
     Returns (costs (K,), rollout, world lines (K, T, 2, 3)). Non-finite predictions, and sequences whose commanded
-    EE positions leave the bridge's workspace box (it would reject them), cost infinity."""
-    roll = model.rollout(state, actions)
-    frames = se3.propagate_frames(T_world_ee, actions, roll.offset)
-    world = lines_to_world(frames, roll.line_ee)
+    EE positions T_{t-1} exp(a_t) leave the bridge's workspace box (it would reject them), cost infinity.
+    full=False asks the model only for what the cost uses (its planner graph, if it has one: no wrench)."""
+    roll = model.rollout(state, actions) if full else model.plan_rollout(state, actions)
+    path = se3.propagate(T_world_ee, actions, roll.offset)
+    line = np.asarray(roll.line_ee, float).transpose(1, 2, 3, 0)  # (T, 2, 3, K)
+    world = (path.R[:, None] * line[:, :, None]).sum(axis=3) + path.p[:, None]  # (T, 2, 3, K)
+    world = world.transpose(3, 0, 1, 2)  # (K, T, 2, 3), a view
     costs = tracking_cost(world, roll.probability, goals, cfg)
     bad = ~(np.isfinite(world).all(axis=(1, 2, 3)) & np.isfinite(roll.probability).all(axis=1))
     if workspace is not None:
-        commanded = se3.propagate_frames(T_world_ee, actions)[..., :3, 3]
-        bad |= np.any((commanded < workspace[0]) | (commanded > workspace[1]), axis=(1, 2))
+        lo, hi = (np.asarray(b, float)[None, :, None] for b in workspace)
+        bad |= ((path.commanded < lo) | (path.commanded > hi)).any(axis=(0, 1))
     return np.where(bad, np.inf, costs), roll, world
+
+
+def planner_workspace(guard, margin_m: float = 0.005) -> tuple[np.ndarray, np.ndarray]:
+    """The box the planner keeps commanded positions in: the bridge guard's, a margin inside it, so the arm's
+    compliance cannot carry a target over its edge."""
+    return np.asarray(guard.workspace_min_m) + margin_m, np.asarray(guard.workspace_max_m) - margin_m
 
 
 def wrench_compensation(wrench_now: np.ndarray, wrench_next: np.ndarray, stiffness: np.ndarray) -> np.ndarray:

@@ -1,8 +1,10 @@
-"""What a run leaves behind: summary.json and swept.png (desired vs realized swept area, top view, IoU)."""
+"""What a run leaves behind: summary.json, swept.png (desired vs realized swept area, top view, IoU) and
+planner_inputs.npz (what the planner saw at each action)."""
 from __future__ import annotations
 
 import dataclasses
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +24,9 @@ class RunRecord:
     measurements: list[dict] = dataclasses.field(default_factory=list)
     plans: list[dict] = dataclasses.field(default_factory=list)
     scene: dict | None = None
+    # What the planner saw at each action (planner_inputs.npz): to replay its decisions offline, e.g. to check a
+    # planner graph's precision against fp32 on real states (ecs_train.planner).
+    planner_inputs: list[tuple] = dataclasses.field(default_factory=list)
 
     def add_measurement(self, index, T_world_ee, in_contact, line, force_n, scene) -> None:
         self.measurements.append({"index": index, "ee_position_m": np.asarray(T_world_ee)[:3, 3].round(5).tolist(),
@@ -38,6 +43,11 @@ class RunRecord:
                            "planning_ms": round(planning_ms, 2), "goal_index": goal_index,
                            "predicted_line_world_m": np.asarray(predicted_line).round(5).tolist(),
                            "predicted_contact_probability": round(probability, 4)})
+
+    def add_planner_input(self, cloud_ee, wrench_history, T_world_ee, goal_window, warm_start, action) -> None:
+        self.planner_inputs.append((np.asarray(cloud_ee, np.float32), np.asarray(wrench_history, float),
+                                    np.asarray(T_world_ee, float), np.asarray(goal_window, float),
+                                    np.asarray(warm_start, float), np.asarray(action, float)))
 
     def measured_lines(self) -> tuple[np.ndarray, np.ndarray]:
         lines = np.array([m["line_world_m"] if m["line_world_m"] is not None else np.zeros((2, 3))
@@ -93,6 +103,34 @@ def picture(record: RunRecord, goal_area, realized, value, path: Path) -> None:
     plt.close(fig)
 
 
+PHYSICS_PHASES = ("move", "settle")  # the arm's own time; everything else of an action is ours
+
+
+def action_phases(plans: list[dict]) -> dict:
+    """Median wall ms of each phase of the executed actions, the median of everything but the arm's move and
+    settle, and actions per second of wall time while servoing."""
+    timed = [p["phases_ms"] for p in plans if "phases_ms" in p]
+    if not timed:
+        return {}
+    names = list(dict.fromkeys(name for t in timed for name in t))
+    ours = [sum(v for k, v in t.items() if k not in PHYSICS_PHASES) for t in timed]
+    return {"action_phases_ms_median": {k: round(float(np.median([t.get(k, 0.0) for t in timed])), 2) for k in names},
+            "action_overhead_ms_median": round(float(np.median(ours)), 2),
+            "actions_per_s": round(1e3 * len(timed) / sum(sum(t.values()) for t in timed), 3)}
+
+
+PLANNER_INPUTS = "planner_inputs.npz"
+PLANNER_INPUT_FIELDS = ("cloud_ee", "wrench_history", "T_world_ee", "goal_window", "warm_start", "action")
+
+
+def write_planner_inputs(path: Path, rows: list[tuple]) -> None:
+    """One array per field, stacked over the run's actions (cloud_ee float32 (N, P, 3), the rest float64)."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    with open(tmp, "wb") as f:
+        np.savez_compressed(f, **{name: np.stack([r[i] for r in rows]) for i, name in enumerate(PLANNER_INPUT_FIELDS)})
+    os.replace(tmp, path)
+
+
 def write_report(record: RunRecord, run_dir: Path, reason: str, message: str, wall_s: float,
                  logged_events: int, twin_s: float | None = None) -> tuple[Path, Path | None]:
     value, goal_area, realized = run_iou(record)
@@ -105,6 +143,7 @@ def write_report(record: RunRecord, run_dir: Path, reason: str, message: str, wa
         "goal_lines": len(record.goal.lines), "goal_reached": reason == "goal reached",
         "faults": [] if reason in ("goal reached",) else [{"reason": reason, "message": message}],
         "median_planning_ms": float(np.median([p["planning_ms"] for p in record.plans])) if record.plans else None,
+        **action_phases(record.plans),
         "log": str(run_dir / "run.lcmlog"), "logged_events": logged_events,
         "measurements": record.measurements, "plans": record.plans,
     }
@@ -115,8 +154,10 @@ def write_report(record: RunRecord, run_dir: Path, reason: str, message: str, wa
     path = run_dir / "summary.json"
     write_text_atomic(path, json.dumps(summary, indent=1, allow_nan=False) + "\n")
     pic = run_dir / "swept.png"
-    try:
+    try:  # a full disk, say: the summary is what matters, and it is written
+        if record.planner_inputs:
+            write_planner_inputs(run_dir / PLANNER_INPUTS, record.planner_inputs)
         picture(record, goal_area, realized, value, pic)
-    except OSError:  # a full disk, say: the summary is what matters, and it is written
+    except OSError:
         return path, None
     return path, pic

@@ -111,6 +111,7 @@ def lcm_cases(stack: Stack, report: Report) -> None:
         ("truncated arm_state_t", channels.TWIN_ARM_STATE, ecs_lcm.arm_state_t().encode()[:30]),
         ("scan_request_t with a negative count", channels.SCANNER_REQUEST,
          fingerprinted(ecs_lcm.scan_request_t) + b"\xff" * 30),
+        ("truncated camera_request_t", channels.CAMERA_REQUEST, ecs_lcm.camera_request_t().encode()[:12]),
         ("empty datagram on ECS_ROBOT_STATE", channels.ROBOT_STATE, b""),
     ]
     for name, channel, data in cases:

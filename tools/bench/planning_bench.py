@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
 """Planning time per action for K in {256, 1024, 4096} and T in {3, 5}, with the breakdown: encode (ONNX encoder,
-once per action), rollout (one batched ONNX run per MPPI iteration), SE(3) propagation + Eq. 3 cost, and the MPPI
-update (sampling, weights, mean). Medians over repeats, shipped model, onnxruntime threads as configured.
+once per action), rollout (one batched run of the planner graph, or the rollout graph without one, per MPPI
+iteration), SE(3) propagation + Eq. 3 cost + the workspace box (as the runtime scores samples), and the MPPI update
+(sampling, weights, mean). Medians over repeats, shipped model, onnxruntime threads as configured.
 
   .venv/bin/python tools/bench/planning_bench.py [--repeats 15]
 """
@@ -18,7 +19,6 @@ sys.path.insert(0, str(ROOT / "tools"))
 import numpy as np  # noqa: E402
 
 from bench.report import median_ms  # noqa: E402
-from ecs_runtime import se3  # noqa: E402
 from ecs_runtime.config import EcsConfig, MppiConfig, load_config  # noqa: E402
 from ecs_runtime.model.base import ModelInput  # noqa: E402
 from ecs_runtime.model.onnx_model import OnnxContactModel  # noqa: E402
@@ -61,13 +61,17 @@ def main(argv=None) -> int:
             sigma, bound = np.asarray(mcfg.noise_sigma), np.asarray(mcfg.action_max)
             mean = np.zeros((T, 6))
             actions = np.clip(mean + rng.normal(size=(K, T, 6)) * sigma, -bound, bound)
-            roll = model.rollout(state, actions)
-            rollout = median_ms(lambda: model.rollout(state, actions), args.repeats)
+            roll = model.plan_rollout(state, actions)
+            rollout = median_ms(lambda: model.plan_rollout(state, actions), args.repeats)
+
+            class Replayed:  # the rollout already computed: what is left is the runtime's SE(3) + Eq. 3 + box
+                def plan_rollout(self, _state, _actions):
+                    return roll
+            workspace = eq3.planner_workspace(cfg.bridge.guard)
 
             def se3_cost():
-                frames = se3.propagate_frames(obs.T_world_ee, actions, roll.offset)
-                world = eq3.lines_to_world(frames, roll.line_ee)
-                return eq3.tracking_cost(world, roll.probability, window, rc.cost)
+                return eq3.rollout_cost(Replayed(), state, obs.T_world_ee, actions, window, rc.cost, workspace,
+                                        full=False)[0]
             costs = se3_cost()
             se3_ms = median_ms(se3_cost, args.repeats)
 
@@ -81,7 +85,7 @@ def main(argv=None) -> int:
             print(f"{K:>5} {T:>2} {encode:>8.2f} {rollout:>8.2f} {se3_ms:>9.2f} {update_ms:>8.2f} {per_iter:>9.2f} "
                   f"{per_action:>11.2f}")
     ref = next(p for K, T, p in rows if K == 1024 and T == 5)
-    print(f"one MPPI iteration at K=1024, T=5: {ref:.1f} ms (feasibility prototype: ~14 ms)")
+    print(f"one MPPI iteration at K=1024, T=5: {ref:.1f} ms")
     return 0
 
 
