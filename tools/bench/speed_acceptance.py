@@ -82,7 +82,8 @@ def gemm_gflops(threads: int, n: int = 1024, rounds: int = 10) -> float:
 
 
 def rollout_macs_per_sample_step(graph_path: Path, horizon: int) -> int:
-    """Multiply-adds of one sample's step: every Gemm/MatMul weight of the graph, divided by its unrolled steps."""
+    """Multiply-adds of one sample's step. The dynamics are unrolled (a Gemm per step on (K, n)); the decoder heads
+    run once on the stacked latents (a MatMul on (K, T, n)), so their weights count T times."""
     import onnx
     from onnx import numpy_helper
     g = onnx.load(str(graph_path)).graph
@@ -92,7 +93,7 @@ def rollout_macs_per_sample_step(graph_path: Path, horizon: int) -> int:
         if node.op_type in ("Gemm", "MatMul"):
             w = next((weights[n] for n in node.input[1:2] if n in weights), None)
             if w is not None:
-                total += int(np.prod(w.shape))
+                total += int(np.prod(w.shape)) * (horizon if node.op_type == "MatMul" else 1)
     return total // horizon
 
 
@@ -124,9 +125,9 @@ def torch_network(graph_path: Path):
         for name, value in init.items():
             key = name.removeprefix("net.")
             if key in params:
-                params[key].copy_(torch.from_numpy(value))
+                params[key].copy_(torch.from_numpy(value.copy()))
         for key, name in zip(heads, anonymous):
-            params[key].copy_(torch.from_numpy(init[name].T))
+            params[key].copy_(torch.from_numpy(init[name].T.copy()))
     return net
 
 
