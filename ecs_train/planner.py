@@ -59,21 +59,37 @@ def quantize(fp32_path: Path, out_path: Path, per_channel: bool) -> None:
         logging.getLogger().setLevel(quiet)
 
 
-def load_states(paths: list[Path], limit: int | None = None) -> dict[str, np.ndarray]:
-    """planner_inputs.npz files -> one array per field, stacked over every action of every run."""
+def load_states(paths: list[Path], limit: int | None = None, num_points: int | None = None) -> dict[str, np.ndarray]:
+    """planner_inputs.npz files -> one array per field, stacked over every action of every run. A file that is not
+    one, or whose shapes disagree with the others' (or with num_points), is a PlannerCheckError naming it."""
     parts: dict[str, list[np.ndarray]] = {name: [] for name in PLANNER_INPUT_FIELDS}
+    first: dict[str, tuple] = {}
     for path in paths:
         try:
             with np.load(path) as data:
                 missing = [n for n in PLANNER_INPUT_FIELDS if n not in data.files]
                 if missing:
                     raise PlannerCheckError(f"{path}: not a planner_inputs file (no {missing[0]!r})")
-                for name in PLANNER_INPUT_FIELDS:
-                    parts[name].append(data[name])
-        except (OSError, ValueError) as exc:
-            if isinstance(exc, PlannerCheckError):
-                raise
+                arrays = {name: np.asarray(data[name], float) for name in PLANNER_INPUT_FIELDS}
+        except PlannerCheckError:
+            raise
+        except (OSError, ValueError, EOFError) as exc:
             raise PlannerCheckError(f"{path}: cannot read recorded planner inputs: {exc}") from None
+        n = len(arrays["action"])
+        expected = {"cloud_ee": (n, num_points or -1, 3), "wrench_history": (n, 4, 6), "T_world_ee": (n, 4, 4),
+                    "goal_window": (n, -1, 2, 3), "warm_start": (n, -1, 6), "action": (n, 6)}
+        for name, shape in expected.items():
+            got = arrays[name].shape
+            if len(got) != len(shape) or any(e not in (-1, g) for e, g in zip(shape, got)):
+                raise PlannerCheckError(f"{path}: {name} has shape {list(got)}, expected {list(shape)} "
+                                        f"(-1: any; {num_points} points per cloud for this model)")
+            if first.setdefault(name, got[1:]) != got[1:]:
+                raise PlannerCheckError(f"{path}: {name} has shape {list(got)}, the files before it "
+                                        f"{[n, *first[name]]}")
+            if not np.all(np.isfinite(arrays[name])):
+                raise PlannerCheckError(f"{path}: {name} holds non-finite values")
+        for name in PLANNER_INPUT_FIELDS:
+            parts[name].append(arrays[name])
     if not parts["action"]:
         return {}
     states = {name: np.concatenate(v) for name, v in parts.items()}
@@ -163,7 +179,7 @@ def make_planner(model_dir: Path, config: EcsConfig, inputs: list[Path] = (), *,
     meta = md.read_metadata(model_dir / "metadata.json")
     if precision != "auto" and precision not in md.PRECISIONS:
         raise PlannerCheckError(f"precision {precision!r}: expected auto or one of {list(md.PRECISIONS)}")
-    states = load_states([Path(p) for p in inputs], max_states)
+    states = load_states([Path(p) for p in inputs], max_states, meta.num_points)
     wanted = md.PRECISIONS if precision == "auto" else ("fp32", precision)
     if not states:
         if precision not in ("auto", "fp32"):

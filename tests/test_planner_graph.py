@@ -112,6 +112,13 @@ def test_recorded_states_that_cannot_be_used_are_named(model_dir, config, tmp_pa
     broken.write_bytes(b"not a zip")
     with pytest.raises(PlannerCheckError, match="broken.npz: cannot read recorded planner inputs"):
         make_planner(model_dir, config, [broken], log=lambda _: None)
+    other_model = tmp_path / "512_points.npz"
+    states = recorded_states(tmp_path / "planner_inputs.npz", config)
+    with np.load(states) as d:
+        np.savez(other_model, **{k: (d[k][:, :512] if k == "cloud_ee" else d[k]) for k in d.files})
+    with pytest.raises(PlannerCheckError, match=r"512_points.npz: cloud_ee has shape \[2, 512, 3\], expected "
+                                                r"\[2, 1024, 3\]"):
+        make_planner(model_dir, config, [other_model], log=lambda _: None)
     with pytest.raises(PlannerCheckError, match="int8 needs recorded states"):
         make_planner(model_dir, config, precision="int8", log=lambda _: None)
 
