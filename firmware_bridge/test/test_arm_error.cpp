@@ -43,7 +43,7 @@ struct Faults {
 
 class ArmError : public ::testing::Test {
  protected:
-  ArmError() : config_(WithCounts(TwinConfig({"--lcm.url=memq://"}))), bus_("memq://"), netft_(config_.netft),
+  ArmError() : config_(WithCounts(InProcessTwinConfig())), bus_("memq://"), netft_(config_.netft),
                bridge_(config_, bus_, arm_, netft_, key_) {
     bus_.subscribe(channels::kFault, &Faults::On, &faults_);
   }

@@ -2,6 +2,8 @@
 // random and mutated inputs (truncations, bit flips, negative and huge lengths behind a valid fingerprint).
 // The inputs are drawn from ECS_FUZZ_SEED (printed; default: a new seed each run), kInputsPerChannel per channel.
 #include <gtest/gtest.h>
+#include <poll.h>
+#include <sys/socket.h>
 
 #include <cstdio>
 #include <cstdlib>
@@ -71,12 +73,12 @@ TEST(Fuzz, NoDatagramEscapesTheBridgesHandlers) {
   std::printf("ECS_FUZZ_SEED=%u\n", seed);
   std::mt19937 rng(seed);
 
-  auto config = TwinConfig({"--lcm.url=memq://"});
+  auto config = InProcessTwinConfig();
   config.netft.counts_per_force = config.netft.counts_per_torque = 1e6;  // no box here to read them from
   lcm::LCM bus("memq://");
   ASSERT_TRUE(bus.good());
   TwinArm arm(bus, channels::kTwinArmState, channels::kTwinArmSetpoint, channels::kHeartbeat);
-  netft::Client netft(config.netft);  // connected to its port on 127.0.0.1; nothing is sent without a tick
+  netft::Client netft(config.netft);  // its box address is the held port: its start requests reach no box
   Bridge bridge(config, bus, arm, netft, std::vector<uint8_t>(32, 7));
 
   ecs_lcm::ee_target_t target{};
@@ -104,6 +106,26 @@ TEST(Fuzz, NoDatagramEscapesTheBridgesHandlers) {
   }
   EXPECT_GT(bridge.stats().malformed_messages, 0);
   EXPECT_GT(arm.rejected_states(), 0);
+}
+
+// A Bridge made in a test talks to a box address no box serves: its start and stop requests land on the port this
+// test process holds, never on the twin's own port, where a stack running on the host listens.
+TEST(TestIsolation, ABridgeInATestSendsItsBoxRequestsToTheHeldPort) {
+  const auto& held = HeldLoopbackPort();
+  auto config = InProcessTwinConfig();
+  config.netft.counts_per_force = config.netft.counts_per_torque = 1e6;
+  EXPECT_NE(config.netft.port, TwinConfig().netft.port);
+  uint8_t buf[64];
+  while (::recv(held.fd, buf, sizeof(buf), MSG_DONTWAIT) > 0) {
+  }
+  lcm::LCM bus("memq://");
+  TwinArm arm(bus, channels::kTwinArmState, channels::kTwinArmSetpoint, channels::kHeartbeat);
+  netft::Client netft(config.netft);
+  Bridge bridge(config, bus, arm, netft, std::vector<uint8_t>(32, 7));
+  bridge.Shutdown(0);  // "NetFT stop sent"
+  pollfd pfd{held.fd, POLLIN, 0};
+  ASSERT_EQ(::poll(&pfd, 1, 5000), 1) << "the stop request did not reach the held port";
+  EXPECT_GT(::recv(held.fd, buf, sizeof(buf), 0), 0);
 }
 
 }  // namespace
