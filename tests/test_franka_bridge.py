@@ -101,9 +101,19 @@ def test_a_reflex_is_a_latched_fault_until_recovered_then_the_arm_moves_again(pa
     rec.publish(channels.EE_TARGET, target(SESSION, 1, here + [0.003, 0, 0], q, twin_utime(rec)))
     time.sleep(0.3)
     assert rec.latest(channels.ROBOT_STATE).last_accepted_seq == 0  # nothing moves in a reflex
-    request(rec, ecs_lcm.bridge_request_t.REQUEST_RECOVER)
-    rec.wait_for(lambda: any(m.code == ecs_lcm.fault_t.FAULT_CLEARED and "recovered" in m.message
-                             for _, m in rec.get(channels.FAULT)), 10.0, "the recovery")
+    # Asked again every 0.5 s until it is reported, as arm() does: on a loaded host the request's stamp (the
+    # recorder's latest state) can be older than the bridge's command age by the time it arrives, and it is dropped
+    # (a one-shot request timed out here beside the twin-time acceptance runs and a second suite).
+    deadline = time.monotonic() + 20.0
+    recovered = lambda: any(m.code == ecs_lcm.fault_t.FAULT_CLEARED and "recovered" in m.message
+                            for _, m in rec.get(channels.FAULT))
+    while not recovered():
+        assert time.monotonic() < deadline, "the bridge did not report a recovery within 20 s"
+        request(rec, ecs_lcm.bridge_request_t.REQUEST_RECOVER)
+        try:
+            rec.wait_for(recovered, 0.5, "the recovery")
+        except AssertionError:
+            pass
     arm(rec, SESSION + 1)
     goal = position(rec) + [0.003, 0, 0]
     rec.publish(channels.EE_TARGET, target(SESSION + 1, 1, goal, q, twin_utime(rec)))
