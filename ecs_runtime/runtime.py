@@ -217,9 +217,8 @@ class Runtime:
         msg.severity, msg.latched, msg.message = FAULT.SEVERITY_ERROR, False, message
         self.bus.publish(channels.FAULT, msg.encode())
 
-    def execute(self, T_target: np.ndarray, what: str, phases: Phases | None = None) -> float:
+    def execute(self, T_target: np.ndarray, what: str, phases: Phases) -> float:
         """Sends one target, waits until it is reached and the arm has settled; returns the move-end utime."""
-        phases = phases or Phases()
         try:
             self.arm.send_and_confirm(T_target)
         except ArmClientError as exc:

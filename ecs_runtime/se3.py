@@ -163,7 +163,7 @@ def propagate_frames(T0: np.ndarray, actions: np.ndarray, offsets: np.ndarray | 
 
 
 @dataclasses.dataclass(frozen=True)
-class Path:
+class Frames:
     """A batch of rollouts' frames, component-major (step, component(s), sample): R (T, 3, 3, K) and p (T, 3, K) of
     T_t = T_{t-1} exp6(a_t) exp6(delta a_t), and commanded (T, 3, K), the position of T_{t-1} exp6(a_t): where the
     arm is sent at step t, before the contact carries it by the offset."""
@@ -172,7 +172,7 @@ class Path:
     commanded: np.ndarray
 
 
-def propagate(T0: np.ndarray, actions: np.ndarray, offsets: np.ndarray | None = None) -> Path:
+def propagate(T0: np.ndarray, actions: np.ndarray, offsets: np.ndarray | None = None) -> Frames:
     """The frames of propagate_frames and the commanded positions in one pass, in the layout the planner's cost
     takes: T0 (4, 4) or (K, 4, 4); actions and offsets (K, T, 6)."""
     a = np.asarray(actions, float).transpose(1, 2, 0)  # (T, 6, K)
@@ -191,4 +191,4 @@ def propagate(T0: np.ndarray, actions: np.ndarray, offsets: np.ndarray | None = 
             p = p + (R * o[t, None, :3]).sum(axis=1)
             R = (R[:, :, None] * R_offset[None, :, :, t]).sum(axis=1)
         Rs[t], ps[t] = R, p
-    return Path(Rs, ps, commanded)
+    return Frames(Rs, ps, commanded)

@@ -99,9 +99,13 @@ def load_states(paths: list[Path], limit: int | None = None, num_points: int | N
     return states
 
 
-def _median_ms(fns: dict, repeats: int) -> dict:
+def interleaved_median_ms(fns: dict, repeats: int) -> dict:
+    """Median ms of each function over `repeats` rounds, each round running every function once (after a warm-up
+    call of each), so a noisy host slows every candidate alike."""
+    for fn in fns.values():
+        fn()
     times = {k: [] for k in fns}
-    for _ in range(repeats):  # interleaved, so a noisy host slows every candidate alike
+    for _ in range(repeats):
         for k, fn in fns.items():
             t0 = time.perf_counter()
             fn()
@@ -132,7 +136,7 @@ def check_candidates(model_dir: Path, files: dict[str, Path], horizon: int, stat
         np.random.default_rng(1).normal(0.0, 0.05, (points, 3)), np.zeros((4, 6)), np.eye(4)))
     fns = {"rollout graph": lambda: ref.rollout(probe_state, probe_actions)}
     fns.update({name: (lambda m=m: m.plan_rollout(probe_state, probe_actions)) for name, m in models.items()})
-    ms = _median_ms(fns, repeats)
+    ms = interleaved_median_ms(fns, repeats)
     out = {name: {"ms_per_batch": round(ms[name], 3)} for name in models}
     out["rollout graph"] = {"ms_per_batch": round(ms["rollout graph"], 3)}
     if not states:

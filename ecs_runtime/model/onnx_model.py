@@ -107,17 +107,22 @@ class OnnxContactModel:
     def current(self, state: LatentState) -> Features:
         return state.features
 
-    def rollout_batch(self, z0: np.ndarray, actions: np.ndarray) -> Rollout:
-        """z0 (K, latent) or (latent,), actions (K, T, 6) -> Rollout with (K, T) leading dims."""
+    def rollout_batch(self, z0: np.ndarray, actions: np.ndarray, session=None) -> Rollout:
+        """z0 (K, latent) or (latent,), actions (K, T, 6) -> Rollout with (K, T) leading dims, through the rollout
+        graph or the given session (the planner graph: no wrench output, so the wrench is NaN)."""
+        session = session or self.rollout_session
         actions = np.asarray(actions)
         if actions.shape[1] != self.horizon:
             raise ValueError(f"rollout: model opened for T = {self.horizon}, got actions of T = {actions.shape[1]}")
         z0 = np.ascontiguousarray(np.broadcast_to(z0, (len(actions), np.shape(z0)[-1])), dtype=np.float32)
-        prob, line, wrench, offset = self.rollout_session.run(None, {"z0": z0, "actions": self.norm.action(actions)})
+        names = [o.name for o in session.get_outputs()]
+        out = dict(zip(names, session.run(None, {"z0": z0, "actions": self.norm.action(actions)})))
         K, T = actions.shape[:2]
-        return Rollout(prob.astype(float), self.norm.line_out(line.astype(float)).reshape(K, T, 2, 3),
-                       self.norm.wrench_out(wrench.astype(float)),
-                       self.norm.offset_out(offset.astype(float)) if self.meta.predicts_offset
+        wrench = out.get("ee_wrench")
+        return Rollout(out["contact_probability"].astype(float),
+                       self.norm.line_out(out["contact_line"].astype(float)).reshape(K, T, 2, 3),
+                       self.norm.wrench_out(wrench.astype(float)) if wrench is not None else np.full((K, T, 6), np.nan),
+                       self.norm.offset_out(out["action_offset"].astype(float)) if self.meta.predicts_offset
                        else np.zeros((K, T, 6)))
 
     def rollout(self, state: LatentState, actions: np.ndarray) -> Rollout:
@@ -126,14 +131,4 @@ class OnnxContactModel:
     def plan_rollout(self, state: LatentState, actions: np.ndarray) -> Rollout:
         """What Eq. 3 reads, for MPPI's samples: probability, line and offset (wrench NaN), through the planner
         graph when there is one."""
-        if self.planner_session is None:
-            return self.rollout(state, actions)
-        actions = np.asarray(actions)
-        K = len(actions)
-        z0 = np.ascontiguousarray(np.broadcast_to(state.z, (K, state.z.shape[-1])), dtype=np.float32)
-        prob, line, offset = self.planner_session.run(None, {"z0": z0, "actions": self.norm.action(actions)})
-        T = actions.shape[1]
-        return Rollout(prob.astype(float), self.norm.line_out(line.astype(float)).reshape(K, T, 2, 3),
-                       np.full((K, T, 6), np.nan),
-                       self.norm.offset_out(offset.astype(float)) if self.meta.predicts_offset
-                       else np.zeros((K, T, 6)))
+        return self.rollout_batch(state.z, actions, self.planner_session)

@@ -16,11 +16,10 @@ Not a test: figures depend on the host; the machine is shared, so every comparis
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
-import subprocess
 import sys
 import tempfile
-import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -31,39 +30,23 @@ sys.path.insert(0, str(REPO / "tools" / "bench"))
 sys.path.insert(0, str(REPO))
 
 from report import Report  # noqa: E402
+from twin_time_acceptance import busy, run_goal  # noqa: E402
 
 from ecs_runtime.config import EcsConfig, load_config  # noqa: E402
 from ecs_runtime.model.base import ModelInput  # noqa: E402
 from ecs_runtime.model.onnx_model import OnnxContactModel  # noqa: E402
 from ecs_runtime.planning import cost as eq3  # noqa: E402
 from ecs_runtime.planning.mppi import Mppi  # noqa: E402
+from ecs_train.planner import interleaved_median_ms as interleaved_ms  # noqa: E402
 
 MODEL = REPO / "ecs_runtime" / "models" / "full"
 GOALS = ("straight", "v_shape", "tilt", "tilt_back")
-
-
-def busy(count: int):
-    return [subprocess.Popen(["sh", "-c", "while :; do :; done"]) for _ in range(count)]
-
-
-def interleaved_ms(fns: dict, rounds: int) -> dict:
-    """Median ms of each function over `rounds` rounds, each round running every function once (after a warm-up)."""
-    for fn in fns.values():
-        fn()
-    times = {k: [] for k in fns}
-    for _ in range(rounds):
-        for k, fn in fns.items():
-            t0 = time.perf_counter()
-            fn()
-            times[k].append(time.perf_counter() - t0)
-    return {k: 1e3 * float(np.median(v)) for k, v in times.items()}
 
 
 # ---------------------------------------------------------------------------------------------------------------
 # The FLOP limit
 
 def gemm_gflops(threads: int, n: int = 1024, rounds: int = 10) -> float:
-    import onnx
     import onnxruntime as ort
     from onnx import TensorProto, helper, numpy_helper
     b = numpy_helper.from_array(np.random.default_rng(0).normal(size=(n, n)).astype(np.float32), "B")
@@ -74,8 +57,7 @@ def gemm_gflops(threads: int, n: int = 1024, rounds: int = 10) -> float:
     model.ir_version = 8
     opts = ort.SessionOptions()
     opts.intra_op_num_threads, opts.inter_op_num_threads = threads, 1
-    sess = ort.InferenceSession(onnx._serialize(model) if hasattr(onnx, "_serialize") else model.SerializeToString(),
-                                opts, providers=["CPUExecutionProvider"])
+    sess = ort.InferenceSession(model.SerializeToString(), opts, providers=["CPUExecutionProvider"])
     a = np.random.default_rng(1).normal(size=(n, n)).astype(np.float32)
     ms = interleaved_ms({"g": lambda: sess.run(None, {"A": a})}, rounds)["g"]
     return 2.0 * n ** 3 / (ms * 1e-3) / 1e9
@@ -197,7 +179,7 @@ def pytorch_mppi_controller(net, model: OnnxContactModel, z0: np.ndarray, T0: np
 # ---------------------------------------------------------------------------------------------------------------
 
 def problem(config: EcsConfig, T: int):
-    """A state from a recorded run when one is given (planner_inputs.npz), else a cloud around a blade."""
+    """A made-up state: a blade-like cloud in the EE frame above the table, goal lines just ahead of it."""
     rng = np.random.default_rng(0)
     P = config.dataset.cloud.num_points
     cloud = np.column_stack([rng.uniform(-0.04, 0.04, P), rng.uniform(-0.01, 0.01, P), rng.uniform(0.18, 0.26, P)])
@@ -216,10 +198,8 @@ def planner_fns(config: EcsConfig, K: int, T: int, threads: int, iterations: int
     state = model.encode(obs)
     workspace = eq3.planner_workspace(config.bridge.guard)
     cost = lambda A: eq3.rollout_cost(model, state, obs.T_world_ee, A, goals, rc.cost, workspace, full=False)[0]
-    one = Mppi(config.runtime.mppi.__class__(**{**rc.mppi.__dict__, "num_samples": K, "horizon": T,
-                                                 "iterations": 1}))
-    per_action = Mppi(config.runtime.mppi.__class__(**{**rc.mppi.__dict__, "num_samples": K, "horizon": T,
-                                                        "iterations": iterations}))
+    one = Mppi(dataclasses.replace(rc.mppi, num_samples=K, horizon=T, iterations=1))
+    per_action = Mppi(dataclasses.replace(rc.mppi, num_samples=K, horizon=T, iterations=iterations))
 
     def action():
         s = model.encode(obs)
@@ -227,16 +207,6 @@ def planner_fns(config: EcsConfig, K: int, T: int, threads: int, iterations: int
                                                           full=False)[0])
         eq3.rollout_cost(model, s, obs.T_world_ee, plan.sequence[None], goals, rc.cost)
     return (lambda: one.plan(cost)), action, model, state, obs, goals
-
-
-def run_goal(goal: str, seed: int, out_dir: Path, extra=()) -> dict:
-    args = [str(REPO / ".venv" / "bin" / "ecs-runtime"), "--goal", str(REPO / "goals" / f"{goal}.json"),
-            "--seed", str(seed), "--set", f'runtime.out_dir="{out_dir}"', "--set", "sim.realtime_factor=0", *extra]
-    proc = subprocess.run(args, capture_output=True, text=True, cwd=REPO)
-    line = next((l for l in (proc.stdout + proc.stderr).splitlines() if l.startswith("ecs-runtime:")), "no result")
-    path = line.split("summary ")[-1].split(";")[0] if "summary " in line else None
-    summary = json.loads(Path(path).read_text()) if path and Path(path).exists() else {}
-    return {"goal": goal, "seed": seed, "extra": list(extra), "line": line, "summary": summary}
 
 
 def main() -> int:
@@ -345,7 +315,7 @@ def main() -> int:
         def one(job):
             g, s, v = job
             r = run_goal(g, s, out, variants[v])
-            r["variant"] = v
+            r.update(seed=s, variant=v, run_dir=str(r["run_dir"]) if r["run_dir"] else None)
             with done_path.open("a") as f:
                 f.write(json.dumps(r) + "\n")
             print(f"    {v:<20} {g:<10} seed {s}: {r['summary'].get('exit_reason')} IoU {r['summary'].get('iou')}",
