@@ -1,8 +1,11 @@
 """F/T filtering and gravity compensation (pure), and the wrench history the model reads.
 
-Filter: a Kalman filter (filterpy) per axis over a random-walk wrench, measurement = the raw sample. With
+Filter: a Kalman filter per axis over a random-walk wrench, measurement = the raw sample. With
 measurement std r and process std q the steady-state gain K solves K^2 / (1 - K) = (q / r)^2; q = 0.16 r gives
 K ~ 0.15: noise std down ~3.5x with a ~6 ms time constant at 1 kHz (tools/bench/calibration_acceptance.py prints both).
+F = H = I and diagonal Q, R keep P diagonal, so the six-state filter is six scalar filters: they are written out here
+(filterpy's KalmanFilter, the reference tests/test_ft_filter.py holds them to, took ~150 us a sample for the 6x6
+matrix algebra: 15 % of a core at 1 kHz, and most of data collection's time).
 
 Spike rejection: a sample whose innovation exceeds spike_gate_sigma standard deviations on any axis is dropped
 (predict only). After spike_max_consecutive dropped samples in a row the change is taken as real (contact onset,
@@ -18,7 +21,6 @@ import collections
 import dataclasses
 
 import numpy as np
-from filterpy.kalman import KalmanFilter
 
 GRAVITY_BASE = np.array([0.0, 0.0, -9.81])
 MODEL_WRENCH_HISTORY = 4  # the model's wrench input: the last 4 filtered readings after the action completed
@@ -35,11 +37,12 @@ class FtCalibration:
 class WrenchFilter:
     def __init__(self, process_std: np.ndarray, measurement_std: np.ndarray, spike_gate_sigma: float,
                  spike_max_consecutive: int):
-        self.kf = KalmanFilter(dim_x=6, dim_z=6)
-        self.kf.F = np.eye(6)
-        self.kf.H = np.eye(6)
-        self.kf.Q = np.diag(np.asarray(process_std, float) ** 2)
-        self.kf.R = np.diag(np.asarray(measurement_std, float) ** 2)
+        self.q = np.asarray(process_std, float) ** 2  # per-axis process and measurement variances
+        self.r = np.asarray(measurement_std, float) ** 2
+        if self.q.shape != (6,) or self.r.shape != (6,):
+            raise ValueError("process_std and measurement_std need 6 values each (force xyz, torque xyz)")
+        self.x = np.zeros(6)
+        self.p = self.r.copy()
         self.gate = spike_gate_sigma
         self.max_consecutive = spike_max_consecutive
         self.initialised = False
@@ -49,33 +52,36 @@ class WrenchFilter:
     def update(self, z: np.ndarray) -> np.ndarray:
         """Feeds one raw sample (6,); returns the filtered estimate. Raises ValueError on a non-finite sample."""
         z = np.asarray(z, float)
-        if z.shape != (6,) or not np.all(np.isfinite(z)):
+        if z.shape != (6,) or not np.isfinite(z).all():
             raise ValueError(f"wrench sample must be 6 finite numbers, got {z!r}")
         if not self.initialised:
             self._restart(z)
             return self.estimate
-        self.kf.predict()
-        innovation = z - self.kf.x[:, 0]
-        sigma = np.sqrt(np.diag(self.kf.P) + np.diag(self.kf.R))
-        if np.any(np.abs(innovation) > self.gate * sigma):
+        p = self.p + self.q  # predict: x stays, the random walk widens P
+        innovation = z - self.x
+        s = p + self.r
+        if (innovation * innovation > self.gate * self.gate * s).any():
+            self.p = p
             self.consecutive_rejected += 1
             self.rejected += 1
             if self.consecutive_rejected > self.max_consecutive:
                 self._restart(z)
             return self.estimate
         self.consecutive_rejected = 0
-        self.kf.update(z)
+        k = p / s
+        self.x = self.x + k * innovation
+        self.p = (1.0 - k) ** 2 * p + k * k * self.r  # Joseph form, as filterpy's update
         return self.estimate
 
     def _restart(self, z):
-        self.kf.x = z.reshape(6, 1).copy()
-        self.kf.P = self.kf.R.copy()
+        self.x = z.copy()
+        self.p = self.r.copy()
         self.initialised = True
         self.consecutive_rejected = 0
 
     @property
     def estimate(self) -> np.ndarray:
-        return self.kf.x[:, 0].copy()
+        return self.x.copy()
 
 
 def gravity_compensate(wrench_sensor: np.ndarray, R_base_ee: np.ndarray, calib: FtCalibration,
@@ -84,8 +90,13 @@ def gravity_compensate(wrench_sensor: np.ndarray, R_base_ee: np.ndarray, calib: 
     g_s = np.asarray(R_base_ee).T @ GRAVITY_BASE
     weight = calib.tool_mass_kg * g_s
     force = wrench_sensor[:3] - calib.force_bias_n - weight
-    torque = wrench_sensor[3:] - calib.torque_bias_nm - np.cross(calib.tool_com_m, weight)
-    return np.concatenate([force, torque + np.cross(sensor_in_ee_m, force)])
+    torque = wrench_sensor[3:] - calib.torque_bias_nm - _cross(calib.tool_com_m, weight)
+    return np.concatenate([force, torque + _cross(sensor_in_ee_m, force)])
+
+
+def _cross(a, b) -> np.ndarray:
+    # np.cross costs ~40 us on 3-vectors (axis handling); this runs for every published wrench
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
 
 class WrenchHistory:

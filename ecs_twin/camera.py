@@ -67,10 +67,10 @@ class RayCastSensor:
         self._dist = np.zeros(n)
         self._normal = np.zeros(3 * n)
 
-    def true_depth(self, model: mujoco.MjModel, data: mujoco.MjData,
-                   pixels: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def true_depth(self, model: mujoco.MjModel, data: mujoco.MjData, pixels: np.ndarray | None = None,
+                   incidence: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
         """Per pixel (all, or the given indices): true depth (NaN where nothing is hit) and |cos| of the angle
-        between ray and surface normal."""
+        between ray and surface normal (None unless incidence: only the noise model reads it)."""
         if pixels is None:
             vec, geomid, dist, normal, unit, ray_z = (self._vec, self._geomid, self._dist, self._normal,
                                                       self._unit_world, self._ray_z)
@@ -82,8 +82,9 @@ class RayCastSensor:
                            geomid, dist, normal, len(dist), self.cfg.max_depth_m * 2.0)
         hit = geomid != NO_HIT
         depth = np.where(hit, dist * ray_z, np.nan)
-        cos = np.abs(np.sum(normal.reshape(-1, 3) * unit, axis=1))
-        return depth, cos
+        if not incidence:
+            return depth, None
+        return depth, np.abs(np.sum(normal.reshape(-1, 3) * unit, axis=1))
 
     def pixels_seeing(self, box_min_world, box_max_world) -> np.ndarray:
         """Indices of the pixels inside the image rectangle that bounds a world box's projection (a sensor ROI)."""
@@ -107,7 +108,7 @@ class RayCastSensor:
         box_world = (min, max): cast only the rays that can see the box and keep only the points inside it,
         as a scanner's 3-D region of interest does."""
         pixels = None if box_world is None else self.pixels_seeing(*box_world)
-        depth, cos = self.true_depth(model, data, pixels)
+        depth, cos = self.true_depth(model, data, pixels, incidence=rng is not None)
         rays = self._rays_sensor if pixels is None else self._rays_sensor[pixels]
         if rng is not None:
             depth = apply_depth_model(depth, cos, self.cfg, rng)

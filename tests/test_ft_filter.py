@@ -83,3 +83,37 @@ def test_pipeline_publishes_at_a_fixed_rate():
     published = [u for u in range(0, 100_000, 1000) if pipe.push(u, np.zeros(6), np.eye(3)) is not None]
     assert published == list(range(0, 100_000, 10_000))
     assert len(pipe.history) == 10
+
+
+def test_matches_filterpy_kalman_filter_sample_for_sample():
+    """The six scalar filters are filterpy's six-state KalmanFilter (F = H = I, diagonal Q, R), spikes and restarts
+    included."""
+    from filterpy.kalman import KalmanFilter
+    gate, consecutive = 6.0, 5
+    ref = KalmanFilter(dim_x=6, dim_z=6)
+    ref.F, ref.H = np.eye(6), np.eye(6)
+    ref.Q, ref.R = np.diag((0.16 * R_STD) ** 2), np.diag(R_STD ** 2)
+    rng = np.random.default_rng(3)
+    signal = np.array([1.0, -2.0, 5.0, 0.1, 0.0, -0.05]) + rng.normal(size=(3000, 6)) * R_STD
+    signal[500, 2] += 40.0  # an isolated spike
+    signal[1500:, 0] += 8.0  # a contact onset: rejected, then taken as real after `consecutive` samples
+    f = make_filter(gate, consecutive)
+    started, run_of_rejects, rejected = False, 0, 0
+    for z in signal:
+        got = f.update(z)
+        if not started:
+            ref.x, ref.P, started = z.reshape(6, 1).copy(), ref.R.copy(), True
+        else:
+            ref.predict()
+            sigma = np.sqrt(np.diag(ref.P) + np.diag(ref.R))
+            if np.any(np.abs(z - ref.x[:, 0]) > gate * sigma):
+                run_of_rejects += 1
+                rejected += 1
+                if run_of_rejects > consecutive:
+                    ref.x, ref.P, run_of_rejects = z.reshape(6, 1).copy(), ref.R.copy(), 0
+            else:
+                run_of_rejects = 0
+                ref.update(z)
+        np.testing.assert_allclose(got, ref.x[:, 0], rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(f.p, np.diag(ref.P), rtol=1e-12, atol=1e-15)
+    assert f.rejected == rejected > consecutive
