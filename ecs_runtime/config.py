@@ -527,13 +527,10 @@ class CollectConfig:
     max_tilt_deg: float  # pulled back toward the start orientation beyond this
     start_offset_m: Vec3  # random start offset bound (x, y, z) around the twin's start pose
     start_rotation_deg: Vec3  # random start rotation bound (roll about the blade, pitch, yaw)
-    scan_half_width_m: float  # scanner ROI: +- this around the tool tip (from the EE pose and tool geometry)
-    scan_height_m: float  # ... from just above the table up to this height
 
     def __post_init__(self):
         _positive("collect", self, "trajectories_per_spatula", "actions_per_trajectory", "workers",
-                  "contact_force_n", "press_step_m", "max_force_n", "max_drift_m", "max_tilt_deg",
-                  "scan_half_width_m", "scan_height_m")
+                  "contact_force_n", "press_step_m", "max_force_n", "max_drift_m", "max_tilt_deg")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -31,7 +31,7 @@ from ecs_runtime.clock import ClockStalled, handle_pending
 from ecs_runtime.calibration.files import CalibrationFileError, load_camera, load_ft
 from ecs_runtime.config import EcsConfig, add_config_args, config_from_args, default_config_path
 from ecs_runtime.perception.cloud import EmptyCloudError, prepare_cloud
-from ecs_runtime.perception.labeler import label_scan
+from ecs_runtime.perception.labeler import LabelerConfig, label_scan, scan_region
 from ecs_runtime.files import slug
 from ecs_runtime.ft_filter import MODEL_WRENCH_HISTORY, WrenchHistory
 from ecs_runtime.launcher import Cell, CellError
@@ -177,6 +177,7 @@ class Runtime:
                              check=self.check_faults, key=cell.auth_key, mirror=self.mirror)
         self.spatula = load_spatula(spatula_name)
         self.rigid = RigidContactModel(self.spatula, config.cell.flange_to_tool_m, config.cell.table_height_m, 0.01)
+        self.labeler = LabelerConfig(table_z_m=config.cell.table_height_m)
         self.mppi = Mppi(self.rc.mppi)
         self.workspace = eq3.planner_workspace(g)
         self.goal_index = 1  # g_0 is where the approach puts the blade; the planner tracks g_1 first
@@ -299,16 +300,12 @@ class Runtime:
         scanner works while this process plans."""
         if not self.rc.measure_with_scanner:
             return None
-        # Scan only around the blade's low edge, where contact can be: scanner time grows with the rays cast, and
-        # the twin's scanner shares a loop with its arm link.
-        blade = se3.transform_points(T_world_ee, self.rigid.points_ee)
-        blade = blade[blade[:, 2] < blade[:, 2].min() + 0.015]
-        margin = 0.015
+        # Scan only around the blade's low edge, where contact can be (the twin's scanner shares a loop with its arm).
+        lo, hi = scan_region(se3.transform_points(T_world_ee, self.rigid.points_ee), self.labeler)
         self.scan_id += 1
         req = ecs_lcm.scan_request_t()
         req.utime, req.request_id, req.use_roi = self.clock.now_utime(), self.scan_id, True
-        req.roi_min_m = [blade[:, 0].min() - margin, blade[:, 1].min() - margin, self.cfg.cell.table_height_m + 1e-4]
-        req.roi_max_m = [blade[:, 0].max() + margin, blade[:, 1].max() + margin, self.cfg.cell.table_height_m + 0.02]
+        req.roi_min_m, req.roi_max_m = [float(v) for v in lo], [float(v) for v in hi]
         self.bus.publish(channels.SCANNER_REQUEST, req.encode())
         return self.scan_id, req.utime
 
@@ -326,7 +323,7 @@ class Runtime:
             raise Stop(FAULT.FAULT_STALE_INPUT, f"no scan within {self.rc.scanner_timeout_s} s", "stale input")
         scan = self.inputs.scans.pop(sid)
         points = cloud_points(scan)
-        label = label_scan(points, T_world_ee[:3, 3], force_n)
+        label = label_scan(points, T_world_ee[:3, 3], force_n, self.labeler)
         return label.in_contact, label.line_world_m
 
     def publish_contact(self, channel, source, producer, index, prob, lines_world, wrenches) -> None:

@@ -30,6 +30,11 @@ class LabelerConfig:
     min_cluster_points: int = 15
     min_force_n: float = 0.1  # ~3 sigma of the filtered, compensated |F|
     edge_band_m: float = 0.001  # "touching": within 1 mm of the table, the twin's contact tolerance too
+    # The scan region (scan_region): around the unbent blade's lowest roi_band_m, widened by roi_margin_m for the
+    # blade's bending, from just above the table up to roi_height_m. Scanner time grows with the rays cast.
+    roi_band_m: float = 0.015
+    roi_margin_m: float = 0.015
+    roi_height_m: float = 0.02
 
 
 @dataclasses.dataclass(frozen=True)
@@ -61,6 +66,16 @@ def label_scan(scan_world: np.ndarray, ee_position_m: np.ndarray, force_n: float
     line = furthest_pair(edge)
     line[:, 2] = cfg.table_z_m
     return Label(bool(force_n > cfg.min_force_n), line, len(main), force_n)
+
+
+def scan_region(blade_world: np.ndarray, cfg: LabelerConfig = LabelerConfig()) -> tuple[np.ndarray, np.ndarray]:
+    """(min, max) corners of the world box a scan needs for label_scan, from the unbent blade's points (world)."""
+    blade = np.asarray(blade_world, float)
+    low = blade[blade[:, 2] < blade[:, 2].min() + cfg.roi_band_m]
+    lo = np.array([low[:, 0].min() - cfg.roi_margin_m, low[:, 1].min() - cfg.roi_margin_m, cfg.table_z_m + 1e-4])
+    hi = np.array([low[:, 0].max() + cfg.roi_margin_m, low[:, 1].max() + cfg.roi_margin_m,
+                   cfg.table_z_m + cfg.roi_height_m])
+    return lo, hi
 
 
 def endpoint_error(line_a: np.ndarray, line_b: np.ndarray) -> float:

@@ -1,0 +1,306 @@
+"""The servoing study (paper Sec. 4.2, Fig. 5 b/c): seeded ecs-runtime runs of every goal x tool x model variant on
+the twin, several stacks at once, resumable; a table, a figure and every run's exit reason.
+
+Each run is one `ecs-runtime --goal FILE --seed S` with the variant's and the tool's config overrides, in its own
+stack (twin time makes a run depend only on goal, config and seed, not on the host's load). Goals are made per tool
+from their family description (ecs_twin.goal_families), so a narrower tool gets the same goal at its own width. A run
+that ends on anything but "goal reached" is a failed run and is shown as one; its IoU still counts in the figures
+(what it swept before it stopped).
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import shutil
+import subprocess
+import sys
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+from ecs_runtime.spatula import load_spatula
+from ecs_twin import goal_families as gf
+
+VARIANTS = {  # model variants: the runtime config that makes each
+    "full": (),
+    "rigid": ("runtime.model.kind=rigid",),
+    "fp32-rollout": ("runtime.model.planner_graph=false",),  # the full rollout graph instead of the planner graph
+}
+GOAL_SETS = {"paper": tuple(gf.PAPER), "families": tuple(gf.FAMILIES)}
+SUCCESS = "goal reached"
+
+
+class StudyError(ValueError):
+    """A study that cannot be run as asked; the message names the problem."""
+
+
+@dataclasses.dataclass(frozen=True)
+class GoalSpec:
+    name: str
+    family: str
+    params: dict
+
+
+@dataclasses.dataclass(frozen=True)
+class Job:
+    goal: str
+    tool: str
+    variant: str
+    seed: int
+
+    @property
+    def key(self) -> tuple:
+        return self.goal, self.tool, self.variant, self.seed
+
+
+def parse_variant(text: str) -> tuple[str, tuple[str, ...]]:
+    """'name' (a known variant) or 'name:key=value,key=value' (a variant by config)."""
+    name, _, rest = text.partition(":")
+    if not rest:
+        if name not in VARIANTS:
+            raise StudyError(f"variant {name!r}: not one of {', '.join(VARIANTS)}; give others as "
+                             "NAME:key=value[,key=value]")
+        return name, VARIANTS[name]
+    overrides = tuple(o.strip() for o in rest.split(",") if o.strip())
+    bad = [o for o in overrides if "=" not in o]
+    if not name or bad:
+        raise StudyError(f"variant {text!r}: expected NAME:key=value[,key=value]")
+    return name, overrides
+
+
+def goal_specs(names: list[str], draws: int = 0, seed: int = 0) -> list[GoalSpec]:
+    """Goal set names (paper, families), paper goal names or family names (their nominal instance); plus `draws`
+    random instances of every family named (through a set or directly), drawn with this seed."""
+    specs, families = [], []
+    for name in names:
+        for item in GOAL_SETS.get(name, (name,)):
+            if item in gf.PAPER:
+                family, params = gf.PAPER[item]
+                specs.append(GoalSpec(item, family, params))
+            elif item in gf.FAMILIES:
+                specs.append(GoalSpec(f"{item}", item, dict(gf.FAMILIES[item].nominal)))
+                families.append(item)
+            else:
+                raise StudyError(f"goal {item!r}: not a goal set ({', '.join(GOAL_SETS)}), a paper goal "
+                                 f"({', '.join(gf.PAPER)}) or a family ({', '.join(gf.FAMILIES)})")
+    rng = np.random.default_rng(seed)
+    for family in families:
+        for k in range(draws):
+            specs.append(GoalSpec(f"{family}_draw{k + 1}", family, gf.draw(family, rng)))
+    names_seen = [s.name for s in specs]
+    if len(set(names_seen)) != len(names_seen):  # a paper goal and its family's nominal instance may coincide
+        specs = list({s.name: s for s in specs}.values())
+    return specs
+
+
+def write_goals(specs: list[GoalSpec], tools: list[str], out_dir: Path, table_height_m: float) -> dict:
+    """Writes each goal for each tool's width under out_dir/goals/<tool>/; {(goal, tool): path}."""
+    paths = {}
+    for tool in tools:
+        width = load_spatula(tool).width_m
+        for spec in specs:
+            doc = gf.goal_document(spec.name, spec.family, spec.params, width, table_height_m)
+            paths[spec.name, tool] = gf.write_goal(Path(out_dir) / "goals" / tool / f"{spec.name}.json", doc)
+    return paths
+
+
+def plan_jobs(specs, tools, variants, seeds, done_keys=frozenset()) -> list[Job]:
+    return [Job(s.name, t, v, seed) for s in specs for t in tools for v in variants for seed in seeds
+            if (s.name, t, v, seed) not in done_keys]
+
+
+def runtime_command() -> list[str]:
+    here = Path(sys.executable).parent / "ecs-runtime"
+    found = str(here) if here.exists() else shutil.which("ecs-runtime")
+    if not found:
+        raise StudyError("ecs-runtime is not installed next to this Python or on PATH (make setup)")
+    return [found]
+
+
+def run_job(job: Job, goal_path: Path, runs_dir: Path, overrides: tuple[str, ...], extra: tuple[str, ...] = (),
+            timeout_s: float = 3600.0) -> dict:
+    """One seeded run; its record (exit reason, IoU, steps, times, run folder)."""
+    out = Path(runs_dir) / "runs"
+    args = runtime_command() + ["--goal", str(goal_path), "--seed", str(job.seed),
+                                "--set", f'runtime.out_dir="{out}"', "--set", "sim.realtime_factor=0",
+                                "--set", f'cell.tool="{job.tool}"']
+    for o in (*overrides, *extra):
+        args += ["--set", o]
+    t0 = time.monotonic()
+    try:
+        proc = subprocess.run(args, capture_output=True, text=True, timeout=timeout_s)
+        text, rc = proc.stdout + proc.stderr, proc.returncode
+    except subprocess.TimeoutExpired as exc:
+        text, rc = f"ecs-runtime: timed out after {timeout_s:.0f} s\n{exc.stdout or ''}", -1
+    line = next((l for l in text.splitlines() if l.startswith("ecs-runtime:")), text.strip()[-300:] or "no result")
+    summary_path = line.split("summary ")[-1].split(";")[0].strip() if "summary " in line else None
+    summary = {}
+    if summary_path and Path(summary_path).exists():
+        summary = json.loads(Path(summary_path).read_text())
+    return {**dataclasses.asdict(job), "rc": rc, "exit_reason": summary.get("exit_reason") or "no run",
+            "iou": summary.get("iou"), "steps": summary.get("steps"), "twin_time_s": summary.get("twin_time_s"),
+            "wall_s": round(time.monotonic() - t0, 1), "run_dir": str(Path(summary_path).parent) if summary_path
+            else None, "line": line, "overrides": list(overrides) + list(extra)}
+
+
+def load_records(path: Path) -> list[dict]:
+    if not Path(path).exists():
+        return []
+    records = []
+    for n, line in enumerate(Path(path).read_text().splitlines(), 1):
+        if not line.strip():
+            continue
+        try:
+            records.append(json.loads(line))
+        except json.JSONDecodeError:  # a line cut by a kill: that run is redone
+            print(f"study: {path}:{n}: unreadable record skipped (the run will be redone)", file=sys.stderr)
+    return records
+
+
+def run_study(jobs: list[Job], goal_paths: dict, runs_dir: Path, variants: dict, parallel: int,
+              extra: tuple[str, ...] = (), log=print) -> list[dict]:
+    """Runs the jobs `parallel` at a time, appending each record to runs_dir/runs.jsonl as it ends."""
+    runs_dir = Path(runs_dir)
+    runs_dir.mkdir(parents=True, exist_ok=True)
+    lock, done, t0 = threading.Lock(), [], time.monotonic()
+
+    def one(job: Job) -> dict:
+        record = run_job(job, goal_paths[job.goal, job.tool], runs_dir, variants[job.variant], extra)
+        with lock:
+            with (runs_dir / "runs.jsonl").open("a") as f:
+                f.write(json.dumps(record) + "\n")
+            done.append(record)
+            elapsed = time.monotonic() - t0
+            eta = elapsed / len(done) * (len(jobs) - len(done))
+            iou = "-" if record["iou"] is None else f"{record['iou']:.3f}"
+            log(f"study: {len(done)}/{len(jobs)} {job.goal} {job.tool} {job.variant} seed {job.seed}: "
+                f"{record['exit_reason']}, IoU {iou} ({record['wall_s']:.0f} s); elapsed {elapsed / 60:.1f} min, "
+                f"eta {eta / 60:.1f} min")
+        return record
+
+    with ThreadPoolExecutor(max_workers=max(1, parallel)) as pool:
+        list(pool.map(one, jobs))
+    return done
+
+
+def summarise(records: list[dict]) -> list[dict]:
+    """Per goal x tool x variant: runs, successes, IoU mean/std/min, exit reasons (the latest record of each run)."""
+    latest = {}
+    for r in records:
+        latest[r["goal"], r["tool"], r["variant"], r["seed"]] = r
+    cells = {}
+    for (goal, tool, variant, seed), r in sorted(latest.items(), key=lambda kv: tuple(map(str, kv[0]))):
+        cells.setdefault((goal, tool, variant), []).append(r)
+    rows = []
+    for (goal, tool, variant), rs in cells.items():
+        ious = np.array([r["iou"] if r["iou"] is not None else 0.0 for r in rs], float)
+        reasons = {}
+        for r in rs:
+            reasons[r["exit_reason"]] = reasons.get(r["exit_reason"], 0) + 1
+        rows.append({"goal": goal, "tool": tool, "variant": variant, "runs": len(rs),
+                     "succeeded": sum(r["exit_reason"] == SUCCESS for r in rs),
+                     "iou_mean": round(float(ious.mean()), 4), "iou_std": round(float(ious.std()), 4),
+                     "iou_min": round(float(ious.min()), 4), "exit_reasons": reasons,
+                     "seeds": [r["seed"] for r in rs], "ious": [None if r["iou"] is None else round(r["iou"], 4)
+                                                              for r in rs]})
+    return rows
+
+
+def write_outputs(records: list[dict], prefix: Path, command: str, meta: dict) -> list[Path]:
+    """prefix.json (every run and the table), prefix.md (the table, failed runs named), prefix.png (the figure)."""
+    prefix = Path(prefix)
+    prefix.parent.mkdir(parents=True, exist_ok=True)
+    rows = summarise(records)
+    runs = sorted(({k: r[k] for k in ("goal", "tool", "variant", "seed", "exit_reason", "iou", "steps",
+                                      "twin_time_s", "wall_s", "line")} for r in records),
+                  key=lambda r: (r["goal"], r["tool"], r["variant"], r["seed"]))
+    (prefix.with_suffix(".json")).write_text(json.dumps({"command": command, **meta, "table": rows, "runs": runs},
+                                                        indent=1))
+    prefix.with_suffix(".md").write_text(markdown(rows, runs, command, meta))
+    paths = [prefix.with_suffix(".json"), prefix.with_suffix(".md")]
+    if rows:
+        paths.append(figure(rows, prefix.with_suffix(".png")))
+    return paths
+
+
+def markdown(rows: list[dict], runs: list[dict], command: str, meta: dict) -> str:
+    variants = list(dict.fromkeys(r["variant"] for r in rows))
+    tools = list(dict.fromkeys(r["tool"] for r in rows))
+    goals = list(dict.fromkeys(r["goal"] for r in rows))
+    by = {(r["goal"], r["tool"], r["variant"]): r for r in rows}
+    out = ["# Servoing study", "", f"Made by `{command}`.", ""]
+    out += [f"- {k}: {v}" for k, v in meta.items()]
+    out += ["", "IoU of the realized swept area with the goal's, mean ± std (min) over seeded runs; "
+            "`k/n` runs reached the goal (any other exit is a failed run, its IoU counted as swept).", ""]
+    for tool in tools:
+        out += [f"## Tool `{tool}`", "", "| goal | " + " | ".join(variants) + " |",
+                "| --- |" + " --- |" * len(variants)]
+        for goal in goals:
+            cells = []
+            for v in variants:
+                r = by.get((goal, tool, v))
+                cells.append("—" if r is None else f"{r['iou_mean']:.3f} ± {r['iou_std']:.3f} ({r['iou_min']:.3f}) "
+                                                    f"{r['succeeded']}/{r['runs']}")
+            out.append(f"| {goal} | " + " | ".join(cells) + " |")
+        out.append("")
+    failed = [r for r in runs if r["exit_reason"] != SUCCESS]
+    out += ["## Failed runs", ""]
+    out += [f"- {r['goal']} / {r['tool']} / {r['variant']} / seed {r['seed']}: {r['exit_reason']} — {r['line']}"
+            for r in failed] or ["none"]
+    return "\n".join(out) + "\n"
+
+
+def figure(rows: list[dict], path: Path) -> Path:
+    """Grouped bars per goal (one per variant, mean ± std, each run a dot, failed runs as red crosses), one panel
+    per tool: the paper's Fig. 5 b (training tool) and c (unseen tool)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    variants = list(dict.fromkeys(r["variant"] for r in rows))
+    tools = list(dict.fromkeys(r["tool"] for r in rows))
+    goals = list(dict.fromkeys(r["goal"] for r in rows))
+    by = {(r["goal"], r["tool"], r["variant"]): r for r in rows}
+    fig, axes = plt.subplots(len(tools), 1, figsize=(max(6.0, 1.1 * len(goals) * max(1, len(variants)) / 2 + 2),
+                                                     3.2 * len(tools)), squeeze=False)
+    width = 0.8 / max(1, len(variants))
+    for ax, tool in zip(axes[:, 0], tools):
+        for j, v in enumerate(variants):
+            xs = np.arange(len(goals)) + (j - (len(variants) - 1) / 2) * width
+            means = [by[g, tool, v]["iou_mean"] if (g, tool, v) in by else np.nan for g in goals]
+            stds = [by[g, tool, v]["iou_std"] if (g, tool, v) in by else 0.0 for g in goals]
+            ax.bar(xs, means, width * 0.9, yerr=stds, capsize=2, label=v, alpha=0.8)
+            for x, g in zip(xs, goals):
+                r = by.get((g, tool, v))
+                if r is None:
+                    continue
+                ok = [i for i, s in enumerate(r["ious"]) if s is not None]
+                ax.scatter([x] * len(ok), [r["ious"][i] for i in ok], s=6, color="k", zorder=3)
+        fails = [(i, g) for i, g in enumerate(goals) for v in variants
+                 if (g, tool, v) in by and by[g, tool, v]["succeeded"] < by[g, tool, v]["runs"]]
+        for i, g in fails:
+            ax.text(i, 1.02, "×", color="red", ha="center", va="bottom", fontsize=8)
+        ax.set_xticks(np.arange(len(goals)))
+        ax.set_xticklabels(goals, rotation=30, ha="right", fontsize=8)
+        ax.set_ylim(0, 1.1)
+        ax.set_ylabel("IoU")
+        ax.set_title(f"tool {tool}" + ("   (× : a run of this goal failed)" if fails else ""), fontsize=9)
+        ax.legend(fontsize=7, ncol=len(variants), loc="lower left")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
+def default_parallel() -> int:
+    return max(1, min(4, (os.cpu_count() or 2)))
+
+
+def seeds_list(n: int, first: int = 1) -> list[int]:
+    if n < 1:
+        raise StudyError(f"--seeds must be >= 1, got {n}")
+    return list(range(first, first + n))
+

@@ -1,0 +1,133 @@
+"""Goal families and the servoing study's bookkeeping (the runs themselves are ecs-runtime's, tested elsewhere)."""
+import json
+
+import numpy as np
+import pytest
+
+from ecs_runtime.config import EcsConfig, load_config
+from ecs_runtime.planning.goals import GoalLimits, load_goal
+from ecs_twin import goal_families as gf
+from ecs_twin import study
+
+
+@pytest.fixture(scope="module")
+def limits():
+    cfg = load_config(EcsConfig)
+    rc = cfg.runtime
+    return GoalLimits(rc.goal_workspace_min_m, rc.goal_workspace_max_m, cfg.cell.table_height_m,
+                      rc.goal_table_tolerance_m, rc.goal_min_line_length_m)
+
+
+@pytest.mark.parametrize("name", sorted(gf.PAPER))
+def test_the_paper_goals_are_family_members_at_8_cm(repo, name):
+    family, params = gf.PAPER[name]
+    made = np.array(gf.goal_document(name, family, params, 0.08)["lines"])
+    shipped = np.array(json.loads((repo / "goals" / f"{name}.json").read_text())["lines"])
+    np.testing.assert_allclose(made, shipped, atol=1e-9)
+
+
+def test_a_narrower_tool_gets_the_same_goal_at_its_width():
+    family, params = gf.PAPER["tilt"]
+    wide = np.array(gf.goal_document("tilt", family, params, 0.08)["lines"])
+    narrow = np.array(gf.goal_document("tilt", family, params, 0.06)["lines"])
+    np.testing.assert_allclose(np.linalg.norm(narrow[0, 1] - narrow[0, 0]), 0.06)  # the full edge ...
+    np.testing.assert_allclose(narrow[-1, :, 1], [-0.03, -0.015], atol=1e-12)  # ... to a quarter at the same corner
+    np.testing.assert_allclose(wide[-1, :, 1], [-0.04, -0.02], atol=1e-12)
+    np.testing.assert_allclose(narrow.mean(axis=1)[:, 0], wide.mean(axis=1)[:, 0])  # the same travel
+
+
+def test_lines_lie_across_the_heading():
+    st = gf.FAMILIES["s_path"].build(gf.FAMILIES["s_path"].nominal)
+    lines = gf.lines_for_width(st, 0.08)
+    along = lines[:, 1, :2] - lines[:, 0, :2]
+    forward = np.stack([np.cos(st.heading), np.sin(st.heading)], 1)
+    np.testing.assert_allclose(np.sum(along * forward, axis=1), 0.0, atol=1e-12)
+    s = np.arange(len(st.heading)) * gf.STATION_SPACING_M  # the heading is the S's: 30 deg * sin(2 pi s / 10 cm)
+    np.testing.assert_allclose(np.degrees(st.heading), 30.0 * np.sin(2 * np.pi * s / 0.10), atol=1e-9)
+    steps = np.linalg.norm(np.diff(st.center, axis=0), axis=1)
+    np.testing.assert_allclose(steps, gf.STATION_SPACING_M, rtol=0.05)  # stations a centimetre of travel apart
+
+
+@pytest.mark.parametrize("family", sorted(gf.FAMILIES))
+def test_nominal_and_drawn_instances_are_valid_goals_for_every_shipped_width(tmp_path, limits, family):
+    rng = np.random.default_rng(7)
+    for k, params in enumerate([gf.FAMILIES[family].nominal] + [gf.draw(family, rng) for _ in range(20)]):
+        for width in (0.06, 0.08, 0.10):
+            path = gf.write_goal(tmp_path / f"{family}_{k}_{width}.json",
+                                 gf.goal_document(f"{family}_{k}", family, params, width))
+            goal = load_goal(path, limits)
+            spans = gf.FAMILIES[family].build(params).span
+            assert np.all(spans[:, 0] < spans[:, 1]) and np.all(np.abs(spans) <= 0.5 + 1e-12)
+            assert len(goal.lines) >= 6
+
+
+def test_shipped_family_instances_are_the_nominal_ones(repo, limits):
+    folder = repo / "goals" / "families"
+    assert sorted(p.stem for p in folder.glob("*.json")) == sorted(gf.FAMILIES)
+    for family, f in gf.FAMILIES.items():
+        shipped = load_goal(folder / f"{family}.json", limits)
+        made = gf.goal_document(family, family, f.nominal, 0.08)
+        np.testing.assert_allclose(shipped.lines, np.array(made["lines"]), atol=1e-9)
+
+
+def test_goal_specs_sets_names_draws_and_errors():
+    specs = study.goal_specs(["paper"])
+    assert [s.name for s in specs] == list(gf.PAPER)
+    drawn = study.goal_specs(["narrow_fast", "tilt"], draws=3, seed=1)
+    assert [s.name for s in drawn] == ["narrow_fast", "tilt", "narrow_fast_draw1", "narrow_fast_draw2",
+                                       "narrow_fast_draw3"]
+    assert drawn[2].params != drawn[3].params
+    assert study.goal_specs(["narrow_fast"], 2, seed=1) == study.goal_specs(["narrow_fast"], 2, seed=1)
+    with pytest.raises(study.StudyError, match="'zigzag': not a goal set"):
+        study.goal_specs(["zigzag"])
+
+
+def test_variants_by_name_or_by_config():
+    assert study.parse_variant("rigid") == ("rigid", ("runtime.model.kind=rigid",))
+    assert study.parse_variant("k256:runtime.mppi.num_samples=256,runtime.mppi.iterations=2") == (
+        "k256", ("runtime.mppi.num_samples=256", "runtime.mppi.iterations=2"))
+    with pytest.raises(study.StudyError, match="not one of"):
+        study.parse_variant("fancy")
+    with pytest.raises(study.StudyError, match="NAME:key=value"):
+        study.parse_variant("x:nonsense")
+
+
+def record(goal, tool, variant, seed, reason="goal reached", iou=0.9):
+    return {"goal": goal, "tool": tool, "variant": variant, "seed": seed, "exit_reason": reason, "iou": iou,
+            "steps": 10, "twin_time_s": 20.0, "wall_s": 30.0, "line": f"ecs-runtime: {reason}", "rc": 0}
+
+
+def test_resume_skips_runs_on_record_and_a_cut_record_is_redone(tmp_path):
+    specs = study.goal_specs(["straight", "tilt"])
+    (tmp_path / "runs.jsonl").write_text(json.dumps(record("straight", "train_a", "full", 1)) + "\n"
+                                         + '{"goal": "tilt", "tool": "tr')  # killed mid-write
+    done = {(r["goal"], r["tool"], r["variant"], r["seed"]) for r in study.load_records(tmp_path / "runs.jsonl")}
+    jobs = study.plan_jobs(specs, ["train_a"], ["full"], [1, 2], done)
+    assert [j.key for j in jobs] == [("straight", "train_a", "full", 2), ("tilt", "train_a", "full", 1),
+                                     ("tilt", "train_a", "full", 2)]
+
+
+def test_summary_counts_failed_runs_as_failed_and_keeps_their_iou():
+    rows = study.summarise([record("tilt", "unseen", "full", 1, iou=0.8),
+                            record("tilt", "unseen", "full", 2, "max steps", 0.4),
+                            record("tilt", "unseen", "full", 3, "bridge fault", None),
+                            record("tilt", "unseen", "rigid", 1, iou=0.5)])
+    full = next(r for r in rows if r["variant"] == "full")
+    assert (full["runs"], full["succeeded"]) == (3, 1)
+    assert full["iou_mean"] == pytest.approx((0.8 + 0.4 + 0.0) / 3, abs=1e-4)
+    assert full["iou_min"] == 0.0
+    assert full["exit_reasons"] == {"goal reached": 1, "max steps": 1, "bridge fault": 1}
+
+
+def test_outputs_name_every_failed_run_and_draw_the_figure(tmp_path):
+    records = [record(g, t, v, s, "max steps" if (g, s) == ("tilt", 2) else "goal reached", 0.5 + 0.1 * s)
+               for g in ("straight", "tilt") for t in ("train_a", "unseen") for v in ("full", "rigid")
+               for s in (1, 2)]
+    paths = study.write_outputs(records, tmp_path / "servoing_study", "tools/servo_study.py", {"k": "v"})
+    assert [p.suffix for p in paths] == [".json", ".md", ".png"]
+    md = (tmp_path / "servoing_study.md").read_text()
+    assert md.count("max steps — ") == 4  # tilt seed 2, for each tool and variant
+    assert "| tilt | 0.650 ± 0.050 (0.600) 1/2 |" in md
+    data = json.loads((tmp_path / "servoing_study.json").read_text())
+    assert len(data["runs"]) == 16 and len(data["table"]) == 8
+    assert (tmp_path / "servoing_study.png").stat().st_size > 10_000
