@@ -58,17 +58,17 @@ class Job:
 
 
 def parse_variant(text: str) -> tuple[str, tuple[str, ...]]:
-    """'name' (a known variant) or 'name:key=value,key=value' (a variant by config)."""
+    """'name' (a known variant) or 'name:key=value;key=value' (a variant by config; values may hold commas)."""
     name, _, rest = text.partition(":")
     if not rest:
         if name not in VARIANTS:
             raise StudyError(f"variant {name!r}: not one of {', '.join(VARIANTS)}; give others as "
-                             "NAME:key=value[,key=value]")
+                             "NAME:key=value[;key=value]")
         return name, VARIANTS[name]
-    overrides = tuple(o.strip() for o in rest.split(",") if o.strip())
+    overrides = tuple(o.strip() for o in rest.split(";") if o.strip())
     bad = [o for o in overrides if "=" not in o]
     if not name or bad:
-        raise StudyError(f"variant {text!r}: expected NAME:key=value[,key=value]")
+        raise StudyError(f"variant {text!r}: expected NAME:key=value[;key=value]")
     return name, overrides
 
 

@@ -84,8 +84,8 @@ def test_goal_specs_sets_names_draws_and_errors():
 
 def test_variants_by_name_or_by_config():
     assert study.parse_variant("rigid") == ("rigid", ("runtime.model.kind=rigid",))
-    assert study.parse_variant("k256:runtime.mppi.num_samples=256,runtime.mppi.iterations=2") == (
-        "k256", ("runtime.mppi.num_samples=256", "runtime.mppi.iterations=2"))
+    assert study.parse_variant("k256:runtime.mppi.num_samples=256;runtime.mppi.noise_sigma=[0.1, 0.2]") == (
+        "k256", ("runtime.mppi.num_samples=256", "runtime.mppi.noise_sigma=[0.1, 0.2]"))
     with pytest.raises(study.StudyError, match="not one of"):
         study.parse_variant("fancy")
     with pytest.raises(study.StudyError, match="NAME:key=value"):

@@ -2,12 +2,13 @@
 """The servoing study: N seeded runs of every goal, for each model variant and each tool, on the twin.
 
     .venv/bin/python tools/servo_study.py [--goals paper,families] [--tools train_a,unseen] [--variants full,rigid]
-        [--seeds 5] [--draws 0] [--parallel 2] [--runs-dir runs/study] [--out docs/servoing_study] [--set key=value]
+        [--variant NAME:k=v;k=v] [--seeds 5] [--draws 0] [--parallel 2] [--runs-dir runs/study]
+        [--out docs/servoing_study] [--set key=value]
 
 Goals: goal sets (paper: the paper's four; families: one nominal instance of each family of ecs_twin.goal_families),
 paper goal names or family names; --draws N adds N random instances of every family named (new goals each
---draw-seed). Each goal is written for each tool's width. Variants: full, rigid, fp32-rollout, or NAME:key=value,...
-(any runtime config). Runs go to --runs-dir (runs.jsonl + the run folders); re-running skips the runs already there,
+--draw-seed). Each goal is written for each tool's width. Variants: full, rigid, fp32-rollout (--variants), and any
+runtime config as --variant NAME:key=value;key=value (repeatable). Runs go to --runs-dir (runs.jsonl + the run folders); re-running skips the runs already there,
 so a killed study resumes. Writes --out.{md,json,png}: IoU mean ± std and min per goal x tool x variant, the
 figure (paper Fig. 5 b/c) and every run's exit reason; --report-only rewrites them from runs.jsonl.
 """
@@ -30,8 +31,9 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--goals", default="paper", help="comma-separated goal sets, paper goals or families")
     parser.add_argument("--tools", default="train_a,unseen", help="comma-separated spatulas (names or files)")
-    parser.add_argument("--variants", default="full,rigid", help="comma-separated; NAME:key=value;key=value for "
-                        "a variant by config (separate its overrides with ';')")
+    parser.add_argument("--variants", default="full,rigid", help="comma-separated: " + ", ".join(study.VARIANTS))
+    parser.add_argument("--variant", action="append", default=[], metavar="NAME:KEY=VALUE[;KEY=VALUE]",
+                        help="a variant by config (repeatable), e.g. 'wide:runtime.mppi.noise_sigma=[...]'")
     parser.add_argument("--seeds", type=int, default=5, help="seeded runs per goal, tool and variant")
     parser.add_argument("--first-seed", type=int, default=1)
     parser.add_argument("--draws", type=int, default=0, help="random instances per family named")
@@ -44,7 +46,7 @@ def main(argv=None) -> int:
     parser.add_argument("--report-only", action="store_true", help="only rewrite the report from runs.jsonl")
     args = parser.parse_args(argv)
     try:
-        variants = dict(study.parse_variant(v.replace(";", ",")) for v in args.variants.split(",") if v)
+        variants = dict(study.parse_variant(v) for v in [*args.variants.split(","), *args.variant] if v)
         specs = study.goal_specs([g for g in args.goals.split(",") if g], args.draws, args.draw_seed)
         tools = [t for t in args.tools.split(",") if t]
         seeds = study.seeds_list(args.seeds, args.first_seed)

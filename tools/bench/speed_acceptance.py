@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Every acceptance figure of the planning loop's speed, each next to its target, measured side by side.
 
-    .venv/bin/python tools/bench/speed_acceptance.py [--rounds 15] [--runs 3] [--skip PARTS] [--out DIR]
+    .venv/bin/python tools/bench/speed_acceptance.py [--rounds 15] [--runs 5] [--skip PARTS] [--out DIR]
 
   limit      this host's fp32 GEMM rate (onnxruntime, 1 and 2 threads) and the rollout's multiply-adds: the FLOP limit
              of one MPPI iteration at K=1024, T=5
@@ -9,8 +9,10 @@
              and 2 threads, against pytorch_mppi and a torch eager rollout on the same weights, interleaved rounds
   action     encode + 3 iterations at K=1024, T=3 + the chosen sequence's full rollout: quiet and beside 2 busy
   decisions  the planner graph's check recorded in the model's metadata (tools/make_planner.py)
-  twin       the four paper goals x --runs seeds on the twin with the planner graph and with the fp32 rollout graph:
-             IoU of each, and the action time outside move and settle (summary.json's phases)
+  collect    data collection with 2 workers on the twin (tools/collect.py into a temporary folder): transitions/s
+  twin       the four paper goals x --runs seeds on the twin with the planner graph and with the fp32 rollout graph
+             (the servoing study's runner, ecs_twin.study): IoU of each, and the action time outside move and settle
+             (summary.json's phases)
 Not a test: figures depend on the host; the machine is shared, so every comparison is in one run.
 """
 from __future__ import annotations
@@ -18,9 +20,10 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import re
+import subprocess
 import sys
 import tempfile
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -30,7 +33,7 @@ sys.path.insert(0, str(REPO / "tools" / "bench"))
 sys.path.insert(0, str(REPO))
 
 from report import Report  # noqa: E402
-from twin_time_acceptance import busy, run_goal  # noqa: E402
+from twin_time_acceptance import busy  # noqa: E402
 
 from ecs_runtime.config import EcsConfig, load_config  # noqa: E402
 from ecs_runtime.model.base import ModelInput  # noqa: E402
@@ -212,7 +215,8 @@ def planner_fns(config: EcsConfig, K: int, T: int, threads: int, iterations: int
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--rounds", type=int, default=15, help="interleaved timing rounds")
-    parser.add_argument("--runs", type=int, default=3, help="seeds per goal and planner in the twin part")
+    parser.add_argument("--runs", type=int, default=5, help="seeds per goal and planner in the twin part")
+    parser.add_argument("--collect-trajectories", type=int, default=8, help="per training spatula, collect part")
     parser.add_argument("--parallel", type=int, default=2, help="ecs-runtime runs at once in the twin part")
     parser.add_argument("--skip", default="", help="comma-separated parts to skip")
     parser.add_argument("--out", type=Path, default=None, help="run folders of the twin part (resumes)")
@@ -302,43 +306,52 @@ def main() -> int:
                 report.row("line endpoints vs fp32 (mean / max)",
                            f"{check['line_mm_mean']:.2f} / {check['line_mm_max']:.2f} mm", "-", None)
 
-    if "twin" not in skip:
-        out = args.out or Path(tempfile.mkdtemp(prefix="ecs-speed-"))
-        out.mkdir(parents=True, exist_ok=True)
-        done_path = out / "runs.jsonl"
-        done = [json.loads(l) for l in done_path.read_text().splitlines()] if done_path.exists() else []
-        variants = {"planner graph": [], "fp32 rollout graph": ["--set", "runtime.model.planner_graph=false"]}
-        jobs = [(g, s, v) for v in variants for g in GOALS for s in range(1, args.runs + 1)
-                if not any(d["goal"] == g and d["seed"] == s and d["variant"] == v for d in done)]
-        print(f"twin: {len(done)} runs done in {out}, {len(jobs)} to go", flush=True)
+    if "collect" not in skip:
+        with tempfile.TemporaryDirectory(prefix="ecs-collect-") as tmp:
+            proc = subprocess.run([sys.executable, str(REPO / "tools" / "collect.py"),
+                                   "--set", f'collect.out_dir="{tmp}"', "--set", "collect.workers=2",
+                                   "--set", f"collect.trajectories_per_spatula={args.collect_trajectories}",
+                                   "--set", "collect.family_trajectories_per_spatula=0",
+                                   "--set", "collect.heldout_trajectories=0"], capture_output=True, text=True)
+        done = re.findall(r"finished (\d+) trajectories \((\d+) transitions\) in [\d.]+ min, ([\d.]+) "
+                          r"transitions/s; (\d+) failed", proc.stdout)
+        if not done:
+            report.row("collection, 2 workers", "no result: " + (proc.stderr or proc.stdout)[-200:], ">= 60 /s", False)
+        else:
+            n, transitions, rate, failed = done[-1]
+            report.row(f"collection, 2 workers ({n} trajectories, {transitions} transitions, {failed} failed)",
+                       f"{float(rate):.1f} transitions/s", ">= 60 /s", float(rate) >= 60.0 and failed == "0")
 
-        def one(job):
-            g, s, v = job
-            r = run_goal(g, s, out, variants[v])
-            r.update(seed=s, variant=v, run_dir=str(r["run_dir"]) if r["run_dir"] else None)
-            with done_path.open("a") as f:
-                f.write(json.dumps(r) + "\n")
-            print(f"    {v:<20} {g:<10} seed {s}: {r['summary'].get('exit_reason')} IoU {r['summary'].get('iou')}",
-                  flush=True)
-            return r
-        with ThreadPoolExecutor(max_workers=args.parallel) as pool:
-            done += list(pool.map(one, jobs))
+    if "twin" not in skip:
+        from ecs_twin import study
+        out = args.out or Path(tempfile.mkdtemp(prefix="ecs-speed-"))
+        variants = {"planner graph": study.VARIANTS["full"], "fp32 rollout graph": study.VARIANTS["fp32-rollout"]}
+        specs = study.goal_specs(["paper"])
+        tool = config.cell.tool
+        paths = study.write_goals(specs, [tool], out, config.cell.table_height_m)
+        records = study.load_records(out / "runs.jsonl")
+        seeds = study.seeds_list(args.runs)
+        jobs = study.plan_jobs(specs, [tool], variants, seeds, {(r["goal"], r["tool"], r["variant"], r["seed"])
+                                                                for r in records})
+        print(f"twin: {len(records)} runs on record in {out}, {len(jobs)} to go", flush=True)
+        records += study.run_study(jobs, paths, out, variants, args.parallel, log=lambda m: print("   ", m, flush=True))
+        rows = {(r["goal"], r["variant"]): r for r in study.summarise(records)}
         for g in GOALS:
-            ious = {v: [d["summary"].get("iou") or 0.0 for d in done if d["goal"] == g and d["variant"] == v]
-                    for v in variants}
-            a, b = np.mean(ious["planner graph"]), np.mean(ious["fp32 rollout graph"])
-            report.row(f"{g}: mean IoU planner graph / fp32 ({args.runs} seeds)", f"{a:.3f} / {b:.3f}",
-                       "within 0.01", abs(a - b) <= 0.01)
-        ours = [d["summary"]["action_overhead_ms_median"] for d in done
-                if d["variant"] == "planner graph" and "action_overhead_ms_median" in d["summary"]]
-        rate = [d["summary"]["actions_per_s"] for d in done
-                if d["variant"] == "planner graph" and "actions_per_s" in d["summary"]]
+            a, b = rows[g, "planner graph"], rows[g, "fp32 rollout graph"]
+            report.row(f"{g}: mean IoU planner graph / fp32 ({a['runs']} / {b['runs']} seeds)",
+                       f"{a['iou_mean']:.3f} / {b['iou_mean']:.3f}", "within 0.01",
+                       abs(a["iou_mean"] - b["iou_mean"]) <= 0.01)
+        failed = [r for r in records if r["exit_reason"] != study.SUCCESS]
+        report.row("twin runs that did not reach the goal", f"{len(failed)} of {len(records)}", "0", not failed)
+        summaries = [json.loads((Path(r["run_dir"]) / "summary.json").read_text()) for r in records
+                     if r["variant"] == "planner graph" and r["run_dir"]]
+        ours = [s["action_overhead_ms_median"] for s in summaries if "action_overhead_ms_median" in s]
+        rate = [s["actions_per_s"] for s in summaries if "actions_per_s" in s]
         if ours:
             report.row("action time outside move and settle (median of runs)", f"{np.median(ours):.0f} ms",
                        "<= 40 ms", float(np.median(ours)) <= 40.0)
             report.row("actions per second while servoing (median of runs)", f"{np.median(rate):.2f}", "-", None)
-        phases = [d["summary"]["action_phases_ms_median"] for d in done
-                  if d["variant"] == "planner graph" and "action_phases_ms_median" in d["summary"]]
+        phases = [s["action_phases_ms_median"] for s in summaries if "action_phases_ms_median" in s]
         if phases:
             print("    phases (ms, median over runs): " + ", ".join(
                 f"{k} {np.median([p.get(k, 0.0) for p in phases]):.0f}" for k in phases[0]))
