@@ -567,6 +567,9 @@ class MppiConfig:
     noise_sigma: Vec6  # sampling std per component: m, m, m, rad, rad, rad
     action_max: Vec6  # |a_i| bound per component, applied to every sample
     control_cost_weight: float  # cost units per (a / noise_sigma)^2, summed over the sequence; 0 = none
+    # rho of AR(1) noise along the horizon (eps_t = rho eps_t-1 + sqrt(1 - rho^2) n_t, same marginal std): a sample
+    # keeps turning the same way over its steps; 0 = white noise, the paper's
+    noise_correlation: float
     seed: int
 
     def __post_init__(self):
@@ -575,13 +578,21 @@ class MppiConfig:
         _within("runtime.mppi", self, "horizon", 1, MAX_MPPI_HORIZON, "steps")
         if min(self.noise_sigma) <= 0 or min(self.action_max) <= 0:
             raise ConfigError("runtime.mppi: noise_sigma and action_max must be > 0")
+        if not 0.0 <= self.noise_correlation < 1.0:
+            raise ConfigError(f"runtime.mppi: noise_correlation must be in [0, 1), got {self.noise_correlation}")
 
 
 @dataclasses.dataclass(frozen=True)
 class CostConfig:
-    """Eq. 3: sum over the horizon of d(predicted line, goal) + phi * (psi - p) where p < psi."""
+    """Eq. 3: sum over the horizon of d(predicted line, goal) + phi * (psi - p) where p < psi; plus, when
+    length_weight > 0, length_weight * |length(predicted line) - length(goal)| per step (0: Eq. 3, the paper's)."""
     psi: float  # paper: 0.45
     phi: float  # paper: 0.05
+    length_weight: float
+
+    def __post_init__(self):
+        if self.length_weight < 0:
+            raise ConfigError(f"runtime.cost: length_weight must be >= 0, got {self.length_weight}")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -14,7 +14,7 @@ from ecs_runtime.planning.iou import iou, swept_area
 from ecs_runtime.planning.mppi import CostNotFinite, Mppi
 
 TOY = MppiConfig(num_samples=512, horizon=5, iterations=3, temperature=0.01, noise_sigma=(0.02,) * 6,
-                 action_max=(0.1,) * 6, control_cost_weight=0.0, seed=3)
+                 action_max=(0.1,) * 6, control_cost_weight=0.0, noise_correlation=0.0, seed=3)
 
 
 def toy_cost(x0, goal):
@@ -78,7 +78,7 @@ def test_sequences_leaving_the_workspace_cost_infinity():
     actions = np.zeros((2, 3, 6))
     actions[1, :, 0] = 0.02  # 6 cm along x: past the box's edge at 0.55
     goals = np.zeros((3, 2, 3))
-    costs, _, _ = eq3.rollout_cost(model, T0, T0, actions, goals, CostConfig(0.45, 0.05),
+    costs, _, _ = eq3.rollout_cost(model, T0, T0, actions, goals, CostConfig(0.45, 0.05, 0.0),
                                    (np.array([0.2, -0.4, 0.03]), np.array([0.55, 0.4, 0.6])))
     assert np.isfinite(costs[0]) and costs[1] == np.inf
 
@@ -151,9 +151,9 @@ def test_the_workspace_check_judges_where_the_arm_is_sent_after_the_predicted_of
     T0 = se3.make_pose(np.eye(3), [0.5, 0.0, 0.3])
     box = (np.array([0.2, -0.4, 0.03]), np.array([0.55, 0.4, 0.6]))
     actions = np.zeros((1, 3, 6))
-    costs, _, _ = eq3.rollout_cost(Drifting(), None, T0, actions, np.zeros((3, 2, 3)), CostConfig(0.45, 0.05), box)
+    costs, _, _ = eq3.rollout_cost(Drifting(), None, T0, actions, np.zeros((3, 2, 3)), CostConfig(0.45, 0.05, 0.0), box)
     assert costs[0] == np.inf  # step 2's target: 0.5 + 0.03 + 0.03 > 0.55
-    costs, _, _ = eq3.rollout_cost(Drifting(), None, T0, actions[:, :2], np.zeros((2, 2, 3)), CostConfig(0.45, 0.05),
+    costs, _, _ = eq3.rollout_cost(Drifting(), None, T0, actions[:, :2], np.zeros((2, 2, 3)), CostConfig(0.45, 0.05, 0.0),
                                    box)
     assert np.isfinite(costs[0])  # two steps: the last target sent is at 0.53
 
@@ -161,12 +161,34 @@ def test_the_workspace_check_judges_where_the_arm_is_sent_after_the_predicted_of
 def test_tracking_cost_known_numbers():
     goals = np.array([[[0.0, -0.04, 0], [0.0, 0.04, 0]], [[0.01, -0.04, 0], [0.01, 0.04, 0]]])
     lines = goals[None] + np.array([0.0, 0.0, 0.003])  # 3 mm above both goals
-    cfg = CostConfig(psi=0.45, phi=0.05)
+    cfg = CostConfig(psi=0.45, phi=0.05, length_weight=0.0)
     prob = np.array([[0.9, 0.35]])
     # 3 mm + 3 mm of distance, and 0.05 * (0.45 - 0.35) for the second step's low contact probability.
     assert eq3.tracking_cost(lines, prob, goals, cfg)[0] == pytest.approx(0.006 + 0.005)
     flipped = lines[:, :, ::-1]  # endpoint order does not matter
     assert eq3.tracking_cost(flipped, prob, goals, cfg)[0] == pytest.approx(0.011)
+
+
+def test_length_term_known_numbers():
+    goals = np.array([[[0.0, -0.04, 0], [0.0, 0.02, 0]]])  # a 6 cm goal
+    line = np.array([[[[0.0, -0.04, 0], [0.0, 0.04, 0]]]])  # the full 8 cm edge: endpoints 0 and 2 cm off
+    prob = np.array([[1.0]])
+    assert eq3.tracking_cost(line, prob, goals, CostConfig(0.45, 0.05, 0.0))[0] == pytest.approx(0.01)
+    assert eq3.tracking_cost(line, prob, goals, CostConfig(0.45, 0.05, 0.5))[0] == pytest.approx(0.01 + 0.5 * 0.02)
+
+
+def test_correlated_noise_keeps_its_std_and_correlates_steps():
+    cfg = MppiConfig(**{**TOY.__dict__, "num_samples": 20000, "iterations": 1, "noise_correlation": 0.8})
+    seen = []
+    Mppi(cfg).plan(lambda A: seen.append(A.copy()) or np.zeros(len(A)))
+    noise = seen[0][1:, :, 0] / 0.02  # sample 0 is the mean itself
+    np.testing.assert_allclose(noise.std(axis=0), 1.0, atol=0.03)
+    assert np.corrcoef(noise[:, 0], noise[:, 1])[0, 1] == pytest.approx(0.8, abs=0.02)
+    assert np.corrcoef(noise[:, 0], noise[:, 2])[0, 1] == pytest.approx(0.64, abs=0.02)
+    white = []
+    Mppi(MppiConfig(**{**cfg.__dict__, "noise_correlation": 0.0})).plan(lambda A: white.append(A.copy()) or
+                                                                         np.zeros(len(A)))
+    assert abs(np.corrcoef(white[0][1:, 0, 0], white[0][1:, 1, 0])[0, 1]) < 0.03
 
 
 def test_goal_window_repeats_the_last_goal():

@@ -41,6 +41,10 @@ def tracking_cost(line_world: np.ndarray, probability: np.ndarray, goals: np.nda
     direct = np.sqrt(np.square(world - g).sum(axis=2)).mean(axis=1)
     swapped = np.sqrt(np.square(world - g[:, ::-1]).sum(axis=2)).mean(axis=1)
     distance = np.minimum(direct, swapped).sum(axis=0)
+    if cfg.length_weight > 0:
+        length = np.sqrt(np.square(world[:, 1] - world[:, 0]).sum(axis=1))  # (T, K)
+        goal_length = np.sqrt(np.square(g[:, 1] - g[:, 0]).sum(axis=1))  # (T, 1)
+        distance = distance + cfg.length_weight * np.abs(length - goal_length).sum(axis=0)
     return distance + (cfg.phi * np.clip(cfg.psi - probability, 0.0, None)).sum(axis=1)
 
 

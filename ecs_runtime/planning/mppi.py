@@ -39,7 +39,12 @@ class Mppi:
         history = []
         cost = min_cost = float("nan")
         for _ in range(self.cfg.iterations):
-            noise = self.rng.normal(size=(K,) + self.mean.shape) * self.sigma
+            noise = self.rng.normal(size=(K,) + self.mean.shape)
+            rho = self.cfg.noise_correlation
+            if rho > 0:
+                for t in range(1, noise.shape[1]):
+                    noise[:, t] = rho * noise[:, t - 1] + np.sqrt(1.0 - rho * rho) * noise[:, t]
+            noise *= self.sigma
             noise[0] = 0.0  # sample 0 is the current mean itself
             samples = np.clip(self.mean + noise, -self.bound, self.bound)
             costs = np.asarray(cost_fn(samples), float) + self.control_cost(samples)
