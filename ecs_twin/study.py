@@ -97,14 +97,22 @@ def goal_specs(names: list[str], draws: int = 0, seed: int = 0) -> list[GoalSpec
     return specs
 
 
+def tool_label(tool: str) -> str:
+    """A shipped spatula's name, or a spatula file's stem."""
+    return Path(tool).stem if tool.endswith(".json") or "/" in tool else tool
+
+
 def write_goals(specs: list[GoalSpec], tools: list[str], out_dir: Path, table_height_m: float) -> dict:
     """Writes each goal for each tool's width under out_dir/goals/<tool>/; {(goal, tool): path}."""
     paths = {}
-    for tool in tools:
+    labels = [tool_label(t) for t in tools]
+    if len(set(labels)) != len(labels):
+        raise StudyError(f"tools {tools}: two of them share the name {max(labels, key=labels.count)!r}")
+    for tool, label in zip(tools, labels):
         width = load_spatula(tool).width_m
         for spec in specs:
             doc = gf.goal_document(spec.name, spec.family, spec.params, width, table_height_m)
-            paths[spec.name, tool] = gf.write_goal(Path(out_dir) / "goals" / tool / f"{spec.name}.json", doc)
+            paths[spec.name, tool] = gf.write_goal(Path(out_dir) / "goals" / label / f"{spec.name}.json", doc)
     return paths
 
 
@@ -201,7 +209,7 @@ def summarise(records: list[dict]) -> list[dict]:
         reasons = {}
         for r in rs:
             reasons[r["exit_reason"]] = reasons.get(r["exit_reason"], 0) + 1
-        rows.append({"goal": goal, "tool": tool, "variant": variant, "runs": len(rs),
+        rows.append({"goal": goal, "tool": tool_label(tool), "variant": variant, "runs": len(rs),
                      "succeeded": sum(r["exit_reason"] == SUCCESS for r in rs),
                      "iou_mean": round(float(ious.mean()), 4), "iou_std": round(float(ious.std()), 4),
                      "iou_min": round(float(ious.min()), 4), "exit_reasons": reasons,
@@ -215,8 +223,8 @@ def write_outputs(records: list[dict], prefix: Path, command: str, meta: dict) -
     prefix = Path(prefix)
     prefix.parent.mkdir(parents=True, exist_ok=True)
     rows = summarise(records)
-    runs = sorted(({k: r[k] for k in ("goal", "tool", "variant", "seed", "exit_reason", "iou", "steps",
-                                      "twin_time_s", "wall_s", "line")} for r in records),
+    runs = sorted(({**{k: r[k] for k in ("goal", "variant", "seed", "exit_reason", "iou", "steps", "twin_time_s",
+                                         "wall_s", "line")}, "tool": tool_label(r["tool"])} for r in records),
                   key=lambda r: (r["goal"], r["tool"], r["variant"], r["seed"]))
     (prefix.with_suffix(".json")).write_text(json.dumps({"command": command, **meta, "table": rows, "runs": runs},
                                                         indent=1))

@@ -131,3 +131,17 @@ def test_outputs_name_every_failed_run_and_draw_the_figure(tmp_path):
     data = json.loads((tmp_path / "servoing_study.json").read_text())
     assert len(data["runs"]) == 16 and len(data["table"]) == 8
     assert (tmp_path / "servoing_study.png").stat().st_size > 10_000
+
+
+def test_tool_files_are_named_by_their_stem_and_get_goals_at_their_width(tmp_path):
+    tool = tmp_path / "heldout_s9_00.json"
+    data = json.loads((study.Path(study.__file__).parents[1] / "ecs_runtime" / "spatulas" / "unseen.json").read_text())
+    tool.write_text(json.dumps({**data, "name": "heldout_s9_00", "width_m": 0.07}))
+    paths = study.write_goals(study.goal_specs(["straight"]), [str(tool), "train_a"], tmp_path / "study", 0.0)
+    lines = np.array(json.loads(paths["straight", str(tool)].read_text())["lines"])
+    assert paths["straight", str(tool)].parent.name == "heldout_s9_00"
+    np.testing.assert_allclose(np.linalg.norm(lines[0, 1] - lines[0, 0]), 0.07)
+    rows = study.summarise([record("straight", str(tool), "full", 1)])
+    assert rows[0]["tool"] == "heldout_s9_00"
+    with pytest.raises(study.StudyError, match="share the name"):
+        study.write_goals(study.goal_specs(["straight"]), [str(tool), str(tmp_path / "x" / tool.name)], tmp_path, 0)
