@@ -570,6 +570,10 @@ class MppiConfig:
     # rho of AR(1) noise along the horizon (eps_t = rho eps_t-1 + sqrt(1 - rho^2) n_t, same marginal std): a sample
     # keeps turning the same way over its steps; 0 = white noise, the paper's
     noise_correlation: float
+    # A stalled goal: when the tracked goal line has not advanced for stall_actions actions (0: never, the paper's),
+    # the next plans sample stall_sigma_scale x noise_sigma from a cold start, until it advances
+    stall_actions: int
+    stall_sigma_scale: float
     seed: int
 
     def __post_init__(self):
@@ -578,6 +582,9 @@ class MppiConfig:
         _within("runtime.mppi", self, "horizon", 1, MAX_MPPI_HORIZON, "steps")
         if min(self.noise_sigma) <= 0 or min(self.action_max) <= 0:
             raise ConfigError("runtime.mppi: noise_sigma and action_max must be > 0")
+        if self.stall_actions < 0 or self.stall_sigma_scale < 1.0:
+            raise ConfigError(f"runtime.mppi: stall_actions must be >= 0 and stall_sigma_scale >= 1, got "
+                              f"{self.stall_actions}, {self.stall_sigma_scale}")
         if not 0.0 <= self.noise_correlation < 1.0:
             raise ConfigError(f"runtime.mppi: noise_correlation must be in [0, 1), got {self.noise_correlation}")
 

@@ -181,6 +181,7 @@ class Runtime:
         self.mppi = Mppi(self.rc.mppi)
         self.workspace = eq3.planner_workspace(g)
         self.goal_index = 1  # g_0 is where the approach puts the blade; the planner tracks g_1 first
+        self.actions_on_goal = 0  # actions since the tracked goal line last advanced
         self.without_contact = 0
         self.scan_id = random.randint(1, 2**62)  # scan ids of this run, not the first ones of an earlier run
         self.camera_request_id = 0
@@ -448,6 +449,8 @@ class Runtime:
             raise Stop(FAULT.FAULT_MODEL_NOT_FINITE, f"{self.model.name} encoded a non-finite contact state",
                        "model not finite")
         goals = eq3.goal_window(self.goal.lines, self.goal_index, rc.mppi.horizon)
+        stalled = 0 < rc.mppi.stall_actions <= self.actions_on_goal
+        self.mppi.explore(rc.mppi.stall_sigma_scale if stalled else 1.0)
         warm_start = self.mppi.mean.copy()
         try:
             plan = self.mppi.plan(lambda A: eq3.rollout_cost(self.model, state, T_world_ee, A, goals, rc.cost,
@@ -475,6 +478,7 @@ class Runtime:
                              [p.now_world] + list(p.world[0]), [p.now.wrench] + list(p.roll.wrench[0]))
         tracked = self.goal_index
         self.goal_index = eq3.advance_goal(p.world[0, 0], self.goal.lines, self.goal_index, self.goal.epsilon_m)
+        self.actions_on_goal = 0 if self.goal_index > tracked else self.actions_on_goal + 1
         self.record.add_plan(index, p.action, p.plan.cost, p.planning_ms, tracked, p.world[0, 0],
                              float(p.roll.probability[0, 0]))
         self.record.add_planner_input(*p.inputs)

@@ -14,7 +14,7 @@ from ecs_runtime.planning.iou import iou, swept_area
 from ecs_runtime.planning.mppi import CostNotFinite, Mppi
 
 TOY = MppiConfig(num_samples=512, horizon=5, iterations=3, temperature=0.01, noise_sigma=(0.02,) * 6,
-                 action_max=(0.1,) * 6, control_cost_weight=0.0, noise_correlation=0.0, seed=3)
+                 action_max=(0.1,) * 6, control_cost_weight=0.0, noise_correlation=0.0, stall_actions=0, stall_sigma_scale=2.0, seed=3)
 
 
 def toy_cost(x0, goal):
@@ -265,3 +265,21 @@ def test_every_shipped_goal_is_valid(repo):
                         rc.goal_table_tolerance_m, rc.goal_min_line_length_m)
     names = {load_goal(p, limits).name for p in (repo / "goals").glob("*.json")}
     assert names == {"straight", "v_shape", "tilt", "tilt_back", "scrape_target", "scrape_obstacles"}
+
+
+def test_explore_widens_the_search_from_a_cold_start_and_keeps_the_control_cost():
+    mppi = Mppi(TOY)
+    mppi.mean[:] = 0.05
+    before = mppi.control_cost(np.full((1, 5, 6), 0.04))
+    mppi.explore(1.5)
+    np.testing.assert_array_equal(mppi.mean, 0.0)  # the warm start it was stuck near is dropped
+    np.testing.assert_allclose(mppi.sigma, 0.03)
+    np.testing.assert_allclose(mppi.control_cost(np.full((1, 5, 6), 0.04)), before)
+    seen = []
+    mppi.plan(lambda A: seen.append(A.copy()) or np.zeros(len(A)))
+    assert seen[0][1:].std() == pytest.approx(0.03, rel=0.02)  # within the +-0.1 bound: barely clipped
+    mppi.mean[:] = 0.01
+    mppi.explore(1.5)  # still stalled: the search it has started is kept
+    np.testing.assert_array_equal(mppi.mean, 0.01)
+    mppi.explore(1.0)
+    np.testing.assert_allclose(mppi.sigma, 0.02)

@@ -29,7 +29,8 @@ class Plan:
 class Mppi:
     def __init__(self, cfg: MppiConfig, action_dim: int = 6):
         self.cfg = cfg
-        self.sigma = np.asarray(cfg.noise_sigma, float)[:action_dim]
+        self.base_sigma = np.asarray(cfg.noise_sigma, float)[:action_dim]
+        self.sigma = self.base_sigma
         self.bound = np.asarray(cfg.action_max, float)[:action_dim]
         self.rng = np.random.default_rng(cfg.seed)
         self.mean = np.zeros((cfg.horizon, action_dim))
@@ -61,8 +62,16 @@ class Mppi:
 
     def control_cost(self, samples: np.ndarray) -> np.ndarray:
         """w * sum over the sequence of (a / sigma)^2: without it, components the task cost is blind to (pressing
-        along the tool axis, spinning the wrist) random-walk to their bounds."""
-        return self.cfg.control_cost_weight * np.square(samples / self.sigma).sum(axis=(1, 2))
+        along the tool axis, spinning the wrist) random-walk to their bounds. Weighed by the configured sigma, so a
+        widened search (explore) does not make large actions cheaper."""
+        return self.cfg.control_cost_weight * np.square(samples / self.base_sigma).sum(axis=(1, 2))
+
+    def explore(self, scale: float) -> None:
+        """Samples scale x noise_sigma from here on (1: as configured); a scale above 1 also drops the warm start,
+        which is what the search was stuck near."""
+        if scale > 1.0 and self.sigma is self.base_sigma:
+            self.mean = np.zeros_like(self.mean)
+        self.sigma = self.base_sigma if scale <= 1.0 else self.base_sigma * scale
 
     def shift(self) -> None:
         """After executing mean[0]: warm start the next plan with the rest of the sequence."""
