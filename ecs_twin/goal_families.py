@@ -9,8 +9,9 @@ full edge of an 8 cm tool and of a 6 cm one alike, and a corner contact stays a 
 The paper's four goals are members (their 8 cm instances are the files in goals/, which test_study holds them to);
 the other families are ours: mirrored tilts, fast narrowing from either side, narrowing then widening, diagonal
 travel, turning lines, S-shaped paths with the line across the path, and a turn combined with a narrowing. Each
-family draws instances from its parameter ranges (draw), so a study can run instances nobody tuned on; NOMINAL is the
-instance shipped in goals/families/.
+family draws instances from its parameter ranges (draw), so a study can run instances nobody tuned on; each family's
+nominal instance is shipped in goals/families/ and differs from the paper's goals (the mirror images of tilt and
+tilt_back, v_shape's slide to the other side), except the straight family's, which is the paper's straight.
 """
 from __future__ import annotations
 
@@ -115,15 +116,15 @@ FAMILIES = {f.name: f for f in (
     Family("diagonal", "the full edge pushed along a diagonal, the line across it", _straight,
            {"length_m": 0.10, "heading_deg": 25.0}, {"length_m": (0.07, 0.10), "heading_deg": (-35.0, 35.0)}),
     Family("slide", "forward while sliding sideways and back", _slide,
-           {"length_m": 0.10, "offset_m": 0.03}, {"length_m": (0.08, 0.11), "offset_m": (-0.03, 0.03)}),
+           {"length_m": 0.10, "offset_m": -0.025}, {"length_m": (0.08, 0.11), "offset_m": (-0.03, 0.03)}),
     Family("narrow", "the contact narrows to one corner over the whole travel", _narrow,
-           {"length_m": 0.10, "over_m": 0.10, "keep": 0.25, "side": -1},
+           {"length_m": 0.10, "over_m": 0.10, "keep": 0.3, "side": 1},
            {"length_m": (0.08, 0.11), "over_m": (0.08, 0.11), "keep": (0.25, 0.5), "side": (-1, 1)}),
     Family("narrow_fast", "the contact narrows to one corner within 2-3 cm of travel, then holds", _narrow,
            {"length_m": 0.08, "over_m": 0.02, "keep": 0.4, "side": 1},
            {"length_m": (0.06, 0.09), "over_m": (0.02, 0.03), "keep": (0.35, 0.5), "side": (-1, 1)}),
     Family("narrow_widen", "narrows to one corner at mid-travel, then widens back to the full edge", _narrow_widen,
-           {"length_m": 0.10, "keep": 0.375, "side": -1},
+           {"length_m": 0.10, "keep": 0.5, "side": 1},
            {"length_m": (0.08, 0.11), "keep": (0.3, 0.6), "side": (-1, 1)}),
     Family("turn", "the full edge turning about the vertical while it travels", _turn,
            {"length_m": 0.10, "turn_deg": 20.0}, {"length_m": (0.08, 0.11), "turn_deg": (-25.0, 25.0)}),

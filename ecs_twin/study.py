@@ -30,7 +30,8 @@ VARIANTS = {  # model variants: the runtime config that makes each
     "rigid": ("runtime.model.kind=rigid",),
     "fp32-rollout": ("runtime.model.planner_graph=false",),  # the full rollout graph instead of the planner graph
 }
-GOAL_SETS = {"paper": tuple(gf.PAPER), "families": tuple(gf.FAMILIES)}
+# "families": one nominal instance of each family that is not already a paper goal (straight is)
+GOAL_SETS = {"paper": tuple(gf.PAPER), "families": tuple(f for f in gf.FAMILIES if f != "straight")}
 SUCCESS = "goal reached"
 
 
