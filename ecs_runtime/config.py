@@ -592,8 +592,7 @@ class MppiConfig:
 @dataclasses.dataclass(frozen=True)
 class CostConfig:
     """Eq. 3: sum over the horizon of d(predicted line, goal) + phi * (psi - p) where p < psi; plus, when
-    length_weight > 0, length_weight * max(0, length(predicted line) - length(goal)) per step (0: Eq. 3, the
-    paper's)."""
+    length_weight > 0, length_weight * |length(predicted line) - length(goal)| per step (0: Eq. 3, the paper's)."""
     psi: float  # paper: 0.45
     phi: float  # paper: 0.05
     length_weight: float

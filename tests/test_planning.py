@@ -175,8 +175,6 @@ def test_length_term_known_numbers():
     prob = np.array([[1.0]])
     assert eq3.tracking_cost(line, prob, goals, CostConfig(0.45, 0.05, 0.0))[0] == pytest.approx(0.01)
     assert eq3.tracking_cost(line, prob, goals, CostConfig(0.45, 0.05, 0.5))[0] == pytest.approx(0.01 + 0.5 * 0.02)
-    short = np.array([[[[0.0, -0.04, 0], [0.0, 0.0, 0]]]])  # 4 cm: shorter than the goal costs no length term
-    assert eq3.tracking_cost(short, prob, goals, CostConfig(0.45, 0.05, 0.5))[0] == pytest.approx(0.01)
 
 
 def test_correlated_noise_keeps_its_std_and_correlates_steps():

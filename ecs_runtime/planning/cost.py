@@ -44,9 +44,7 @@ def tracking_cost(line_world: np.ndarray, probability: np.ndarray, goals: np.nda
     if cfg.length_weight > 0:
         length = np.sqrt(np.square(world[:, 1] - world[:, 0]).sum(axis=1))  # (T, K)
         goal_length = np.sqrt(np.square(g[:, 1] - g[:, 0]).sum(axis=1))  # (T, 1)
-        # One-sided: a contact longer than the goal's costs extra, a shorter one does not (the model predicts the
-        # full edge a little short, and the endpoint distance already asks for a line to widen).
-        distance = distance + cfg.length_weight * np.clip(length - goal_length, 0.0, None).sum(axis=0)
+        distance = distance + cfg.length_weight * np.abs(length - goal_length).sum(axis=0)
     return distance + (cfg.phi * np.clip(cfg.psi - probability, 0.0, None)).sum(axis=1)
 
 
