@@ -145,3 +145,19 @@ def test_tool_files_are_named_by_their_stem_and_get_goals_at_their_width(tmp_pat
     assert rows[0]["tool"] == "heldout_s9_00"
     with pytest.raises(study.StudyError, match="share the name"):
         study.write_goals(study.goal_specs(["straight"]), [str(tool), str(tmp_path / "x" / tool.name)], tmp_path, 0)
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--variant", "x:runtime.mppi.noise_correlation=1.5"], "variant 'x': runtime.mppi: noise_correlation"),
+    (["--variant", "x:runtime.mppi.nope=1"], "variant 'x': unknown key 'runtime.mppi.nope'"),
+    (["--goals", "zigzag"], "'zigzag': not a goal set"),
+    (["--tools", "no_such_tool"], "no_such_tool"),
+    (["--seeds", "0"], "--seeds must be >= 1"),
+])
+def test_the_study_command_refuses_bad_input_in_one_line_before_any_run(repo, tmp_path, args, message):
+    import subprocess
+    import sys
+    proc = subprocess.run([sys.executable, str(repo / "tools" / "servo_study.py"), "--runs-dir", str(tmp_path),
+                           "--out", str(tmp_path / "report"), *args], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and message in proc.stderr and "Traceback" not in proc.stderr, proc.stderr
+    assert not (tmp_path / "runs.jsonl").exists()

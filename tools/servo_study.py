@@ -22,7 +22,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from ecs_runtime.config import EcsConfig, load_config  # noqa: E402
+from ecs_runtime.config import ConfigError, EcsConfig, load_config  # noqa: E402
 from ecs_runtime.spatula import SpatulaError  # noqa: E402
 from ecs_twin import study  # noqa: E402
 
@@ -50,9 +50,14 @@ def main(argv=None) -> int:
         specs = study.goal_specs([g for g in args.goals.split(",") if g], args.draws, args.draw_seed)
         tools = [t for t in args.tools.split(",") if t]
         seeds = study.seeds_list(args.seeds, args.first_seed)
-        config = load_config(EcsConfig)
+        config = load_config(EcsConfig, None, tuple(args.overrides))
+        for name, overrides in variants.items():  # a bad key or value is one line now, not a failed run per job
+            try:
+                load_config(EcsConfig, None, (*args.overrides, *overrides))
+            except ConfigError as exc:
+                raise study.StudyError(f"variant {name!r}: {exc}") from None
         paths = study.write_goals(specs, tools, args.runs_dir, config.cell.table_height_m)
-    except (study.StudyError, SpatulaError) as exc:
+    except (study.StudyError, SpatulaError, ConfigError) as exc:
         print(f"servo_study: {exc}", file=sys.stderr)
         return 2
     records = study.load_records(args.runs_dir / "runs.jsonl")
