@@ -89,8 +89,10 @@ class Trainer:
     """Owns the network, the optimiser and the checkpoint file; `run` trains until early stopping or max_epochs."""
 
     def __init__(self, cfg: TrainConfig, train: Split, val: Split, norm: Normalization, out_dir: Path,
-                 augment=None, log=print):
+                 augment=None, log=print, on_batch=None):
+        """on_batch(epoch, batch, num_batches, mean losses of the epoch so far) after every batch (progress)."""
         self.cfg, self.train, self.val, self.norm, self.augment, self.log = cfg, train, val, norm, augment, log
+        self.on_batch = on_batch
         self.out_dir = Path(out_dir)
         self.out_dir.mkdir(parents=True, exist_ok=True)
         self.checkpoint_path = self.out_dir / "checkpoint.pt"
@@ -155,6 +157,8 @@ class Trainer:
                 count += 1
                 self.state["batch"] = b + 1
                 self.state["train_time_s"] += time.monotonic() - t0
+                if self.on_batch is not None:
+                    self.on_batch(epoch, b + 1, num_batches, {k: v / count for k, v in sums.items()})
                 if b % 50 == 0 or b == num_batches - 1:
                     mean = {k: v / count for k, v in sums.items()}
                     self.log(f"{self.cfg.name} epoch {epoch} batch {b + 1}/{num_batches} "

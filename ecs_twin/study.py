@@ -171,8 +171,9 @@ def load_records(path: Path) -> list[dict]:
 
 
 def run_study(jobs: list[Job], goal_paths: dict, runs_dir: Path, variants: dict, parallel: int,
-              extra: tuple[str, ...] = (), log=print) -> list[dict]:
-    """Runs the jobs `parallel` at a time, appending each record to runs_dir/runs.jsonl as it ends."""
+              extra: tuple[str, ...] = (), log=print, progress=None) -> list[dict]:
+    """Runs the jobs `parallel` at a time, appending each record to runs_dir/runs.jsonl as it ends; progress(record)
+    after each (a progress bar, say), else a line to log."""
     runs_dir = Path(runs_dir)
     runs_dir.mkdir(parents=True, exist_ok=True)
     lock, done, t0 = threading.Lock(), [], time.monotonic()
@@ -183,6 +184,9 @@ def run_study(jobs: list[Job], goal_paths: dict, runs_dir: Path, variants: dict,
             with (runs_dir / "runs.jsonl").open("a") as f:
                 f.write(json.dumps(record) + "\n")
             done.append(record)
+            if progress is not None:
+                progress(record)
+                return record
             elapsed = time.monotonic() - t0
             eta = elapsed / len(done) * (len(jobs) - len(done))
             iou = "-" if record["iou"] is None else f"{record['iou']:.3f}"
@@ -302,6 +306,24 @@ def figure(rows: list[dict], path: Path) -> Path:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return Path(path)
+
+
+def progress_bar(total: int, desc: str):
+    """(bar, progress callback for run_study): a bar on a terminal, None (run_study's lines) otherwise."""
+    from tqdm import tqdm
+    bar = tqdm(total=total, unit="run", desc=desc, disable=None, dynamic_ncols=True)
+    if bar.disable:
+        return bar, None
+    failed = []
+
+    def progress(record: dict) -> None:
+        bar.update()
+        if record["exit_reason"] != SUCCESS:
+            failed.append(record)
+            bar.write(f"{record['goal']} {tool_label(record['tool'])} {record['variant']} seed {record['seed']}: "
+                      f"{record['exit_reason']}")
+        bar.set_postfix_str(f"{len(failed)} failed")
+    return bar, progress
 
 
 def default_parallel() -> int:

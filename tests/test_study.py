@@ -161,3 +161,24 @@ def test_the_study_command_refuses_bad_input_in_one_line_before_any_run(repo, tm
                            "--out", str(tmp_path / "report"), *args], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2 and message in proc.stderr and "Traceback" not in proc.stderr, proc.stderr
     assert not (tmp_path / "runs.jsonl").exists()
+
+
+def test_progress_is_a_bar_on_a_terminal_and_lines_otherwise(monkeypatch, capsys):
+    import io
+    import sys
+
+    bar, progress = study.progress_bar(3, "study")  # pytest's captured stderr is no terminal
+    assert progress is None and bar.disable  # run_study prints its lines instead
+    bar.close()
+
+    class Terminal(io.StringIO):
+        def isatty(self):
+            return True
+    term = Terminal()
+    monkeypatch.setattr(sys, "stderr", term)
+    bar, progress = study.progress_bar(2, "study")
+    with bar:
+        progress(record("tilt", "train_a", "full", 1))
+        progress(record("tilt", "train_a", "full", 2, "max steps", 0.4))
+    assert "2/2" in term.getvalue() and "1 failed" in term.getvalue()  # the bar, on the terminal
+    assert "tilt train_a full seed 2: max steps" in capsys.readouterr().out  # a failed run, named above it

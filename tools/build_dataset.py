@@ -18,6 +18,8 @@ import sys
 import time
 from pathlib import Path
 
+from tqdm import tqdm
+
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
@@ -61,10 +63,12 @@ def main(argv=None) -> int:
         tasks.append((str(log), str(out / split / f"{spatula}_{log.stem}.npz"), T_base_camera, cfg))
     print(f"build_dataset: {len(tasks)} logs from {raw}", flush=True)
     t0, results = time.monotonic(), []
-    with mp.get_context("spawn").Pool(cfg.workers) as pool:
+    bar = tqdm(total=len(tasks), unit="log", desc="build_dataset", disable=None, dynamic_ncols=True)
+    with bar, mp.get_context("spawn").Pool(cfg.workers) as pool:
         for k, result in enumerate(pool.imap_unordered(_one, tasks), 1):
             results.append(result)
-            if k % 20 == 0 or k == len(tasks):
+            bar.update()
+            if bar.disable and (k % 20 == 0 or k == len(tasks)):
                 print(f"build_dataset: {k}/{len(tasks)} logs, {time.monotonic() - t0:.0f} s", flush=True)
     shards = sorted((r for r in results if "shard" in r), key=lambda r: r["shard"])
     skipped = sorted((r for r in results if "skipped" in r), key=lambda r: r["log"])

@@ -18,6 +18,8 @@ import zlib
 import time
 from pathlib import Path
 
+from tqdm import tqdm
+
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
@@ -79,19 +81,24 @@ def main(argv=None) -> int:
     todo = list(tasks(config, out_dir, args.heldout_only))
     print(f"collect: {len(todo)} trajectories to do in {out_dir} with {config.collect.workers} workers", flush=True)
     t0, done, transitions, failed = time.monotonic(), 0, 0, 0
-    with mp.get_context("spawn").Pool(config.collect.workers, _init, (config,)) as pool:
+    # A bar on a terminal; a line per trajectory otherwise (CI logs, nohup)
+    bar = tqdm(total=len(todo), unit="traj", desc="collect", disable=None, dynamic_ncols=True)
+    with bar, mp.get_context("spawn").Pool(config.collect.workers, _init, (config,)) as pool:
         for result in pool.imap_unordered(_run, todo):
             done += 1
+            bar.update()
             if result.get("status") != "complete":
                 failed += 1
-                print(f"collect: {result['spatula']} seed {result['seed']}: {result['status']}", flush=True)
+                bar.write(f"collect: {result['spatula']} seed {result['seed']}: {result['status']}")
                 continue
             transitions += result["actions"]
             elapsed = time.monotonic() - t0
             rate = transitions / elapsed
-            eta = (len(todo) - done) * config.collect.actions_per_trajectory / rate if rate else 0
-            print(f"collect: {done}/{len(todo)} trajectories, {transitions} transitions, {rate:.1f}/s, "
-                  f"elapsed {elapsed / 60:.1f} min, eta {eta / 60:.1f} min", flush=True)
+            bar.set_postfix_str(f"{transitions} transitions, {rate:.1f}/s")
+            if bar.disable:
+                eta = (len(todo) - done) * config.collect.actions_per_trajectory / rate if rate else 0
+                print(f"collect: {done}/{len(todo)} trajectories, {transitions} transitions, {rate:.1f}/s, "
+                      f"elapsed {elapsed / 60:.1f} min, eta {eta / 60:.1f} min", flush=True)
     elapsed = time.monotonic() - t0
     print(f"collect: finished {done - failed} trajectories ({transitions} transitions) in {elapsed / 60:.1f} min, "
           f"{transitions / max(elapsed, 1e-9):.1f} transitions/s; {failed} failed", flush=True)

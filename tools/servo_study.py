@@ -67,8 +67,10 @@ def main(argv=None) -> int:
         print(f"study: {len(specs)} goals x {len(tools)} tools x {len(variants)} variants x {len(seeds)} seeds; "
               f"{len(records)} runs on record in {args.runs_dir}, {len(jobs)} to do, {args.parallel} at a time",
               flush=True)
-        records += study.run_study(jobs, paths, args.runs_dir, variants, args.parallel, tuple(args.overrides),
-                                   log=lambda m: print(m, flush=True))
+        bar, progress = study.progress_bar(len(jobs), "study")
+        with bar:
+            records += study.run_study(jobs, paths, args.runs_dir, variants, args.parallel, tuple(args.overrides),
+                                       log=lambda m: print(m, flush=True), progress=progress)
     wanted = {(s.name, t, v, seed) for s in specs for t in tools for v in variants for seed in seeds}
     chosen = [r for r in records if (r["goal"], r["tool"], r["variant"], r["seed"]) in wanted]
     command = "tools/servo_study.py " + " ".join(shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))

@@ -14,6 +14,8 @@ import sys
 import time
 from pathlib import Path
 
+from tqdm import tqdm
+
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
@@ -55,8 +57,26 @@ def main(argv=None) -> int:
     norm = fit_normalization(train)
     augment = OcclusionAugment.from_config(cfg) if cfg.augment.occlusion_probability > 0 else None
     out = ROOT / cfg.out_dir / cfg.name
-    trainer = Trainer(cfg, train, val, norm, out, augment=augment, log=lambda s: print(s, flush=True))
-    net = trainer.best() if args.export_only else trainer.run()
+    # A bar per epoch on a terminal (batch, loss, ETA); the trainer's lines otherwise (CI logs, nohup)
+    bars = {}
+
+    def on_batch(epoch, batch, num_batches, mean):
+        bar = bars.get(epoch)
+        if bar is None:
+            for old in bars.values():
+                old.close()
+            bar = bars[epoch] = tqdm(total=num_batches, initial=batch - 1, unit="batch", desc=f"epoch {epoch}",
+                                     disable=None, dynamic_ncols=True, leave=True)
+        bar.update()
+        bar.set_postfix_str(f"loss {mean.get('total', float('nan')):.4f}")
+
+    say = lambda s: print(s, flush=True) if not sys.stderr.isatty() else tqdm.write(s)
+    trainer = Trainer(cfg, train, val, norm, out, augment=augment, log=say, on_batch=on_batch)
+    try:
+        net = trainer.best() if args.export_only else trainer.run()
+    finally:
+        for bar in bars.values():
+            bar.close()
     st = trainer.state
     training = {"wall_time_s": round(st.get("wall_time_s", st["train_time_s"]), 1),
                 "batch_time_s": round(st["train_time_s"], 1), "epochs": st["epoch"], "best_epoch": st["best_epoch"],

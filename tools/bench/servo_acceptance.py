@@ -80,8 +80,10 @@ def main() -> int:
                                                          for r in records})
         print(f"{name}: {len(jobs)} runs to do", flush=True)
         if jobs and not args.report_only:
-            records += study.run_study(jobs, paths, runs_dir, vs, args.parallel, log=lambda m: print("   ", m,
-                                                                                                  flush=True))
+            bar, progress = study.progress_bar(len(jobs), name)
+            with bar:
+                records += study.run_study(jobs, paths, runs_dir, vs, args.parallel, progress=progress,
+                                           log=lambda m: print("   ", m, flush=True))
     wanted = [r for r in records if r["seed"] in seeds]
     meta = {"variants": {k: list(v) for k, v in {**variants, "eq3": PAPER_SETTING}.items()}, "seeds": seeds,
             "heldout_tools": [study.tool_label(t) for t in heldout], "config": "the shipped config (twin.toml)"}
