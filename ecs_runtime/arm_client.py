@@ -80,7 +80,9 @@ class ArmClient:
         return se3.pose_from_pq(self.state.ee_position_m, self.state.ee_quaternion_wxyz)
 
     def arm(self) -> None:
-        self.wait_for(lambda: self.state is not None, 10.0, "robot state from firmware_bridge")
+        # Held in place on a twin: the bridge's start-up, however long it takes, is not twin time (seeded runs repeat).
+        if self.clock.wait_in_place(self.bus, lambda: self.state is not None, 10.0, check=self.check) is None:
+            raise ArmClientError("timed out after 10 s waiting for robot state from firmware_bridge")
         self.spin(0.3)  # fill the bridge's force tare
         if self.armed_before:
             self.session_id, self.seq = random.randint(1, 2**62), 0  # the bridge arms a session once

@@ -97,6 +97,11 @@ class WallClock:
                 return None
             self.step(bus)
 
+    def wait_in_place(self, bus, predicate, timeout_wall_s: float, check=None):
+        """As wait_until, but a held twin stays where it is meanwhile (for a process of the stack to come up: how
+        long it takes in wall time must not become twin time); on hardware time passes anyway."""
+        return self.wait_until(bus, predicate, timeout_wall_s, check)
+
 
 class TwinClock(WallClock):
     """The twin's time, held one clock period at a time. `follow` names processes that also hold the twin and whose
@@ -210,6 +215,22 @@ class TwinClock(WallClock):
         self._wait(lambda: self._through(target), self._stall_message(target))
         through = min([self.clock.utime] + [self.followed[p] for p in self.follow])
         self.boundary_utime = max(target, self._on_grid(through))
+
+    def wait_in_place(self, bus, predicate, timeout_wall_s: float, check=None):
+        if self.boundary_utime is None:
+            self.start()
+        deadline = time.monotonic() + timeout_wall_s
+        while True:
+            value = predicate()
+            if value:
+                return value
+            if check is not None:
+                check()
+            if self.check is not None:  # a process of the stack that is gone is named here as in a step
+                self.check()
+            if time.monotonic() >= deadline:
+                return None
+            handle_pending(self.bus, POLL_S)  # the twin repeats its paused tick meanwhile, the bridge its state
 
     def _through(self, target: int) -> bool:
         return self.clock.utime >= target and all(self.followed.get(p, -1) >= target for p in self.follow)

@@ -374,8 +374,7 @@ class Runtime:
     def run(self) -> Stop:
         rc, record = self.rc, self.record
         try:
-            self.arm.wait_for(lambda: self.arm.state is not None, 10.0, "robot state from firmware_bridge")
-            self.arm.arm()
+            self.arm.arm()  # waits for the bridge's first state
         except ArmClientError as exc:
             return Stop(FAULT.FAULT_DEVICE_MISSING, str(exc), "bridge fault")
         except (ClockStalled, CellError) as exc:

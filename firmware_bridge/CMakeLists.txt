@@ -73,7 +73,7 @@ enable_testing()
 include(GoogleTest)
 if(ECS_TWIN_TESTS)
 foreach(test_name test_lcmtypes test_guard test_interpolator test_netft test_config test_silence_timer test_process_watch
-                  test_fuzz_handlers test_auth test_netft_box test_arm_error)
+                  test_fuzz_handlers test_auth test_netft_box test_arm_error test_twin_arm)
   add_executable(${test_name} test/${test_name}.cpp)
   target_link_libraries(${test_name} PRIVATE ecs_bridge_core GTest::gtest_main)
   target_compile_definitions(${test_name} PRIVATE ECS_SOURCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}/.."

@@ -154,3 +154,32 @@ def test_a_stamp_gate_takes_this_twins_present_in_order(bus):
     assert gate.accept(EPOCH + 3_000_000)  # the same stamp again (a repeated state)
     assert not gate.accept(EPOCH + 2_999_999)  # out of order
     assert gate.dropped == 3 and gate.last_utime == EPOCH + 3_000_000
+
+
+def test_waiting_in_place_holds_the_twin_where_it_is(bus):
+    """For the bridge's first state: the twin repeats its paused tick meanwhile; no hold lets it run further, and
+    the wait ends on the predicate (or on the wall after its timeout: None)."""
+    holds = holds_on(bus)
+    heard = []
+    bus.subscribe(channels.ROBOT_STATE, lambda _c, d: heard.append(d))
+    polls = []
+
+    def twin_repeats_its_tick():
+        polls.append(1)
+        bus.publish(channels.TWIN_CLOCK, clock_msg(0))  # paused on tick 0, said again
+        if len(polls) == 5:
+            bus.publish(channels.ROBOT_STATE, b"the bridge's state")
+
+    clock = make_clock(bus, check=twin_repeats_its_tick)
+    bus.publish(channels.TWIN_CLOCK, clock_msg(0))
+    assert clock.wait_in_place(bus, lambda: len(heard) > 0, 5.0) is True
+    assert clock.now_utime() == EPOCH and len(polls) >= 5
+    assert all(h.until_utime == EPOCH for h in holds if h.process == "ecs-runtime")  # never a tick further
+    assert clock.wait_in_place(bus, lambda: False, 0.05) is None
+    assert clock.now_utime() == EPOCH
+
+
+def test_the_wall_clock_waits_in_place_as_it_waits():
+    bus = open_bus("memq://")
+    assert WallClock().wait_in_place(bus, lambda: "there", 1.0) == "there"
+    assert WallClock().wait_in_place(bus, lambda: False, 0.05) is None

@@ -143,6 +143,7 @@ int RunTwin(const ecs_bridge::BridgeConfig& config, lcm::LCM& bus, ecs_bridge::n
     if (bridge.arm_link_lost()) bridge.SetArmLinkLost(false, "", arm.utime());
     bridge.Tick(arm.sim_time_s(), arm.utime());
   });
+  arm.set_on_repeat([&] { bridge.RepeatState(); });
   std::fprintf(stderr, "firmware_bridge: running, backend %s, NetFT %s:%d, lockstep with the twin (twin time)\n",
                arm.name(), config.netft.host.c_str(), config.netft.port);
 

@@ -48,6 +48,7 @@ void TwinArm::OnState(const lcm::ReceiveBuffer* rbuf, const std::string&) {
   if (msg.tick == tick_) {
     // The twin is paused on this tick and repeats its state: answer again, in case the answer was lost.
     if (have_answer_) bus_.publish(setpoint_channel_, &last_answer_);
+    if (on_repeat_) on_repeat_();
     return;
   }
   tick_ = msg.tick;

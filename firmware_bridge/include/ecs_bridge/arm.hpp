@@ -58,6 +58,9 @@ class TwinArm final : public ArmBackend {
 
   // Called once per new tick, after the state is stored; it must end in one SendSetpoint (the answer).
   void set_on_tick(std::function<void()> on_tick) { on_tick_ = std::move(on_tick); }
+  // For each repeat of a tick the twin is paused on (after the answer is repeated): the bridge repeats its state, so
+  // a job that holds the twin in place while it waits for the bridge's first state hears it.
+  void set_on_repeat(std::function<void()> on_repeat) { on_repeat_ = std::move(on_repeat); }
   // Any state, new or repeated, since the last call: the twin is alive (paused or not).
   bool TakeHeard() { return std::exchange(heard_, false); }
   // After a lost link: the next state may come from a new twin (another epoch, ticks from 0).
@@ -75,6 +78,7 @@ class TwinArm final : public ArmBackend {
   lcm::LCM& bus_;
   std::string setpoint_channel_;
   std::function<void()> on_tick_;
+  std::function<void()> on_repeat_;
   ArmState state_;
   int64_t seq_ = 0;
   int64_t malformed_ = 0;

@@ -44,6 +44,8 @@ class Bridge {
   void SetArmLinkLost(bool lost, const std::string& why, int64_t now_utime);
   bool arm_link_lost() const { return link_lost_reported_; }
   void PublishHeartbeat(int64_t now_utime);
+  // The state as of the last tick again (the twin repeats a tick it is paused on).
+  void RepeatState() { if (now_wall_utime_ > 0) PublishState(now_wall_utime_); }
 
   const CommandGuard& guard() const { return guard_; }
   const BridgeStats& stats() const { return stats_; }
