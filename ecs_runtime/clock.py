@@ -61,6 +61,21 @@ def handle_pending(bus, wait_s: float) -> bool:
     return got
 
 
+def poll_until(predicate, checks, expired, advance):
+    """predicate()'s value once true; None once expired(). Between tries the checks run (each may raise), then
+    advance() lets time or messages go on."""
+    while True:
+        value = predicate()
+        if value:
+            return value
+        for check in checks:
+            if check is not None:
+                check()
+        if expired():
+            return None
+        advance()
+
+
 class WallClock:
     """The hardware clock."""
 
@@ -87,15 +102,7 @@ class WallClock:
     def wait_until(self, bus, predicate, timeout_s: float, check=None):
         """predicate() once true (its value), or None after timeout_s of this clock; check() runs between steps."""
         deadline = self.now_s() + timeout_s
-        while True:
-            value = predicate()
-            if value:
-                return value
-            if check is not None:
-                check()
-            if self.now_s() >= deadline:
-                return None
-            self.step(bus)
+        return poll_until(predicate, (check,), lambda: self.now_s() >= deadline, lambda: self.step(bus))
 
     def wait_in_place(self, bus, predicate, timeout_wall_s: float, check=None):
         """As wait_until, but a held twin stays where it is meanwhile (for a process of the stack to come up: how
@@ -220,17 +227,10 @@ class TwinClock(WallClock):
         if self.boundary_utime is None:
             self.start()
         deadline = time.monotonic() + timeout_wall_s
-        while True:
-            value = predicate()
-            if value:
-                return value
-            if check is not None:
-                check()
-            if self.check is not None:  # a process of the stack that is gone is named here as in a step
-                self.check()
-            if time.monotonic() >= deadline:
-                return None
-            handle_pending(self.bus, POLL_S)  # the twin repeats its paused tick meanwhile, the bridge its state
+        # self.check too: a process of the stack that is gone is named here as in a step. Meanwhile the twin repeats
+        # its paused tick, the bridge its state.
+        return poll_until(predicate, (check, self.check), lambda: time.monotonic() >= deadline,
+                          lambda: handle_pending(self.bus, POLL_S))
 
     def _through(self, target: int) -> bool:
         return self.clock.utime >= target and all(self.followed.get(p, -1) >= target for p in self.follow)
