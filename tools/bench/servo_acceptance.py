@@ -7,8 +7,8 @@
 Parts, run in this order through the servoing study's runner (ecs_twin.study; resumable: a killed run of this
 command goes on where it stopped), each run seeded:
   paper     the paper's four goals on train_a and on the unseen tool (goals at its width), learned model and rigid
-  families  the nominal instance of every goal family (ecs_twin.goal_families) on train_a, learned model
   eq3       the paper's four goals on train_a with the paper's planner setting (Eq. 3 alone, white noise)
+  families  the nominal instance of every goal family (ecs_twin.goal_families) on train_a, learned model
   heldout   --heldout-count tools drawn from the generated family's ranges with --heldout-seed (not in the data
             set; tools/make_tool_family.py --out), straight and tilt at each tool's width, learned model and rigid
   time      planning time of one action (encode + MPPI + final rollout) with the shipped config against the paper's
@@ -67,8 +67,8 @@ def main() -> int:
     heldout = sorted(str(p) for p in tool_dir.glob("*.json")) if tool_dir.exists() else []
     parts = {
         "paper": (study.goal_specs(["paper"]), ["train_a", "unseen"], variants),
-        "families": (study.goal_specs(["families"]), ["train_a"], {"full": variants["full"]}),
         "eq3": (study.goal_specs(["paper"]), ["train_a"], {"eq3": PAPER_SETTING}),
+        "families": (study.goal_specs(["families"]), ["train_a"], {"full": variants["full"]}),
         "heldout": (study.goal_specs(["straight", "tilt"]), heldout, variants),
     }
     records = study.load_records(runs_dir / "runs.jsonl")
