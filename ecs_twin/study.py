@@ -145,15 +145,21 @@ def run_job(job: Job, goal_path: Path, runs_dir: Path, overrides: tuple[str, ...
         text, rc = proc.stdout + proc.stderr, proc.returncode
     except subprocess.TimeoutExpired as exc:
         text, rc = f"ecs-runtime: timed out after {timeout_s:.0f} s\n{exc.stdout or ''}", -1
-    line = next((l for l in text.splitlines() if l.startswith("ecs-runtime:")), text.strip()[-300:] or "no result")
-    summary_path = line.split("summary ")[-1].split(";")[0].strip() if "summary " in line else None
-    summary = {}
-    if summary_path and Path(summary_path).exists():
-        summary = json.loads(Path(summary_path).read_text())
+    line, summary, run_dir = run_result(text)
     return {**dataclasses.asdict(job), "rc": rc, "exit_reason": summary.get("exit_reason") or "no run",
             "iou": summary.get("iou"), "steps": summary.get("steps"), "twin_time_s": summary.get("twin_time_s"),
-            "wall_s": round(time.monotonic() - t0, 1), "run_dir": str(Path(summary_path).parent) if summary_path
-            else None, "line": line, "overrides": list(overrides) + list(extra)}
+            "wall_s": round(time.monotonic() - t0, 1), "run_dir": str(run_dir) if run_dir else None, "line": line,
+            "overrides": list(overrides) + list(extra)}
+
+
+def run_result(output: str) -> tuple[str, dict, Path | None]:
+    """ecs-runtime's output -> (its one result line, its summary.json ({} if none), its run folder or None)."""
+    line = next((l for l in output.splitlines() if l.startswith("ecs-runtime:")), output.strip()[-300:] or
+                "no result")
+    summary_path = line.split("summary ")[-1].split(";")[0].strip() if "summary " in line else None
+    if not summary_path or not Path(summary_path).exists():
+        return line, {}, None
+    return line, json.loads(Path(summary_path).read_text()), Path(summary_path).parent
 
 
 def load_records(path: Path) -> list[dict]:

@@ -166,12 +166,6 @@ class Twin:
         self._tool_com = d.subtree_com[self.tool_body]
         self._sensor_force, self._sensor_torque = d.sensordata[0:3], d.sensordata[3:6]
 
-    def rigid_tip_world(self, T_world_ee: np.ndarray) -> np.ndarray:
-        """Where an unbent blade's tip-edge centre would be for this EE pose (tool geometry only, no physics)."""
-        T_ee_tool = se3.make_pose(np.eye(3), [0, 0, self.cell.flange_to_tool_m])
-        T = T_world_ee @ T_ee_tool @ blade_frame_in_tool(self.spatula)
-        return se3.transform_points(T, [[self.spatula.length_m, 0.0, 0.0]])[0]
-
     def start_pose(self) -> np.ndarray:
         """EE pose that puts the blade tip centre at start_tip_position_m, blade pitched down, pointing +x.
 

@@ -182,3 +182,12 @@ def test_progress_is_a_bar_on_a_terminal_and_lines_otherwise(monkeypatch, capsys
         progress(record("tilt", "train_a", "full", 2, "max steps", 0.4))
     assert "2/2" in term.getvalue() and "1 failed" in term.getvalue()  # the bar, on the terminal
     assert "tilt train_a full seed 2: max steps" in capsys.readouterr().out  # a failed run, named above it
+
+
+def test_a_run_is_read_from_its_result_line_and_summary(tmp_path):
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / "summary.json").write_text(json.dumps({"exit_reason": "goal reached", "iou": 0.9}))
+    out = f"log line\necs-runtime: g: done; summary {tmp_path / 'run' / 'summary.json'}; picture x.png\n"
+    line, summary, run_dir = study.run_result(out)
+    assert line.startswith("ecs-runtime: g: done") and summary["iou"] == 0.9 and run_dir == tmp_path / "run"
+    assert study.run_result("Traceback ...\nValueError: boom") == ("Traceback ...\nValueError: boom", {}, None)

@@ -36,6 +36,7 @@ sys.path.insert(0, str(REPO))
 
 from report import Report  # noqa: E402
 from test_twin_time import ee_targets  # noqa: E402
+from ecs_twin.study import run_result  # noqa: E402
 
 PY = str(REPO / ".venv" / "bin" / "python")
 GOALS = ("straight", "v_shape", "tilt", "tilt_back")
@@ -77,11 +78,9 @@ def run_goal(goal: str, seed: int | None, out_dir: Path, extra=()) -> dict:
         args += ["--seed", str(seed)]
     t0 = time.monotonic()
     proc = subprocess.run(args, capture_output=True, text=True, cwd=REPO)
-    line = next((l for l in (proc.stdout + proc.stderr).splitlines() if l.startswith("ecs-runtime:")), "no result")
-    summary_path = line.split("summary ")[-1].split(";")[0] if "summary " in line else None
-    summary = json.loads(Path(summary_path).read_text()) if summary_path and Path(summary_path).exists() else {}
+    line, summary, run_dir = run_result(proc.stdout + proc.stderr)
     return {"goal": goal, "rc": proc.returncode, "line": line, "summary": summary, "wall_s": time.monotonic() - t0,
-            "run_dir": Path(summary_path).parent if summary_path else None}
+            "run_dir": run_dir}
 
 
 def pytest_rows(report: Report, selection: str, targets: dict[str, str]) -> None:
