@@ -574,6 +574,10 @@ class MppiConfig:
     # the next plans sample stall_sigma_scale x noise_sigma from a cold start, until it advances
     stall_actions: int
     stall_sigma_scale: float
+    # The point the sampled actions turn about and whose motion their translation is: "ee", the EE frame's origin
+    # (the paper's, and the model's action); "contact", the contact the model sees now (its line's midpoint), so a
+    # sample that turns the blade turns it in place; noise, bounds and control cost apply there
+    pivot: Literal["ee", "contact"]
     seed: int
 
     def __post_init__(self):

@@ -180,6 +180,8 @@ class Runtime:
         self.labeler = LabelerConfig(table_z_m=config.cell.table_height_m)
         self.mppi = Mppi(self.rc.mppi)
         self.workspace = eq3.planner_workspace(g)
+        self.max_step_m = eq3.planner_step_limit(g)
+        self.pivot = np.zeros(3)  # where MPPI's samples turn (move_pivot); the EE origin until contact is seen
         self.goal_index = 1  # g_0 is where the approach puts the blade; the planner tracks g_1 first
         self.actions_on_goal = 0  # actions since the tracked goal line last advanced
         self.without_contact = 0
@@ -450,24 +452,39 @@ class Runtime:
         goals = eq3.goal_window(self.goal.lines, self.goal_index, rc.mppi.horizon)
         stalled = 0 < rc.mppi.stall_actions <= self.actions_on_goal
         self.mppi.explore(rc.mppi.stall_sigma_scale if stalled else 1.0)
-        warm_start = self.mppi.mean.copy()
+        pivot = self.move_pivot(now)
+        to_ee = lambda A: se3.action_about_point(A, pivot)  # noqa: E731 - MPPI samples about the pivot
+        warm_start = to_ee(self.mppi.mean)  # recorded in the model's EE frame, whatever the pivot
         try:
-            plan = self.mppi.plan(lambda A: eq3.rollout_cost(self.model, state, T_world_ee, A, goals, rc.cost,
-                                                             self.workspace, full=False)[0])
+            plan = self.mppi.plan(lambda A: eq3.rollout_cost(self.model, state, T_world_ee, to_ee(A), goals, rc.cost,
+                                                             self.workspace, full=False,
+                                                             max_step_m=self.max_step_m)[0])
         except CostNotFinite:
             raise Stop(FAULT.FAULT_MODEL_NOT_FINITE, f"{self.model.name}: no usable action sequence (every sample's "
                        "predictions are non-finite or its targets leave the workspace)", "model not finite") from None
-        costs, roll, world = eq3.rollout_cost(self.model, state, T_world_ee, plan.sequence[None], goals, rc.cost)
+        sequence = to_ee(plan.sequence)
+        costs, roll, world = eq3.rollout_cost(self.model, state, T_world_ee, sequence[None], goals, rc.cost)
         if not np.isfinite(costs[0]):
             raise Stop(FAULT.FAULT_MODEL_NOT_FINITE, f"{self.model.name} predicted non-finite features for the "
                        "chosen actions", "model not finite")
-        action = plan.action.copy()
+        action = sequence[0]
         if rc.wrench_compensation and np.all(np.isfinite(roll.wrench[0, 0])):
             action = action + eq3.wrench_compensation(history[-1], roll.wrench[0, 0], self.cfg.cell.arm.stiffness())
-            action = np.clip(action, -np.asarray(rc.mppi.action_max), np.asarray(rc.mppi.action_max))
+            bound = np.asarray(rc.mppi.action_max)
+            action = to_ee(np.clip(se3.action_at_point(action, pivot), -bound, bound))
         return Planned(action, plan, roll, world, now, eq3.lines_to_world(T_world_ee, now.line_ee),
                        1000.0 * (time.perf_counter() - t0),
-                       (cloud_ee, history, T_world_ee, goals, warm_start, plan.action))
+                       (cloud_ee, history, T_world_ee, goals, warm_start, sequence[0]))
+
+    def move_pivot(self, now) -> np.ndarray:
+        """The point MPPI's samples turn about this action (runtime.mppi.pivot), EE coordinates; the warm start is
+        re-expressed about it, so the sequence it holds stays the same motion. Below p(contact) = psi the pivot stays."""
+        pivot = self.pivot
+        if self.rc.mppi.pivot == "contact" and now.probability >= self.rc.cost.psi:
+            pivot = np.asarray(now.line_ee, float).mean(axis=0)
+        self.mppi.mean = se3.action_at_point(se3.action_about_point(self.mppi.mean, self.pivot), pivot)
+        self.pivot = pivot
+        return pivot
 
     def commit(self, index: int, planned: Planned):
         """Publishes, records and follows the plan about to be executed; -> (action, planning ms, cost)."""

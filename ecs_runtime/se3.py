@@ -130,6 +130,26 @@ def exp6(action: np.ndarray) -> np.ndarray:
     return make_pose(rotvec_to_matrix(action[..., 3:]), action[..., :3])
 
 
+def action_about_point(action: np.ndarray, point: np.ndarray) -> np.ndarray:
+    """An action (..., 6) whose translation moves `point` (EE coordinates) and whose rotation turns about it, as the
+    exp6 action of the EE frame: exp6 moves the frame's origin, so turning the blade in place about its contact,
+    ~0.27 m from the flange, takes a large translation of the origin, t = u + p - R(w) p."""
+    action = np.asarray(action, float)
+    p = np.asarray(point, float)
+    out = action.copy()
+    out[..., :3] += p - np.einsum("...ij,j->...i", rotvec_to_matrix(action[..., 3:]), p)
+    return out
+
+
+def action_at_point(action: np.ndarray, point: np.ndarray) -> np.ndarray:
+    """Inverse of action_about_point: an exp6 action of the EE frame as the motion of `point` and a turn about it."""
+    action = np.asarray(action, float)
+    p = np.asarray(point, float)
+    out = action.copy()
+    out[..., :3] -= p - np.einsum("...ij,j->...i", rotvec_to_matrix(action[..., 3:]), p)
+    return out
+
+
 def log6(T: np.ndarray) -> np.ndarray:
     """Inverse of exp6: (..., 4, 4) -> (..., 6)."""
     T = np.asarray(T, float)

@@ -14,7 +14,7 @@ from ecs_runtime.planning.iou import iou, swept_area
 from ecs_runtime.planning.mppi import CostNotFinite, Mppi
 
 TOY = MppiConfig(num_samples=512, horizon=5, iterations=3, temperature=0.01, noise_sigma=(0.02,) * 6,
-                 action_max=(0.1,) * 6, control_cost_weight=0.0, noise_correlation=0.0, stall_actions=0, stall_sigma_scale=2.0, seed=3)
+                 action_max=(0.1,) * 6, control_cost_weight=0.0, noise_correlation=0.0, stall_actions=0, stall_sigma_scale=2.0, pivot="ee", seed=3)
 
 
 def toy_cost(x0, goal):
@@ -156,6 +156,21 @@ def test_the_workspace_check_judges_where_the_arm_is_sent_after_the_predicted_of
     costs, _, _ = eq3.rollout_cost(Drifting(), None, T0, actions[:, :2], np.zeros((2, 2, 3)), CostConfig(0.45, 0.05, 0.0),
                                    box)
     assert np.isfinite(costs[0])  # two steps: the last target sent is at 0.53
+
+
+def test_a_sequence_with_a_step_longer_than_the_bridge_allows_costs_infinity():
+    class Still:
+        def rollout(self, state, actions):
+            from ecs_runtime.model.base import Rollout
+            K, T = actions.shape[:2]
+            return Rollout(np.ones((K, T)), np.zeros((K, T, 2, 3)), np.zeros((K, T, 6)), np.zeros((K, T, 6)))
+    T0 = se3.make_pose(np.eye(3), [0.5, 0.0, 0.3])
+    actions = np.zeros((3, 2, 6))
+    actions[1, 1, :3] = [0.02, 0.0, 0.0]  # within 0.025 m
+    actions[2, 1, :3] = [0.02, 0.02, 0.0]  # 0.028 m: over
+    costs, _, _ = eq3.rollout_cost(Still(), None, T0, actions, np.zeros((2, 2, 3)), CostConfig(0.45, 0.05, 0.0),
+                                   max_step_m=0.025)
+    assert np.isfinite(costs[:2]).all() and costs[2] == np.inf
 
 
 def test_tracking_cost_known_numbers():

@@ -3,6 +3,7 @@ scripted cell on the other side that speaks the bridge's, ecs-ft's and the camer
 ends; each takes well under a second."""
 import json
 import subprocess
+import types
 
 import numpy as np
 import pytest
@@ -11,6 +12,7 @@ from ecs_runtime import channels, ecs_lcm, se3
 from ecs_runtime.bus import open_bus
 from ecs_runtime.clock import WallClock
 from ecs_runtime.config import EcsConfig, load_config
+from ecs_runtime import launcher
 from ecs_runtime.launcher import CellError
 from ecs_runtime.messages import cloud_message
 from ecs_runtime.model.rigid import RigidContactModel
@@ -139,10 +141,14 @@ STRAIGHT = [[[0.55 + 0.01 * i, -0.04, 0.0], [0.55 + 0.01 * i, 0.04, 0.0]] for i 
 
 @pytest.fixture(autouse=True)
 def no_process(monkeypatch):
-    """None of these starts a process: the launcher's way of starting one fails the test."""
+    """None of these starts a cell process: the launcher's way of starting one fails the test. (Only the launcher's:
+    matplotlib runs fc-list once, the first time a machine draws the swept-area picture.)"""
     def refuse(*args, **kwargs):
         raise AssertionError(f"a process was started: {args[0] if args else kwargs}")
-    monkeypatch.setattr(subprocess, "Popen", refuse)
+    refusing = types.ModuleType("subprocess")
+    refusing.__dict__.update(vars(subprocess))
+    refusing.Popen = refuse
+    monkeypatch.setattr(launcher, "subprocess", refusing)
 
 
 @pytest.fixture
@@ -173,6 +179,24 @@ def test_a_goal_the_rigid_model_tracks_is_reached(runtime):
     stop = rt.run()
     assert (stop.reason, stop.code) == ("goal reached", FAULT.FAULT_CLEARED), stop.message
     assert cell.accepted >= 2 and len(rt.record.plans) >= 1
+
+
+def test_the_contact_pivot_follows_the_contact_and_keeps_the_warm_start_the_same_motion(runtime):
+    """runtime.mppi.pivot = contact: the samples turn about the contact line's midpoint once p(contact) >= psi; the
+    warm start re-expressed about the new pivot is, in the EE frame, the motion it was."""
+    from types import SimpleNamespace
+    rt, _ = runtime(STRAIGHT, "runtime.mppi.pivot=contact")
+    ee_motion = np.tile([0.002, 0.001, 0.0, 0.03, 0.0, 0.05], (rt.rc.mppi.horizon, 1))
+    rt.mppi.mean = ee_motion.copy()
+    line = np.array([[0.0, -0.04, 0.27], [0.0, 0.04, 0.27]])
+    assert not rt.move_pivot(SimpleNamespace(probability=0.1, line_ee=line)).any()  # no contact: the EE origin
+    np.testing.assert_allclose(rt.mppi.mean, ee_motion)
+    pivot = rt.move_pivot(SimpleNamespace(probability=0.9, line_ee=line))
+    np.testing.assert_allclose(pivot, [0.0, 0.0, 0.27])
+    np.testing.assert_allclose(se3.action_about_point(rt.mppi.mean, pivot), ee_motion, atol=1e-12)
+    assert np.abs(rt.mppi.mean[:, :3] - ee_motion[:, :3]).max() > 1e-3  # a roll about the tip moves the origin otherwise
+    stop = rt.run()
+    assert stop.reason in ("goal reached", "max steps"), stop.message
 
 
 def test_the_planner_inputs_recorded_replay_the_decision(runtime, tmp_path):

@@ -39,3 +39,19 @@ def test_exp_log_inverse_and_compose():
 
 def test_rotation_angle():
     assert se3.rotation_angle(se3.rotvec_to_matrix([0, 0, 0.3])) == pytest.approx(0.3)
+
+
+def test_an_action_about_a_point_moves_that_point_by_its_translation():
+    """action_about_point: the point moves by u and the frame turns about it; the EE origin then moves by
+    u + p - R p (a 90 degree yaw about a point 0.27 m down the tool swings the origin by 0.27 m sideways and up)."""
+    p = np.array([0.0, 0.0, 0.27])
+    about = np.array([0.01, 0.0, 0.0, 0.0, np.pi / 2, 0.0])
+    a = se3.action_about_point(about, p)
+    np.testing.assert_allclose(a[:3], [0.01 + 0.0 - 0.27, 0.0, 0.27], atol=1e-12)
+    np.testing.assert_allclose(a[3:], about[3:])
+    moved = se3.transform_points(se3.exp6(a), p[None])[0]
+    np.testing.assert_allclose(moved, p + about[:3], atol=1e-12)
+    batch = np.concatenate([rng.normal(size=(20, 5, 3)) * 0.01, rng.normal(size=(20, 5, 3)) * 0.1], axis=-1)
+    q = rng.normal(size=3) * 0.2
+    np.testing.assert_allclose(se3.action_at_point(se3.action_about_point(batch, q), q), batch, atol=1e-12)
+    np.testing.assert_allclose(se3.action_about_point(batch, np.zeros(3)), batch)

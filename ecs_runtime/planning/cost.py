@@ -49,10 +49,12 @@ def tracking_cost(line_world: np.ndarray, probability: np.ndarray, goals: np.nda
 
 
 def rollout_cost(model, state, T_world_ee: np.ndarray, actions: np.ndarray, goals: np.ndarray,
-                 cfg: CostConfig, workspace: tuple[np.ndarray, np.ndarray] | None = None, *, full: bool = True):
+                 cfg: CostConfig, workspace: tuple[np.ndarray, np.ndarray] | None = None, *, full: bool = True,
+                 max_step_m: float | None = None):
     """Scores sampled sequences with a ContactModel: frames T_t = T_{t-1} exp(a_t) exp(delta a_t).
     Returns (costs (K,), rollout, world lines (K, T, 2, 3)). Non-finite predictions, and sequences whose commanded
-    EE positions T_{t-1} exp(a_t) leave the bridge's workspace box (it would reject them), cost infinity.
+    EE positions T_{t-1} exp(a_t) leave the bridge's workspace box, or whose steps move the EE further than max_step_m
+    (the bridge would reject either), cost infinity.
     full=False asks the model only for what the cost uses (its planner graph, if it has one: no wrench)."""
     roll = model.rollout(state, actions) if full else model.plan_rollout(state, actions)
     path = se3.propagate(T_world_ee, actions, roll.offset)
@@ -64,6 +66,8 @@ def rollout_cost(model, state, T_world_ee: np.ndarray, actions: np.ndarray, goal
     if workspace is not None:
         lo, hi = (np.asarray(b, float)[None, :, None] for b in workspace)
         bad |= ((path.commanded < lo) | (path.commanded > hi)).any(axis=(0, 1))
+    if max_step_m is not None:
+        bad |= np.sqrt(np.square(np.asarray(actions, float)[..., :3]).sum(axis=-1)).max(axis=1) > max_step_m
     return np.where(bad, np.inf, costs), roll, world
 
 
@@ -71,6 +75,12 @@ def planner_workspace(guard, margin_m: float = 0.005) -> tuple[np.ndarray, np.nd
     """The box the planner keeps commanded positions in: the bridge guard's, a margin inside it, so the arm's
     compliance cannot carry a target over its edge."""
     return np.asarray(guard.workspace_min_m) + margin_m, np.asarray(guard.workspace_max_m) - margin_m
+
+
+def planner_step_limit(guard, margin_m: float = 0.005) -> float:
+    """The longest EE step the planner commands: the bridge guard's |target - measured| limit, less what the arm's
+    compliance already leaves between them in contact."""
+    return float(guard.max_step_translation_m) - margin_m
 
 
 def wrench_compensation(wrench_now: np.ndarray, wrench_next: np.ndarray, stiffness: np.ndarray) -> np.ndarray:
