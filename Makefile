@@ -19,7 +19,7 @@ sysdeps:
 venv: $(VENV)/.installed
 $(VENV)/.installed: setup.cfg pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet --disable-pip-version-check -e '.[sim,dev,train,bench]'
+	$(PY) -m pip install --quiet --disable-pip-version-check -e '.[sim,dev,train,bench,view,scale]'
 	@touch $@
 
 jar: $(JAR)

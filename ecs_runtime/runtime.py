@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ecs_runtime import channels, ecs_lcm, se3
+from ecs_runtime import channels, ecs_lcm, se3, view
 from ecs_runtime.arm_client import ArmClient, ArmClientError
 from ecs_runtime.clock import ClockStalled, handle_pending
 from ecs_runtime.calibration.files import CalibrationFileError, load_camera, load_ft
@@ -517,6 +517,9 @@ def main(argv: list[str] | None = None) -> int:
                         help="use the ecs-sim / firmware_bridge / ecs-ft already running on the bus (they must run "
                              "this job's config: the fingerprint in their heartbeats is checked); without it a job "
                              "never adopts processes it did not start, it starts a stack of its own")
+    parser.add_argument("--record-view", action="store_true",
+                        help="write the run's Rerun recording, view.rrd, into its folder (the [view] extra; "
+                             "made from run.lcmlog once the run has ended, so it costs the loop nothing)")
     add_config_args(parser)
     args = parser.parse_args(argv)
     if args.seed is not None:
@@ -534,6 +537,11 @@ def main(argv: list[str] | None = None) -> int:
         return 2
 
     # Everything that can be checked without moving is checked before anything starts.
+    if args.record_view:
+        try:
+            view.import_rerun()
+        except view.ViewError as exc:
+            return refuse(f"--record-view: {exc}")
     limits = GoalLimits(rc.goal_workspace_min_m, rc.goal_workspace_max_m, config.cell.table_height_m,
                         rc.goal_table_tolerance_m, rc.goal_min_line_length_m)
     try:
@@ -605,11 +613,18 @@ def main(argv: list[str] | None = None) -> int:
               f"{exc.strerror or exc} (kept: what is already in {run_dir})", file=sys.stderr)
         return 1
     summary = json.loads(summary_path.read_text())
+    view_text = ""
+    if args.record_view:
+        try:
+            view.record_log(run_dir / "run.lcmlog", run_dir / "view.rrd", config, args.goal)
+            view_text = f"; view {run_dir / 'view.rrd'}"
+        except (view.ViewError, OSError) as exc:
+            view_text = f"; view not written: {exc}"
     iou = summary.get("iou")
     iou_text = f"IoU {iou:.3f}" if iou is not None else "IoU n/a"
     ok = stop.reason == "goal reached"
     line = (f"{PROCESS}: {goal.name}: {'done' if ok else 'stopped: ' + stop.message}; {len(record.plans)} actions, "
-            f"{iou_text}; summary {summary_path}; picture {picture_path or 'not written'}")
+            f"{iou_text}; summary {summary_path}; picture {picture_path or 'not written'}{view_text}")
     print(line, file=sys.stdout if ok else sys.stderr)
     return 0 if ok else 1
 

@@ -177,15 +177,15 @@ def load_records(path: Path) -> list[dict]:
 
 
 def run_study(jobs: list[Job], goal_paths: dict, runs_dir: Path, variants: dict, parallel: int,
-              extra: tuple[str, ...] = (), log=print, progress=None) -> list[dict]:
-    """Runs the jobs `parallel` at a time, appending each record to runs_dir/runs.jsonl as it ends; progress(record)
-    after each (a progress bar, say), else a line to log."""
+              extra: tuple[str, ...] = (), log=print, progress=None, ray=None) -> list[dict]:
+    """Runs the jobs `parallel` at a time (or as tasks on a Ray cluster: ray, from ecs_twin.scale.connect), appending
+    each record to runs_dir/runs.jsonl as it ends; progress(record) after each (a progress bar, say), else a line to
+    log. The records and run folders are the same either way."""
     runs_dir = Path(runs_dir)
     runs_dir.mkdir(parents=True, exist_ok=True)
     lock, done, t0 = threading.Lock(), [], time.monotonic()
 
-    def one(job: Job) -> dict:
-        record = run_job(job, goal_paths[job.goal, job.tool], runs_dir, variants[job.variant], extra)
+    def finish(record: dict) -> dict:
         with lock:
             with (runs_dir / "runs.jsonl").open("a") as f:
                 f.write(json.dumps(record) + "\n")
@@ -196,10 +196,33 @@ def run_study(jobs: list[Job], goal_paths: dict, runs_dir: Path, variants: dict,
             elapsed = time.monotonic() - t0
             eta = elapsed / len(done) * (len(jobs) - len(done))
             iou = "-" if record["iou"] is None else f"{record['iou']:.3f}"
-            log(f"study: {len(done)}/{len(jobs)} {job.goal} {job.tool} {job.variant} seed {job.seed}: "
-                f"{record['exit_reason']}, IoU {iou} ({record['wall_s']:.0f} s); elapsed {elapsed / 60:.1f} min, "
-                f"eta {eta / 60:.1f} min")
+            log(f"study: {len(done)}/{len(jobs)} {record['goal']} {record['tool']} {record['variant']} seed "
+                f"{record['seed']}: {record['exit_reason']}, IoU {iou} ({record['wall_s']:.0f} s); elapsed "
+                f"{elapsed / 60:.1f} min, eta {eta / 60:.1f} min")
         return record
+
+    if ray is not None:
+        from ecs_twin import scale
+
+        def tool_text(tool: str) -> str | None:  # a tool file travels with its task; a shipped name is on every node
+            return Path(tool).read_text() if tool != tool_label(tool) else None
+
+        items = [(job, Path(goal_paths[job.goal, job.tool]).read_text(), tool_text(job.tool), variants[job.variant],
+                  tuple(extra)) for job in jobs]
+
+        def lost(item, message: str) -> None:  # not recorded: a re-run (resume) does it again
+            job = item[0]
+            log(f"study: {job.goal} {job.tool} {job.variant} seed {job.seed}: lost on Ray ({message}); "
+                "run the study again to redo it")
+
+        for result in scale.imap_unordered(ray, scale.study_task, items, on_error=lost):
+            if result is not None:
+                job = result["record"]
+                finish(scale.place_study_run(result, goal_paths[job["goal"], job["tool"]], runs_dir))
+        return done
+
+    def one(job: Job) -> dict:
+        return finish(run_job(job, goal_paths[job.goal, job.tool], runs_dir, variants[job.variant], extra))
 
     with ThreadPoolExecutor(max_workers=max(1, parallel)) as pool:
         list(pool.map(one, jobs))

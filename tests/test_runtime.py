@@ -26,9 +26,9 @@ def short_goal(tmp_path, lines=3, **extra):
     return path
 
 
-def run_runtime(tmp_path, goal, *sets, timeout=240):
+def run_runtime(tmp_path, goal, *sets, timeout=240, flags=()):
     port = free_udp_port()
-    args = [sys.executable, "-m", "ecs_runtime.runtime", "--goal", str(goal)]
+    args = [sys.executable, "-m", "ecs_runtime.runtime", "--goal", str(goal), *flags]
     for s in (*stack_sets(private_lcm_url(), port), f'runtime.out_dir="{tmp_path / "runs"}"', "sim.realtime_factor=0", *sets):
         args += ["--set", s]
     proc = subprocess.run(args, capture_output=True, text=True, timeout=timeout, cwd=tmp_path)

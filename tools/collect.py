@@ -1,16 +1,19 @@
 #!/usr/bin/env python3
 """Collects the training data set on the twin, in parallel worker processes, resumably.
 
-    .venv/bin/python tools/collect.py [--config FILE] [--set collect.workers=2 ...] [--heldout-only]
+    .venv/bin/python tools/collect.py [--config FILE] [--set collect.workers=2 ...] [--heldout-only] [--ray auto|ADDR]
 
 Collects collect.spatulas, then every generated tool of ecs_train/family/
 (collect.family_trajectories_per_spatula each), then the held-out spatula. Writes
 data/raw/<spatula>/traj_<seed>.lcmlog (+ .json sidecar). Re-running skips finished trajectories; a killed
-run loses at most the trajectories in flight. Prints progress, transitions per second and wall time.
+run loses at most the trajectories in flight. Prints progress, transitions per second and wall time. With --ray the
+trajectories are Ray tasks on a cluster (ecs_twin.scale; the [scale] extra), written here as the local workers write
+them.
 """
 from __future__ import annotations
 
 import argparse
+import contextlib
 import multiprocessing as mp
 import os
 import sys
@@ -25,6 +28,7 @@ sys.path.insert(0, str(REPO))
 
 from ecs_runtime.config import EcsConfig, add_config_args, config_from_args  # noqa: E402
 from ecs_train.tool_family import family_spatulas  # noqa: E402
+from ecs_twin import scale  # noqa: E402
 
 _worker = {}
 
@@ -51,6 +55,17 @@ def _run(task):
         return {"spatula": spatula, "seed": seed, "status": f"failed: {exc}"}
 
 
+def _on_ray(ray, config, todo):
+    """(collect_task's result, where it goes) per trajectory, as the cluster finishes them."""
+    def run(spatula, source, seed, out):
+        return scale.collect_task(config, spatula, source, seed), out
+
+    def lost(item, message):
+        return {"spatula": item[0], "seed": item[2], "status": f"failed: lost on Ray ({message})"}, item[3]
+
+    return scale.imap_unordered(ray, run, todo, lost)
+
+
 def tasks(config: EcsConfig, out_dir: Path, heldout_only: bool):
     c = config.collect
     plan = [] if heldout_only else [(s, s, c.trajectories_per_spatula, 0) for s in c.spatulas]
@@ -74,17 +89,32 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_config_args(parser)
     parser.add_argument("--heldout-only", action="store_true", help="only the held-out spatula")
+    parser.add_argument("--ray", metavar="auto|local|ADDRESS", help="collect on a Ray cluster (the [scale] extra; "
+                        "auto: the one `ray start` made on this host, local: a Ray for this job alone); "
+                        "collect.workers is then the cluster's CPUs")
     args = parser.parse_args(argv)
     config = config_from_args(args, EcsConfig, "collect")
     out_dir = Path(config.collect.out_dir)
     out_dir = out_dir if out_dir.is_absolute() else REPO / out_dir
     todo = list(tasks(config, out_dir, args.heldout_only))
-    print(f"collect: {len(todo)} trajectories to do in {out_dir} with {config.collect.workers} workers", flush=True)
+    try:
+        ray = scale.connect(args.ray) if args.ray else None
+    except scale.ScaleError as exc:
+        print(f"collect: {exc}", file=sys.stderr)
+        return 2
+    where = (f"on Ray ({scale.cluster_nodes(ray)} nodes, {scale.cluster_cpus(ray)} CPUs)" if ray else
+             f"with {config.collect.workers} workers")
+    print(f"collect: {len(todo)} trajectories to do in {out_dir} {where}", flush=True)
     t0, done, transitions, failed = time.monotonic(), 0, 0, 0
     # A bar on a terminal; a line per trajectory otherwise (CI logs, nohup)
     bar = tqdm(total=len(todo), unit="traj", desc="collect", disable=None, dynamic_ncols=True)
-    with bar, mp.get_context("spawn").Pool(config.collect.workers, _init, (config,)) as pool:
-        for result in pool.imap_unordered(_run, todo):
+    with bar, contextlib.ExitStack() as stack:
+        if ray is not None:
+            results = (scale.write_collected(r, out) for r, out in _on_ray(ray, config, todo))
+        else:
+            pool = stack.enter_context(mp.get_context("spawn").Pool(config.collect.workers, _init, (config,)))
+            results = pool.imap_unordered(_run, todo)
+        for result in results:
             done += 1
             bar.update()
             if result.get("status") != "complete":

@@ -3,14 +3,15 @@
 
     .venv/bin/python tools/servo_study.py [--goals paper,families] [--tools train_a,unseen] [--variants full,rigid]
         [--variant NAME:k=v;k=v] [--seeds 5] [--draws 0] [--parallel 2] [--runs-dir runs/study]
-        [--out docs/servoing_study] [--set key=value]
+        [--out docs/servoing_study] [--set key=value] [--ray auto|ADDRESS]
 
 Goals: goal sets (paper: the paper's four; families: one nominal instance of each family of ecs_twin.goal_families),
 paper goal names or family names; --draws N adds N random instances of every family named (new goals each
 --draw-seed). Each goal is written for each tool's width. Variants: full, rigid, fp32-rollout (--variants), and any
 runtime config as --variant NAME:key=value;key=value (repeatable). Runs go to --runs-dir (runs.jsonl + the run folders); re-running skips the runs already there,
 so a killed study resumes. Writes --out.{md,json,png}: IoU mean ± std and min per goal x tool x variant, the
-figure (paper Fig. 5 b/c) and every run's exit reason; --report-only rewrites them from runs.jsonl.
+figure (paper Fig. 5 b/c) and every run's exit reason; --report-only rewrites them from runs.jsonl. --ray runs each
+run as a Ray task (ecs_twin.scale) with the same records, run folders and resumption.
 """
 from __future__ import annotations
 
@@ -24,7 +25,7 @@ sys.path.insert(0, str(REPO))
 
 from ecs_runtime.config import ConfigError, EcsConfig, load_config  # noqa: E402
 from ecs_runtime.spatula import SpatulaError  # noqa: E402
-from ecs_twin import study  # noqa: E402
+from ecs_twin import scale, study  # noqa: E402
 
 
 def main(argv=None) -> int:
@@ -43,6 +44,9 @@ def main(argv=None) -> int:
     parser.add_argument("--out", type=Path, default=REPO / "docs" / "servoing_study", help="report prefix")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                         help="config override for every run (repeatable)")
+    parser.add_argument("--ray", metavar="auto|local|ADDRESS", help="run on a Ray cluster (the [scale] extra; auto: "
+                        "the one `ray start` made on this host, local: a Ray for this job alone); --parallel is then "
+                        "the cluster's CPUs")
     parser.add_argument("--report-only", action="store_true", help="only rewrite the report from runs.jsonl")
     args = parser.parse_args(argv)
     try:
@@ -57,20 +61,22 @@ def main(argv=None) -> int:
             except ConfigError as exc:
                 raise study.StudyError(f"variant {name!r}: {exc}") from None
         paths = study.write_goals(specs, tools, args.runs_dir, config.cell.table_height_m)
-    except (study.StudyError, SpatulaError, ConfigError) as exc:
+        ray = scale.connect(args.ray) if args.ray and not args.report_only else None
+    except (study.StudyError, SpatulaError, ConfigError, scale.ScaleError) as exc:
         print(f"servo_study: {exc}", file=sys.stderr)
         return 2
     records = study.load_records(args.runs_dir / "runs.jsonl")
     if not args.report_only:
         done = {(r["goal"], r["tool"], r["variant"], r["seed"]) for r in records}
         jobs = study.plan_jobs(specs, tools, variants, seeds, done)
+        where = (f"on Ray ({scale.cluster_nodes(ray)} nodes, {scale.cluster_cpus(ray)} CPUs)" if ray else
+                 f"{args.parallel} at a time")
         print(f"study: {len(specs)} goals x {len(tools)} tools x {len(variants)} variants x {len(seeds)} seeds; "
-              f"{len(records)} runs on record in {args.runs_dir}, {len(jobs)} to do, {args.parallel} at a time",
-              flush=True)
+              f"{len(records)} runs on record in {args.runs_dir}, {len(jobs)} to do, {where}", flush=True)
         bar, progress = study.progress_bar(len(jobs), "study")
         with bar:
             records += study.run_study(jobs, paths, args.runs_dir, variants, args.parallel, tuple(args.overrides),
-                                       log=lambda m: print(m, flush=True), progress=progress)
+                                       log=lambda m: print(m, flush=True), progress=progress, ray=ray)
     wanted = {(s.name, t, v, seed) for s in specs for t in tools for v in variants for seed in seeds}
     chosen = [r for r in records if (r["goal"], r["tool"], r["variant"], r["seed"]) in wanted]
     command = "tools/servo_study.py " + " ".join(shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))

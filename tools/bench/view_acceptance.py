@@ -1,0 +1,149 @@
+#!/usr/bin/env python3
+"""Every acceptance figure of the live view and the scale-out, each next to its target.
+
+    .venv/bin/python tools/bench/view_acceptance.py [--pairs 3] [--skip record,live,ray,raystudy]
+
+  record    one twin run of goals/straight.json with --record-view: each entity's rows in view.rrd (read back with
+            Rerun's own reader) against what the run implies; ecs-view --log on the same log, events/s
+  live      --pairs runs of goals/straight.json (seeds 1..N) without and with a live `ecs-view --save` on the run's
+            bus, interleaved: the runtime's median per-action time (its phases summed) each way, and the change
+  ray       tools/collect.py on the local path and on a two-node Ray cluster started on this host (`ray start`):
+            the manifest's schema each way, transitions/s side by side
+  raystudy  a 5-seed study of goals/tilt.json, local runner and Ray: per-seed IoUs equal
+
+Not a test: it runs the twin for minutes.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(REPO / "tools" / "bench"))
+sys.path.insert(0, str(REPO / "tests"))
+sys.path.insert(0, str(REPO))
+
+from report import Report  # noqa: E402
+from test_view import entity_rows, strips_per_row  # noqa: E402
+from ecs_runtime import view  # noqa: E402
+from ecs_runtime.config import EcsConfig, load_config  # noqa: E402
+from ecs_twin.study import run_result  # noqa: E402
+
+BIN = REPO / ".venv" / "bin"
+
+
+def run_goal(goal: str, seed: int, out_dir: Path, *extra: str) -> dict:
+    args = [str(BIN / "ecs-runtime"), "--goal", str(REPO / "goals" / f"{goal}.json"), "--seed", str(seed),
+            "--set", f'runtime.out_dir="{out_dir}"', *extra]
+    proc = subprocess.run(args, capture_output=True, text=True, cwd=REPO)
+    line, summary, run_dir = run_result(proc.stdout + proc.stderr)
+    return {"rc": proc.returncode, "line": line, "summary": summary, "run_dir": run_dir}
+
+
+def action_ms(summary: dict) -> float:
+    """The runtime's median time per action: its phases (cloud, wrench, plan, ... publish) summed."""
+    return statistics.median(sum(p["phases_ms"].values()) for p in summary["plans"])
+
+
+def part_record(report: Report, work: Path) -> None:
+    print("record: goals/straight.json, seed 1, --record-view")
+    run = run_goal("straight", 1, work / "record", "--record-view")
+    if run["run_dir"] is None or not (run["run_dir"] / "view.rrd").exists():
+        report.row("view.rrd written", "no", "yes", False)
+        print("   ", run["line"])
+        return
+    steps = run["summary"]["steps"]
+    horizon = load_config(EcsConfig, None, []).runtime.mppi.horizon
+    goal_lines = run["summary"]["goal_lines"]
+    rows, batches = entity_rows(run["run_dir"] / "view.rrd")
+    expect = [("measured lines (one per action + the last)", view.MEASURED, rows[view.MEASURED], steps + 1),
+              ("predicted rows (one per action)", view.PREDICTED, rows[view.PREDICTED], steps),
+              ("cost / planning time / p(contact) rows", view.COST,
+               min(rows[view.COST], rows[view.PLANNING_MS], rows[view.P_CONTACT]), steps),
+              ("realized swept area rows", view.REALIZED_AREA, rows[view.REALIZED_AREA], steps + 1)]
+    for name, _, got, want in expect:
+        report.row(name, str(got), f"= {want}", got == want)
+    per_row = set(strips_per_row(batches[view.PREDICTED]))
+    report.row("predicted lines per action", str(sorted(per_row)), f"= {horizon} (T)", per_row == {horizon})
+    goal_strips = strips_per_row(batches[view.GOAL_LINES])
+    report.row("goal lines (static)", str(goal_strips), f"= [{goal_lines}]", goal_strips == [goal_lines])
+    report.row("goal swept area (static)", str(rows[view.GOAL_AREA]), "= 1", rows[view.GOAL_AREA] == 1)
+    for name, path in (("camera clouds", view.CLOUD), ("tool poses", view.TOOL)):
+        report.row(name, str(rows[path]), f"> {steps}", rows[path] > steps)
+    for path in view.WRENCH.values():
+        report.row(f"{path} samples", str(rows[path]), f"> {steps}", rows[path] > steps)
+    report.row("fault / status text events", str(rows[view.FAULTS]), ">= 1", rows[view.FAULTS] >= 1)
+    t0 = time.monotonic()
+    proc = subprocess.run([str(BIN / "ecs-view"), "--log", str(run["run_dir"] / "run.lcmlog"), "--save",
+                           str(work / "again.rrd")], capture_output=True, text=True)
+    wall = time.monotonic() - t0
+    events = run["summary"]["logged_events"]
+    same = proc.returncode == 0 and entity_rows(work / "again.rrd")[0] == rows
+    report.row("ecs-view --log: same rows as --record-view", "yes" if same else "no", "yes", same)
+    report.row("ecs-view --log: events/s (incl. start-up)", f"{events / wall:,.0f}", "figure", None)
+    report.row("view.rrd size (MB)", f"{(run['run_dir'] / 'view.rrd').stat().st_size / 1e6:.1f}", "figure", None)
+
+
+def part_live(report: Report, work: Path, pairs: int) -> None:
+    url = "udpm://239.255.76.67:17931?ttl=0"
+    print(f"live: {pairs} pairs of goals/straight.json runs on {url}, without / with a live ecs-view --save")
+    without, with_view, seen = [], [], []
+    for seed in range(1, pairs + 1):
+        plain = run_goal("straight", seed, work / "live", "--set", f"lcm.url={url}")
+        viewer = subprocess.Popen([str(BIN / "ecs-view"), "--set", f"lcm.url={url}", "--save",
+                                   str(work / f"live-{seed}.rrd")], stdout=subprocess.PIPE,
+                                  stderr=subprocess.STDOUT, text=True)
+        time.sleep(3.0)  # its imports and the bus subscription, before the run starts
+        viewed = run_goal("straight", seed, work / "live", "--set", f"lcm.url={url}")
+        viewer.send_signal(signal.SIGTERM)
+        out = viewer.communicate(timeout=60)[0]
+        for run in (plain, viewed):
+            if not run["summary"].get("plans"):
+                print("    run failed:", run["line"])
+                return
+        without.append(action_ms(plain["summary"]))
+        with_view.append(action_ms(viewed["summary"]))
+        seen.append(out.strip().splitlines()[-1] if out.strip() else "no output")
+        print(f"    seed {seed}: {without[-1]:.1f} ms per action alone, {with_view[-1]:.1f} ms with the view "
+              f"({seen[-1]})")
+    a, b = statistics.median(without), statistics.median(with_view)
+    report.row("per-action ms, runtime alone (median of runs)", f"{a:.1f}", "figure", None)
+    report.row("per-action ms, live ecs-view beside it", f"{b:.1f}", "figure", None)
+    change = 100.0 * (b - a) / a
+    report.row("change of the runtime's per-action time", f"{change:+.1f} %", "< 5 %", abs(change) < 5.0)
+    got = all("messages" in s and not s.startswith("ecs-view: 0 ") for s in seen)
+    report.row("live view received the runs' messages", "yes" if got else "no", "yes", got)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--pairs", type=int, default=3)
+    parser.add_argument("--skip", default="", help="comma-separated parts to skip")
+    args = parser.parse_args()
+    skip = set(filter(None, args.skip.split(",")))
+    report = Report()
+    with tempfile.TemporaryDirectory(prefix="view-acceptance-") as tmp:
+        work = Path(tmp)
+        if "record" not in skip:
+            part_record(report, work)
+        if "live" not in skip:
+            part_live(report, work, args.pairs)
+        if "ray" not in skip or "raystudy" not in skip:
+            from ray_acceptance import part_ray, part_ray_study
+            if "ray" not in skip:
+                part_ray(report, work)
+            if "raystudy" not in skip:
+                part_ray_study(report, work)
+    return report.summary()
+
+
+if __name__ == "__main__":
+    os.environ.setdefault("PYTHONUNBUFFERED", "1")
+    sys.exit(main())
