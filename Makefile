@@ -9,7 +9,7 @@ BRIDGE_BUILD := $(BUILD)/firmware_bridge
 FRANKA_BUILD := $(BUILD)/firmware_bridge_franka
 LCM_CMAKE_DIR = $(shell $(PY) -c 'import lcm, pathlib; print(pathlib.Path(lcm.__file__).parent.parent / "lib/lcm/cmake")')
 
-.PHONY: setup sysdeps loopback venv bridge franka jar demo test pytest ctest spy lcmtypes clean
+.PHONY: setup sysdeps loopback venv bridge franka jar demo test pytest ctest spy lcmtypes bundle clean
 
 setup: sysdeps venv jar bridge franka loopback
 
@@ -64,6 +64,11 @@ ctest:
 
 spy: setup
 	tools/lcm-spy
+
+# The offline bundle for a robot PC (dist/ecs-bundle: the twin lock's wheels, the ecs wheel, the franka bridge,
+# install.sh); tools/bundle.py says what is in it.
+bundle: setup
+	$(PY) tools/bundle.py
 
 clean:
 	rm -rf $(BUILD) $(VENV)

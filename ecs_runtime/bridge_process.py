@@ -32,8 +32,9 @@ class BridgeNotFound(RuntimeError):
 
 def bridge_binary(backend: str = "twin") -> Path:
     """The bridge this process starts, first found of: $ECS_BRIDGE_BIN; the checkout's build for the backend;
-    `firmware_bridge` on PATH (`cmake --install build/firmware_bridge_franka` on a robot PC puts it in
-    /usr/local/bin; the franka build runs the twin backend as well)."""
+    `firmware_bridge` beside this Python (a venv the offline bundle installed, tools/bundle.py); `firmware_bridge`
+    on PATH (`cmake --install build/firmware_bridge_franka` on a robot PC puts it in /usr/local/bin; the franka
+    build runs the twin backend as well)."""
     if BRIDGE_BIN_ENV in os.environ:
         path = Path(os.environ[BRIDGE_BIN_ENV])
         if not path.is_file():
@@ -42,6 +43,9 @@ def bridge_binary(backend: str = "twin") -> Path:
     build = CHECKOUT_BUILDS[backend]
     if build.is_file():
         return build
+    beside = Path(sys.executable).parent / "firmware_bridge"
+    if beside.is_file():
+        return beside
     on_path = shutil.which("firmware_bridge")
     if on_path:
         return Path(on_path)

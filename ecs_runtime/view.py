@@ -18,6 +18,8 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
+import re
 import signal
 import sys
 import time
@@ -64,6 +66,11 @@ ACTIONS = "action"  # the runtime's action index
 # The 1 kHz raw wrench and the 200 Hz robot state, thinned on their own stamps so a live view costs the loop little
 # (--full-rate keeps every message).
 RATE_LIMIT_HZ = {channels.WRENCH_RAW: 250.0, channels.ROBOT_STATE: 50.0}
+# The wrench and robot-state streams go to Rerun as columns of this much message time: one call per batch, not per
+# message (a call per message was most of a live view's CPU). The view lags them by as much.
+STREAM_BATCH_S = 0.1
+BATCHED = frozenset({channels.ROBOT_STATE, channels.WRENCH_RAW, channels.WRENCH_FILTERED})
+
 
 GOAL_COLOR, MEASURED_COLOR, TOOL_COLOR = (60, 120, 255), (40, 200, 80), (200, 200, 200)
 FIRST_STEP_COLOR, LAST_STEP_COLOR = np.array([255, 220, 0]), np.array([220, 40, 40])
@@ -156,6 +163,8 @@ class ViewLogger:
         self.measured_lines: list[np.ndarray] = []
         self.measured_contact: list[bool] = []
         self.goal_area = swept_area(scene.goal_lines) if scene.goal_lines is not None else None
+        self.action: int | None = None  # the runtime's latest action index (the "action" timeline)
+        self.batches: dict = {}  # TOOL or a wrench kind -> [(utime, ...), ...], not yet sent
         self.handlers = {
             channels.CAMERA_CLOUD: self.on_cloud, channels.ROBOT_STATE: self.on_robot_state,
             channels.WRENCH_RAW: self.on_wrench, channels.WRENCH_FILTERED: self.on_wrench,
@@ -203,7 +212,8 @@ class ViewLogger:
             if last is not None and 0 <= msg.utime - last < period:
                 return
             self.last_logged_us[channel] = msg.utime
-        self.rec.set_time(TIMELINE, timestamp=msg.utime * 1e-6)
+        if channel not in BATCHED:  # a batch carries its own stamps
+            self.rec.set_time(TIMELINE, timestamp=msg.utime * 1e-6)
         handler(msg)
 
     def on_cloud(self, msg) -> None:
@@ -214,17 +224,51 @@ class ViewLogger:
         self.rec.log(path, self.rr.Points3D(points, radii=0.0008, colors=(150, 150, 150)))
 
     def on_robot_state(self, msg) -> None:
-        T = se3.make_pose(se3.quat_to_matrix(np.asarray(msg.ee_quaternion_wxyz, float)), msg.ee_position_m)
-        self.rec.log(TOOL, self.transform(T))
+        q = np.asarray(msg.ee_quaternion_wxyz, float)
+        self.batch(TOOL, msg.utime, (tuple(msg.ee_position_m), (*q[1:], q[0])))  # Rerun's quaternions are xyzw
 
     def on_wrench(self, msg) -> None:
-        self.rec.log(WRENCH[msg.kind, "force"], self.rr.Scalars(msg.force_n))
-        self.rec.log(WRENCH[msg.kind, "torque"], self.rr.Scalars(msg.torque_nm))
+        self.batch(msg.kind, msg.utime, (tuple(msg.force_n), tuple(msg.torque_nm)))
+
+    def batch(self, key, utime: int, row: tuple) -> None:
+        rows = self.batches.setdefault(key, [])
+        if rows and utime - rows[0][0] >= STREAM_BATCH_S * 1e6:
+            self.send(key)
+            rows = self.batches.setdefault(key, [])
+        rows.append((utime, *row))
+
+    def send(self, key) -> None:
+        """A batch of a high-rate stream as columns: the robot state's tool poses, or one wrench kind's samples."""
+        rows = self.batches.pop(key, [])
+        if not rows:
+            return
+        rr = self.rr
+        indexes = [rr.TimeColumn(TIMELINE, timestamp=np.array([r[0] for r in rows]) * 1e-6)]
+        if self.action is not None:
+            indexes.append(rr.TimeColumn(ACTIONS, sequence=[self.action] * len(rows)))
+        first, second = np.array([r[1] for r in rows]), np.array([r[2] for r in rows])
+        if key == TOOL:
+            self.rec.send_columns(TOOL, indexes=indexes, columns=rr.Transform3D.columns(translation=first,
+                                                                                          quaternion=second))
+            return
+        for part, values in (("force", first), ("torque", second)):
+            self.rec.send_columns(WRENCH[key, part], indexes=indexes, columns=rr.Scalars.columns(scalars=values))
+
+    def flush(self) -> None:
+        """What is still batched, sent (at the end of a log or a live view)."""
+        for key in list(self.batches):
+            self.send(key)
+
+    def set_action(self, index: int) -> None:
+        if index != self.action:
+            self.flush()  # a batch's samples share one action index
+            self.action = index
+        self.rec.set_time(ACTIONS, sequence=index)
 
     def on_predicted(self, msg) -> None:
         """Step 0 is the model's reading of now; steps 1..T the planned ones."""
         rr = self.rr
-        self.rec.set_time(ACTIONS, sequence=msg.action_index)
+        self.set_action(msg.action_index)
         lines = np.asarray(msg.line_world_m, float).reshape(-1, 2, 3)[1:]
         if len(lines):
             self.rec.log(PREDICTED, rr.LineStrips3D(list(lines), colors=step_colors(len(lines)), radii=0.001))
@@ -232,7 +276,7 @@ class ViewLogger:
 
     def on_measured(self, msg) -> None:
         rr = self.rr
-        self.rec.set_time(ACTIONS, sequence=msg.action_index)
+        self.set_action(msg.action_index)
         in_contact = bool(msg.num_steps and msg.contact_probability[0] >= 0.5)
         line = np.asarray(msg.line_world_m[0], float).reshape(2, 3) if msg.num_steps else np.zeros((2, 3))
         self.measured_lines.append(line)
@@ -247,7 +291,7 @@ class ViewLogger:
 
     def on_status(self, msg) -> None:
         rr = self.rr
-        self.rec.set_time(ACTIONS, sequence=msg.action_index)
+        self.set_action(msg.action_index)
         if np.isfinite(msg.cost):  # the closing status carries no plan
             self.rec.log(COST, rr.Scalars([msg.cost]))
             self.rec.log(PLANNING_MS, rr.Scalars([msg.planning_time_ms]))
@@ -261,6 +305,18 @@ class ViewLogger:
     def on_fault(self, msg) -> None:
         level = "INFO" if msg.code == ecs_lcm.fault_t.FAULT_CLEARED else SEVERITY.get(msg.severity, "ERROR")
         self.rec.log(FAULTS, self.rr.TextLog(f"{msg.source}: fault {msg.code}: {msg.message}", level=level))
+
+
+def yield_cpu() -> None:
+    """A live view is an observer: it runs only when the stack it watches (ecs-sim, the bridge, the runtime) leaves
+    the CPU idle (SCHED_IDLE; niceness 19 where that policy is missing). Messages wait in the socket's buffer
+    meanwhile; where the bus outruns it for longer, the kernel drops datagrams and the view misses them, never the
+    loop."""
+    try:
+        for task in Path("/proc/self/task").iterdir():  # every thread: numpy's BLAS pool exists since import
+            os.sched_setscheduler(int(task.name), os.SCHED_IDLE, os.sched_param(0))
+    except (AttributeError, OSError):
+        os.nice(19)
 
 
 def replay(view: ViewLogger, path: Path, speed: float = 0.0, stop=lambda: False) -> int:
@@ -286,6 +342,7 @@ def replay(view: ViewLogger, path: Path, speed: float = 0.0, stop=lambda: False)
         log.warning("%s: read stopped after %d events: %s", path, count, exc)
     finally:
         events.close()
+        view.flush()
     if count == 0 and not stop():
         raise ViewError(f"{path}: no LCM events in it (empty, or not an LCM log)")
     return count
@@ -303,10 +360,17 @@ def follow_bus(view: ViewLogger, url: str, stop, duration_s: float | None = None
         nonlocal count
         count += 1
         view.handle(channel, data)
-    bus.subscribe(".*", on_message)
+    for channel in view.handlers:  # only what it shows: the rest never reaches Python
+        bus.subscribe(re.escape(channel), on_message)
     end = None if duration_s is None else time.monotonic() + duration_s
     while not stop() and (end is None or time.monotonic() < end):
-        bus.handle_timeout(100)
+        try:
+            bus.handle_timeout(100)
+        except OSError as exc:  # a signal (SIGTERM, Ctrl-C) interrupts the wait: that is the stop it asks for
+            if stop():
+                break
+            raise ViewError(f"reading the bus {url}: {exc}") from None
+    view.flush()
     return count
 
 
@@ -368,6 +432,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--web-port", type=int, default=None)
     parser.add_argument("--duration", type=float, default=None, help="live: stop after this many seconds")
     parser.add_argument("--max-cloud-points", type=int, default=20_000)
+    parser.add_argument("--normal-priority", action="store_true",
+                        help="live: run at normal priority (default: SCHED_IDLE, so that on a busy host the loop it "
+                             "watches keeps the CPU and the view takes what is left)")
     parser.add_argument("--full-rate", action="store_true",
                         help=f"every raw wrench and robot state (default: at most {RATE_LIMIT_HZ[channels.WRENCH_RAW]:g}"
                              f" and {RATE_LIMIT_HZ[channels.ROBOT_STATE]:g} Hz)")
@@ -394,6 +461,8 @@ def main(argv: list[str] | None = None) -> int:
         stopping = True
     signal.signal(signal.SIGINT, request_stop)
     signal.signal(signal.SIGTERM, request_stop)
+    if not args.log and not args.normal_priority:
+        yield_cpu()  # before Rerun starts its threads: they inherit the policy
     try:
         rr = import_rerun()
         rec = rr.RecordingStream(PROCESS, recording_id=args.log.parent.name if args.log else None)

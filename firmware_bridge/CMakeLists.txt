@@ -51,6 +51,12 @@ target_link_libraries(ecs_bridge_core PUBLIC ecs_lcmtypes Eigen3::Eigen OpenSSL:
 add_executable(firmware_bridge src/main.cpp)
 target_link_libraries(firmware_bridge PRIVATE ecs_bridge_core)
 # `cmake --install build/firmware_bridge` -> <prefix>/bin/firmware_bridge, where an installed ecs-bridge finds it.
+# Installed, it finds liblcm and libfranka in a venv it is installed into (<venv>/bin: the lcm wheel's lib/ and the
+# bundle's lib/, tools/bundle.py), else where they were linked from on this machine (without an install RPATH,
+# CMake strips the build's and the binary finds neither).
+set_target_properties(firmware_bridge PROPERTIES
+  INSTALL_RPATH "\$ORIGIN/../lib/python3.11/site-packages/lib;\$ORIGIN/../lib"
+  INSTALL_RPATH_USE_LINK_PATH TRUE)
 install(TARGETS firmware_bridge RUNTIME DESTINATION bin)
 
 if(ECS_WITH_LIBFRANKA)

@@ -36,7 +36,7 @@ def cell(request):
         rec.wait_for(lambda: (w := rec.latest(channels.WRENCH_RAW)) is not None
                      and w.sensor_status == ecs_lcm.wrench_t.SENSOR_OK, 5.0, "F/T stream")
         time.sleep(0.2)  # let the tare buffer fill
-        yield {"url": url, "rec": rec, "sim": sim, "bridge": bridge, "procs": procs}
+        yield {"url": url, "rec": rec, "sim": sim, "bridge": bridge, "procs": procs, "netft_port": port}
     except AssertionError:
         raise AssertionError("start-up failed:\n" + output(sim) + output(bridge))
     finally:
@@ -135,6 +135,32 @@ def test_a_bridge_that_stops_answering_is_named_by_the_twin(cell):
                              for _, m in rec.get(channels.FAULT)), 3.0, "the twin to name the bridge")
     clock = rec.latest(channels.TWIN_CLOCK).utime
     rec.wait_for(lambda: rec.latest(channels.TWIN_CLOCK).utime > clock + 100_000, 3.0, "the twin to run on")
+
+
+def test_a_bridge_restarted_after_a_crash_comes_back_disarmed(cell):
+    """What a supervisor does (deploy/systemd/ecs-bridge.service: Restart=on-failure): the same command again. The
+    session that was armed does not survive it; nothing moves until a client arms a new one."""
+    rec, R = cell["rec"], ecs_lcm.robot_state_t
+    arm(rec, SESSION)
+    q, start = ee_quaternion(rec), ee_position(rec)
+    rec.publish(channels.EE_TARGET, target(SESSION, 1, start + [0.004, 0, 0], q, twin_utime(rec)))
+    rec.wait_for(lambda: rec.latest(channels.ROBOT_STATE).last_accepted_seq == 1, 5.0, "the first target")
+    cell["bridge"].send_signal(signal.SIGKILL)
+    cell["bridge"].wait(timeout=10)
+    start_bridge(cell["procs"], cell["url"], cell["netft_port"])
+    state = rec.wait_for(lambda: (s := rec.latest(channels.ROBOT_STATE)).guard_state != R.GUARD_ARMED and s, 30.0,
+                         "robot state from the restarted bridge")
+    assert state.guard_state == R.GUARD_DISARMED and state.session_id != SESSION and state.last_accepted_seq == 0
+    here = ee_position(rec)
+    before = state.num_rejected
+    rec.publish(channels.EE_TARGET, target(SESSION, 2, here + [0.004, 0, 0], q, twin_utime(rec)))  # the old run's next
+    state = rec.wait_for(lambda: (s := rec.latest(channels.ROBOT_STATE)).num_rejected > before and s, 5.0,
+                         "the old session's target rejected")
+    assert state.last_rejection == R.REJECT_NOT_ARMED
+    assert np.linalg.norm(ee_position(rec) - here) < 1e-3
+    arm(rec, SESSION + 1)  # the runtime arms again: only then does a target move the arm
+    rec.publish(channels.EE_TARGET, target(SESSION + 1, 1, here + [0.004, 0, 0], q, twin_utime(rec)))
+    rec.wait_for(lambda: np.linalg.norm(ee_position(rec) - (here + [0.004, 0, 0])) < 1e-3, 5.0, "the new session")
 
 
 def bad_targets(position, quaternion, now):

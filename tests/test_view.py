@@ -1,6 +1,7 @@
 """ecs-view: a run's log becomes a Rerun recording that Rerun's own reader reads back with every entity, at the
 counts the run implies; bad input is a line, never a traceback."""
 import json
+import re
 import subprocess
 import sys
 from collections import Counter
@@ -95,6 +96,7 @@ def test_the_rate_limit_thins_a_stream_on_its_own_stamps(tmp_path):
         msg = ecs_lcm.wrench_t()
         msg.utime, msg.kind, msg.frame = 5_000_000 + 1000 * k, msg.KIND_RAW, "sensor"
         logger.handle(channels.WRENCH_RAW, msg.encode())
+    logger.flush()
     rec.flush()
     rec.disconnect()
     assert entity_rows(tmp_path / "v.rrd")[0][view.WRENCH[0, "force"]] == 25 + 1  # every 4th, and the names
@@ -117,3 +119,30 @@ def test_without_rerun_the_view_and_record_view_refuse_before_anything_starts(mo
         view.import_rerun()
     assert runtime_main(["--goal", str(REPO / "goals/straight.json"), "--record-view"]) == 2
     assert "--record-view: Rerun is not installed" in capsys.readouterr().err
+
+
+def test_a_live_view_takes_only_its_channels_and_a_signal_ends_it_cleanly(tmp_path, monkeypatch):
+    class InterruptedBus:  # lcm's handle_timeout raises OSError when a signal lands during its wait
+        def __init__(self):
+            self.subscribed = []
+
+        def subscribe(self, pattern, handler):
+            self.subscribed.append(pattern)
+
+        def handle_timeout(self, ms):
+            stopping.append(True)
+            raise OSError("lcm_handle_timeout() returned -1")
+
+    bus, stopping = InterruptedBus(), []
+    monkeypatch.setattr(view, "open_bus", lambda url: bus)
+    rec = rr.RecordingStream("test", recording_id="live")
+    rec.save(str(tmp_path / "v.rrd"))
+    logger = view.ViewLogger(rr, rec, view.Scene(None, None, []))
+    assert view.follow_bus(logger, "memq://", stop=lambda: bool(stopping)) == 0
+    assert sorted(bus.subscribed) == sorted(map(re.escape, logger.handlers))
+    assert re.escape(channels.WRENCH_RAW) in bus.subscribed and ".*" not in bus.subscribed
+    stopping.clear()
+    monkeypatch.setattr(InterruptedBus, "handle_timeout", lambda self, ms: (_ for _ in ()).throw(OSError("bus gone")))
+    with pytest.raises(view.ViewError, match="reading the bus memq://: bus gone"):
+        view.follow_bus(logger, "memq://", stop=lambda: False)
+    rec.disconnect()

@@ -9,6 +9,7 @@
 #   libssl-dev              firmware_bridge checks the HMAC on every target and request (OpenSSL's libcrypto)
 #   libpoco-dev             firmware_bridge reads the NetFT box's configuration page (Poco Net, XML); libfranka
 #   iproute2, procps        `ip` and `sysctl` for the LCM loopback set-up
+#   systemd                 `systemd-analyze verify` of the robot PC's units (deploy/systemd/, tests/test_systemd.py)
 set -euo pipefail
 
 need=()
@@ -24,6 +25,7 @@ have_cmd g++ || need+=(g++)
 have_cmd make || need+=(make)
 have_cmd ip || need+=(iproute2)
 have_cmd sysctl || need+=(procps)
+have_cmd systemd-analyze || need+=(systemd)
 
 if [ ${#need[@]} -eq 0 ]; then
   echo "system packages: all present"

@@ -49,9 +49,12 @@ def main() -> int:
         rec.flush()
         rec.disconnect()
         viewer = str(REPO / ".venv" / "bin" / "rerun")
-        # The pointer starts at the screen's centre, where it would hover a tooltip into the picture.
-        command = (f"xdotool mousemove 0 0; {shlex.quote(viewer)} {shlex.quote(str(rrd))} --screenshot-to "
-                   f"{shlex.quote(str(args.out))} --window-size {args.size}")
+        # The pointer sits at the screen's centre, where it would hover a tooltip into the picture; it is kept on
+        # the blank part of the text panel (bottom left) while the viewer starts.
+        width, height = (int(v) for v in args.size.split("x"))
+        park = f"while :; do xdotool mousemove {width * 45 // 100} {height * 96 // 100}; sleep 0.2; done"
+        command = (f"({park}) & {shlex.quote(viewer)} {shlex.quote(str(rrd))} --screenshot-to "
+                   f"{shlex.quote(str(args.out))} --window-size {args.size}; kill %1")
         proc = subprocess.run(["xvfb-run", "-a", "-s", f"-screen 0 {args.size}x24", "bash", "-c", command],
                               capture_output=True, text=True, timeout=300)
     if proc.returncode != 0 or not args.out.exists():

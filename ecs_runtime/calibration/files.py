@@ -7,14 +7,17 @@ import os
 import tempfile
 import tomllib
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ecs_runtime import se3
-from ecs_runtime.calibration.camera import CameraSolution
-from ecs_runtime.calibration.ft import FtSolution
 from ecs_runtime.files import InputFileError, read_text
 from ecs_runtime.ft_filter import FtCalibration
+
+if TYPE_CHECKING:  # the solvers' result types only: reading a file (ecs-ft, the runtime) never imports scipy
+    from ecs_runtime.calibration.camera import CameraSolution
+    from ecs_runtime.calibration.ft import FtSolution
 
 
 class CalibrationFileError(RuntimeError):
