@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Acceptance figures of the robot-PC deployment, each next to its target.
 
-    .venv/bin/python tools/bench/deploy_acceptance.py [--skip lock,lean,bundle,memory] [--keep DIR]
+    .venv/bin/python tools/bench/deploy_acceptance.py [--skip lock,lean,bundle,memory,startup] [--keep DIR]
 
   lock     tools/lock.py check on the checked-in locks, and on a setup.cfg whose numpy requirement changed without a
            new lock (it must fail, naming it)
@@ -9,8 +9,9 @@
            its size, every ecs_runtime module imported in it, and the robot-PC test files run in it (pytest added)
   bundle   tools/bundle.py (make bundle), its install.sh into a fresh venv with no index and none of this host's
            pip set-up, then ecs-doctor and goals/straight.json on the twin from that venv
-  memory   one twin run of goals/straight.json: the resident memory of ecs-runtime, ecs-ft, ecs-sim and the bridge
-           while servoing (the peak of samples every 0.25 s)
+  memory   one twin run of goals/straight.json: the resident memory of ecs-runtime, ecs-ft, ecs-sim and the bridge,
+           sampled every 0.25 s: the median (servoing) and the peak
+  startup  ecs-runtime --attach to a stack started by hand and live: from its start to its first planned action
 
 Needs the index for `lean` (pip downloads the pinned wheels). Not a test: it installs and runs for minutes.
 """
@@ -19,6 +20,7 @@ from __future__ import annotations
 import argparse
 import ast
 import os
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -151,7 +153,7 @@ def part_memory(report: Report, work: Path) -> None:
     print("memory: goals/straight.json on the twin, resident memory sampled every 0.25 s")
     names = {"ecs-runtime": "ecs-runtime", "ecs-ft": "ecs_runtime.ft_node", "ecs-sim": "ecs_twin.process",
              "firmware_bridge": "firmware_bridge"}
-    peak = {k: 0.0 for k in names}
+    samples = {k: [] for k in names}
     done = threading.Event()
     proc = subprocess.Popen([str(BIN / "ecs-runtime"), "--goal", str(REPO / "goals" / "straight.json"), "--seed",
                              "1", "--set", f'runtime.out_dir="{work / "runs"}"'], stdout=subprocess.PIPE,
@@ -169,7 +171,7 @@ def part_memory(report: Report, work: Path) -> None:
                     continue
                 for name, needle in names.items():
                     if needle in cmd:
-                        peak[name] = max(peak[name], rss)
+                        samples[name].append(rss)
             time.sleep(0.25)
 
     thread = threading.Thread(target=sample, daemon=True)
@@ -181,10 +183,13 @@ def part_memory(report: Report, work: Path) -> None:
                proc.returncode == 0)
     if proc.returncode != 0:
         print(out[-800:])
+    # The median sample is the process while servoing (most of the run); the peak includes its start and the run's
+    # end (the runtime draws swept.png with matplotlib after the last action).
     targets = {"ecs-runtime": RUNTIME_RSS_MB, "ecs-ft": FT_RSS_MB}
-    for name, mb in peak.items():
+    for name, values in samples.items():
         target = targets.get(name)
-        report.row(f"{name} resident memory while servoing (MB)", f"{mb:.0f}",
+        mb = statistics.median(values) if values else float("nan")
+        report.row(f"{name} resident MB while servoing (median | peak)", f"{mb:.0f} | {max(values, default=0):.0f}",
                    f"<= {target}" if target else "figure", (mb <= target) if target else None)
 
 
@@ -217,10 +222,57 @@ def part_bundle(report: Report, work: Path) -> None:
     run = subprocess.run([str(venv / "bin" / "ecs-runtime"), "--goal", str(bundle / "goals" / "straight.json"),
                           "--seed", "1", "--set", f'runtime.out_dir="{work / "offline-runs"}"'], capture_output=True,
                          text=True, env=run_env, cwd=work, timeout=900)
-    line = (run.stdout + run.stderr).strip().splitlines()[-1] if (run.stdout + run.stderr).strip() else ""
+    line = next((x for x in reversed(run.stdout.splitlines()) if x.startswith("ecs-runtime:")),
+                (run.stdout + run.stderr).strip()[-300:])  # its result line (stdout); the rest is logging
     print("    " + line[:200])
     report.row("goals/straight.json on the twin from the bundle", "done" if run.returncode == 0 else "failed",
                "done", run.returncode == 0 and "straight: done" in line)
+
+
+def part_startup(report: Report, work: Path, repeats: int = 3) -> None:
+    """ecs-runtime --attach to a stack already live (ecs-sim, the bridge, ecs-ft started by hand, as on hardware):
+    from its start to its first planner status, i.e. its first planned action (imports, the ONNX session, the
+    first cloud and plan)."""
+    sys.path.insert(0, str(REPO / "tests"))
+    from bridge_harness import (KEY_FILE, Processes, Recorder, free_udp_port, overrides, private_lcm_url,
+                                stack_sets, start_bridge, start_sim)
+    from ecs_runtime import channels
+
+    print(f"startup: ecs-runtime --attach to a live stack, start -> first planned action, {repeats} times")
+    times = []
+    for k in range(repeats):
+        url, port = private_lcm_url(), free_udp_port()
+        procs, rec = Processes(), Recorder(url, (channels.HEARTBEAT, channels.PLANNER_STATUS))
+        try:
+            start_sim(procs, url, port)
+            start_bridge(procs, url, port)
+            procs.start([sys.executable, "-m", "ecs_runtime.ft_node", *overrides(url, port)], "ecs-ft")
+            rec.wait_for(lambda: {m.process for _, m in rec.get(channels.HEARTBEAT)} >=
+                         {"ecs-sim", "firmware_bridge", "ecs-ft"}, 60.0, "the stack")
+            cmd = [str(BIN / "ecs-runtime"), "--goal", str(REPO / "goals" / "straight.json"), "--attach"]
+            for s in (*stack_sets(url, port), f"bridge.auth_key_file={KEY_FILE}",
+                      f'runtime.out_dir="{work / "startup-runs"}"', "runtime.max_steps=2"):
+                cmd += ["--set", s]
+            t0 = time.monotonic()
+            log = (work / f"startup-{k}.log").open("w")
+            runtime = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, cwd=work)
+            rec.wait_for(lambda: rec.latest(channels.PLANNER_STATUS) is not None or runtime.poll() is not None,
+                         120.0, "the first planned action")
+            if rec.latest(channels.PLANNER_STATUS) is None:
+                raise AssertionError(f"ecs-runtime exited {runtime.returncode}: "
+                                     f"{(work / f'startup-{k}.log').read_text().strip()[-300:]}")
+            times.append(rec.get(channels.PLANNER_STATUS)[0][0] - t0)  # its arrival, as the recorder stamped it
+            runtime.wait(timeout=300)
+        except AssertionError as exc:
+            report.row("first planned action", "none", "<= 3 s", False)
+            print(f"    {exc}")
+            return
+        finally:
+            procs.stop_all()
+            rec.close()
+        print(f"    {k + 1}: {times[-1]:.2f} s")
+    median = statistics.median(times)
+    report.row("ecs-runtime start -> first planned action (median, s)", f"{median:.2f}", "<= 3 s", median <= 3.0)
 
 
 def main() -> int:
@@ -234,7 +286,7 @@ def main() -> int:
         work = args.keep or Path(tmp)
         work.mkdir(parents=True, exist_ok=True)
         for name, part in (("lock", part_lock), ("lean", part_lean), ("bundle", part_bundle),
-                           ("memory", part_memory)):
+                           ("memory", part_memory), ("startup", part_startup)):
             if name not in skip:
                 part(report, work)
     return report.summary()
