@@ -40,12 +40,13 @@ class CellError(RuntimeError):
     """A process the job needs is not running, cannot be started or died; the message says which and how."""
 
 
-def live_processes(bus, window_s: float = 1.5, more_s: float = 2.5) -> dict:
+def live_processes(bus, window_s: float = 1.5, more_s: float = 2.5, enough: tuple[str, ...] = ()) -> dict:
     """The latest heartbeat of each process heard on the bus within window_s (wall time: nothing runs yet), or, once
-    one is heard, within more_s after it: the others beat at 1 Hz of their own (twin) time, slower on a busy host."""
+    one is heard, within more_s after it: the others beat at 1 Hz of their own (twin) time, slower on a busy host.
+    With `enough` (the processes a job attaches to) it stops as soon as each of those is heard."""
     mirror, seen = heartbeats(bus)
     if mirror.wait_for(lambda: bool(seen), window_s):
-        mirror.wait_for(lambda: False, more_s)
+        mirror.wait_for(lambda: bool(enough) and set(enough) <= set(seen), more_s)
     mirror.unfollow(channels.HEARTBEAT)
     return seen
 
@@ -173,7 +174,9 @@ class Cell:
         except BusError as exc:
             self._unlock()
             raise CellError(str(exc)) from None
-        live = {} if fresh else live_processes(self.bus)
+        # Attached, only the processes it needs matter: it listens until it has heard each of them
+        enough = tuple(PROCESS_NAMES[k] for k in self.need) if self.attach else ()
+        live = {} if fresh else live_processes(self.bus, enough=enough)
         if live and not self.attach:
             if any(o.startswith("lcm.url=") for o in self.overrides):
                 self._unlock()
