@@ -542,10 +542,8 @@ def main(argv: list[str] | None = None) -> int:
             view.import_rerun()
         except view.ViewError as exc:
             return refuse(f"--record-view: {exc}")
-    limits = GoalLimits(rc.goal_workspace_min_m, rc.goal_workspace_max_m, config.cell.table_height_m,
-                        rc.goal_table_tolerance_m, rc.goal_min_line_length_m)
     try:
-        goal = load_goal(args.goal, limits)
+        goal = load_goal(args.goal, GoalLimits.of(config))
         spatula_name = config.cell.tool
         model = build_model(config, config_path, spatula_name)
         camera_T = load_camera(Path(config.calibration.camera_file))

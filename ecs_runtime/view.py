@@ -184,9 +184,8 @@ class ViewLogger:
             vertices, faces = area_mesh(self.goal_area)
             rec.log(GOAL_AREA, rr.Mesh3D(vertex_positions=vertices + [0, 0, self.table_z()],
                                          triangle_indices=faces, albedo_factor=(*GOAL_COLOR, 60)), static=True)
-        for path, names in ((WRENCH[0, "force"], "xyz"), (WRENCH[0, "torque"], "xyz"), (WRENCH[1, "force"], "xyz"),
-                            (WRENCH[1, "torque"], "xyz")):
-            rec.log(path, rr.SeriesLines(names=[f"{path.rsplit('/', 1)[-1][0]}{a}" for a in names]), static=True)
+        for path in WRENCH.values():  # fx fy fz, tx ty tz
+            rec.log(path, rr.SeriesLines(names=[f"{path.rsplit('/', 1)[-1][0]}{a}" for a in "xyz"]), static=True)
 
     def table_z(self) -> float:
         return float(self.scene.goal_lines[..., 2].mean()) if self.scene.goal_lines is not None else 0.0
@@ -392,11 +391,8 @@ def build_scene(config: EcsConfig, goal_path: Path | None) -> Scene:
         T_base_camera = None
     goal_lines = None
     if goal_path is not None:
-        rc = config.runtime
-        limits = GoalLimits(rc.goal_workspace_min_m, rc.goal_workspace_max_m, config.cell.table_height_m,
-                            rc.goal_table_tolerance_m, rc.goal_min_line_length_m)
         try:
-            goal_lines = load_goal(Path(goal_path), limits).lines
+            goal_lines = load_goal(Path(goal_path), GoalLimits.of(config)).lines
         except GoalError as exc:
             log.warning("no goal lines: %s", exc)
     try:
@@ -407,12 +403,13 @@ def build_scene(config: EcsConfig, goal_path: Path | None) -> Scene:
     return Scene(T_base_camera, goal_lines, strips)
 
 
-def record_log(log_path: Path, out_path: Path, config: EcsConfig, goal_path: Path | None) -> int:
-    """run.lcmlog -> an .rrd file (ecs-runtime --record-view). -> events read."""
+def record_log(log_path: Path, out_path: Path, config: EcsConfig, goal_path: Path | None, *blueprint_parts) -> int:
+    """run.lcmlog -> an .rrd file (ecs-runtime --record-view); blueprint_parts (a time panel, say) join the default
+    layout. -> events read."""
     rr = import_rerun()
     rec = rr.RecordingStream(PROCESS, recording_id=Path(log_path).parent.name)
     scene = build_scene(config, goal_path)
-    rec.save(str(out_path), default_blueprint=default_blueprint(rr, scene))
+    rec.save(str(out_path), default_blueprint=default_blueprint(rr, scene, *blueprint_parts))
     try:
         return replay(ViewLogger(rr, rec, scene), log_path)
     finally:

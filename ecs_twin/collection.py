@@ -195,3 +195,25 @@ def collect_trajectory(twin, config: EcsConfig, calib: FtCalibration, spatula: s
                "git_commit": git_commit(), "status": "complete"}
     out.with_suffix(".json").write_text(json.dumps(sidecar, indent=1))
     return sidecar
+
+
+_worker: dict = {}  # this worker process's twin and each tool's F/T calibration, kept for its next trajectory
+
+
+def collect_in_worker(config: EcsConfig, spatula: str, source: str | Path, seed: int, out: Path) -> dict:
+    """One trajectory in a worker process (tools/collect.py's pool, or a Ray task): the twin is made once per worker
+    and config, the F/T calibration once per tool, as a robot is calibrated once per tool. A trajectory that fails
+    is reported in its result, not raised: one bad trajectory must not end the run."""
+    from ecs_twin.twin import Twin
+
+    if _worker.get("config") != config:
+        _worker.clear()
+        _worker.update(config=config, twin=Twin(config), calib={})
+    twin, calib = _worker["twin"], _worker["calib"]
+    try:
+        if spatula not in calib:
+            twin.reset(0, source, "empty")
+            calib[spatula] = calibrate_ft_in_process(twin, config.calibrate.ft_center_m, config.calibrate.ft_poses_deg)
+        return collect_trajectory(twin, config, calib[spatula], source, seed, Path(out))
+    except Exception as exc:  # noqa: BLE001 - reported with the trajectory
+        return {"spatula": spatula, "seed": seed, "status": f"failed: {exc}"}

@@ -56,12 +56,10 @@ def connect(address: str):
     return ray
 
 
-def cluster_nodes(ray) -> int:
-    return sum(1 for node in ray.nodes() if node.get("Alive"))
-
-
-def cluster_cpus(ray) -> int:
-    return int(ray.cluster_resources().get("CPU", 0))
+def describe(ray) -> str:
+    """Where a job's tasks run, for its first line: "on Ray (N nodes, M CPUs)"."""
+    nodes = sum(1 for node in ray.nodes() if node.get("Alive"))
+    return f"on Ray ({nodes} nodes, {int(ray.cluster_resources().get('CPU', 0))} CPUs)"
 
 
 def imap_unordered(ray, fn, items, on_error):
@@ -107,31 +105,20 @@ def unpack_dir(data: bytes, parent: Path) -> Path:
 
 # --- collection: one trajectory per task, the twin kept in the worker for its next task --------------------------
 
-_worker_twin: dict = {}
-
-
 def collect_task(config, spatula: str, source: str, seed: int) -> dict:
-    """One collected trajectory, made in a scratch folder on whichever node runs it: its sidecar, and the log's and
-    sidecar's bytes for the caller to write (write_collected). A trajectory that fails is reported, as locally."""
+    """One collected trajectory, made in a scratch folder on whichever node runs it (ecs_twin.collection's worker:
+    its twin kept in this Ray worker for the next task): its sidecar, and the log's and sidecar's bytes for the
+    caller to write (write_collected). A trajectory that fails is reported, as locally."""
     import tempfile
 
-    from ecs_twin.collection import calibrate_ft_in_process, collect_trajectory
-    from ecs_twin.twin import Twin
+    from ecs_twin.collection import collect_in_worker
 
-    if _worker_twin.get("config") != config:
-        _worker_twin.clear()
-        _worker_twin.update(config=config, twin=Twin(config), calib={})
-    twin, calib = _worker_twin["twin"], _worker_twin["calib"]
-    try:
-        if spatula not in calib:
-            twin.reset(0, source, "empty")
-            calib[spatula] = calibrate_ft_in_process(twin, config.calibrate.ft_center_m, config.calibrate.ft_poses_deg)
-        with tempfile.TemporaryDirectory(prefix="ecs-collect-") as tmp:
-            out = Path(tmp) / f"traj_{seed}.lcmlog"
-            sidecar = collect_trajectory(twin, config, calib[spatula], source, seed, out)
-            return {**sidecar, "files": {".lcmlog": out.read_bytes(), ".json": out.with_suffix(".json").read_bytes()}}
-    except Exception as exc:  # noqa: BLE001 - one bad trajectory must not end the run; it is reported
-        return {"spatula": spatula, "seed": seed, "status": f"failed: {exc}"}
+    with tempfile.TemporaryDirectory(prefix="ecs-collect-") as tmp:
+        out = Path(tmp) / f"traj_{seed}.lcmlog"
+        result = collect_in_worker(config, spatula, source, seed, out)
+        if result.get("status") != "complete":
+            return result
+        return {**result, "files": {".lcmlog": out.read_bytes(), ".json": out.with_suffix(".json").read_bytes()}}
 
 
 def write_collected(result: dict, out: Path) -> dict:

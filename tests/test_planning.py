@@ -274,10 +274,7 @@ def test_goal_file_that_is_not_json(tmp_path):
 
 def test_every_shipped_goal_is_valid(repo):
     from ecs_runtime.config import EcsConfig, load_config
-    cfg = load_config(EcsConfig)
-    rc = cfg.runtime
-    limits = GoalLimits(rc.goal_workspace_min_m, rc.goal_workspace_max_m, cfg.cell.table_height_m,
-                        rc.goal_table_tolerance_m, rc.goal_min_line_length_m)
+    limits = GoalLimits.of(load_config(EcsConfig))
     names = {load_goal(p, limits).name for p in (repo / "goals").glob("*.json")}
     assert names == {"straight", "v_shape", "tilt", "tilt_back", "scrape_target", "scrape_obstacles"}
 

@@ -12,10 +12,7 @@ from ecs_twin import study
 
 @pytest.fixture(scope="module")
 def limits():
-    cfg = load_config(EcsConfig)
-    rc = cfg.runtime
-    return GoalLimits(rc.goal_workspace_min_m, rc.goal_workspace_max_m, cfg.cell.table_height_m,
-                      rc.goal_table_tolerance_m, rc.goal_min_line_length_m)
+    return GoalLimits.of(load_config(EcsConfig))
 
 
 @pytest.mark.parametrize("name", sorted(gf.PAPER))

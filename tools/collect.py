@@ -30,29 +30,17 @@ from ecs_runtime.config import EcsConfig, add_config_args, config_from_args  # n
 from ecs_train.tool_family import family_spatulas  # noqa: E402
 from ecs_twin import scale  # noqa: E402
 
-_worker = {}
+_config = {}
 
 
 def _init(config):
-    from ecs_twin.twin import Twin
-
-    _worker["config"] = config
-    _worker["twin"] = Twin(config)
-    _worker["calib"] = {}
+    _config["config"] = config
 
 
 def _run(task):
-    from ecs_twin.collection import calibrate_ft_in_process, collect_trajectory
+    from ecs_twin.collection import collect_in_worker
 
-    spatula, source, seed, out = task
-    cfg, twin = _worker["config"], _worker["twin"]
-    if spatula not in _worker["calib"]:
-        twin.reset(0, source, "empty")
-        _worker["calib"][spatula] = calibrate_ft_in_process(twin, cfg.calibrate.ft_center_m, cfg.calibrate.ft_poses_deg)
-    try:
-        return collect_trajectory(twin, cfg, _worker["calib"][spatula], source, seed, Path(out))
-    except Exception as exc:  # noqa: BLE001 - one bad trajectory must not end the run; it is reported
-        return {"spatula": spatula, "seed": seed, "status": f"failed: {exc}"}
+    return collect_in_worker(_config["config"], *task)
 
 
 def _on_ray(ray, config, todo):
@@ -102,8 +90,7 @@ def main(argv=None) -> int:
     except scale.ScaleError as exc:
         print(f"collect: {exc}", file=sys.stderr)
         return 2
-    where = (f"on Ray ({scale.cluster_nodes(ray)} nodes, {scale.cluster_cpus(ray)} CPUs)" if ray else
-             f"with {config.collect.workers} workers")
+    where = scale.describe(ray) if ray else f"with {config.collect.workers} workers"
     print(f"collect: {len(todo)} trajectories to do in {out_dir} {where}", flush=True)
     t0, done, transitions, failed = time.monotonic(), 0, 0, 0
     # A bar on a terminal; a line per trajectory otherwise (CI logs, nohup)

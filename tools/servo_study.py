@@ -69,8 +69,7 @@ def main(argv=None) -> int:
     if not args.report_only:
         done = {(r["goal"], r["tool"], r["variant"], r["seed"]) for r in records}
         jobs = study.plan_jobs(specs, tools, variants, seeds, done)
-        where = (f"on Ray ({scale.cluster_nodes(ray)} nodes, {scale.cluster_cpus(ray)} CPUs)" if ray else
-                 f"{args.parallel} at a time")
+        where = scale.describe(ray) if ray else f"{args.parallel} at a time"
         print(f"study: {len(specs)} goals x {len(tools)} tools x {len(variants)} variants x {len(seeds)} seeds; "
               f"{len(records)} runs on record in {args.runs_dir}, {len(jobs)} to do, {where}", flush=True)
         bar, progress = study.progress_bar(len(jobs), "study")

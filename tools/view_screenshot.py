@@ -36,18 +36,12 @@ def main() -> int:
     summary = view.read_run_summary(args.run_dir / "run.lcmlog")
     config = load_config(EcsConfig, None, [o for o in summary.get("overrides", []) if isinstance(o, str)])
     goal = Path(summary["goal_file"]) if summary.get("goal_file") else None
-    rr = view.import_rerun()
+    view.import_rerun()
     import rerun.blueprint as rrb
     with tempfile.TemporaryDirectory() as tmp:
         rrd = Path(tmp) / "view.rrd"
-        scene = view.build_scene(config, goal)
-        rec = rr.RecordingStream(view.PROCESS, recording_id=args.run_dir.name)
-        rec.save(str(rrd), default_blueprint=view.default_blueprint(
-            rr, scene, rrb.TimePanel(state="collapsed", timeline=view.TIMELINE, playback_speed=500.0,
-                                  loop_mode="off")))
-        view.replay(view.ViewLogger(rr, rec, scene), args.run_dir / "run.lcmlog")
-        rec.flush()
-        rec.disconnect()
+        view.record_log(args.run_dir / "run.lcmlog", rrd, config, goal,
+                        rrb.TimePanel(state="collapsed", timeline=view.TIMELINE, playback_speed=500.0, loop_mode="off"))
         viewer = str(REPO / ".venv" / "bin" / "rerun")
         # The pointer sits at the screen's centre, where it would hover a tooltip into the picture; it is kept on
         # the blank part of the text panel (bottom left) while the viewer starts.

@@ -39,6 +39,13 @@ class GoalLimits:
     table_tolerance_m: float  # how far off the table plane an endpoint may be
     min_line_length_m: float
 
+    @classmethod
+    def of(cls, config) -> "GoalLimits":
+        """The limits an EcsConfig sets: [runtime] goal_* and the cell's table height."""
+        rc = config.runtime
+        return cls(rc.goal_workspace_min_m, rc.goal_workspace_max_m, config.cell.table_height_m,
+                   rc.goal_table_tolerance_m, rc.goal_min_line_length_m)
+
 
 def load_goal(path: Path, limits: GoalLimits) -> Goal:
     path = Path(path)
