@@ -5,8 +5,6 @@ import configparser
 import shutil
 import subprocess
 
-import pytest
-
 from conftest import REPO
 
 UNITS = REPO / "deploy" / "systemd"
@@ -24,26 +22,28 @@ def read_unit(path):
     return parser
 
 
+def systemd_analyze() -> str:
+    found = shutil.which("systemd-analyze")
+    assert found, "systemd-analyze missing: make setup installs it (tools/install-system-deps.sh, package systemd)"
+    return found
+
+
 def test_the_units_verify_clean(tmp_path):
-    if shutil.which("systemd-analyze") is None:
-        pytest.skip("systemd-analyze missing (tools/install-system-deps.sh installs systemd)")
     # The units name the robot PC's venv; here the executables are this checkout's.
     for unit in units():
         (tmp_path / unit.name).write_text(unit.read_text().replace(INSTALLED_VENV, str(REPO / ".venv")))
-    proc = subprocess.run(["systemd-analyze", "verify", *sorted(str(p) for p in tmp_path.iterdir())],
+    proc = subprocess.run([systemd_analyze(), "verify", *sorted(str(p) for p in tmp_path.iterdir())],
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0 and not proc.stderr.strip(), proc.stderr  # a bad value is only a warning
 
 
 def test_a_unit_with_a_bad_value_or_a_missing_executable_does_not_verify(tmp_path):
-    if shutil.which("systemd-analyze") is None:
-        pytest.skip("systemd-analyze missing")
     text = (UNITS / "ecs-ft.service").read_text()
     (tmp_path / "bad-value.service").write_text(text.replace(INSTALLED_VENV, str(REPO / ".venv"))
                                                 .replace("Restart=on-failure", "Restart=sometimes"))
     (tmp_path / "bad-path.service").write_text(text)  # /opt/ecs/venv is not on this host
     for name, says in (("bad-value.service", "restart specifier"), ("bad-path.service", "is not executable")):
-        proc = subprocess.run(["systemd-analyze", "verify", str(tmp_path / name)], capture_output=True, text=True,
+        proc = subprocess.run([systemd_analyze(), "verify", str(tmp_path / name)], capture_output=True, text=True,
                               timeout=60)
         assert says in proc.stderr, proc.stderr
 
