@@ -474,7 +474,7 @@ class Runtime:
             action = to_ee(np.clip(se3.action_at_point(action, pivot), -bound, bound))
         return Planned(action, plan, roll, world, now, eq3.lines_to_world(T_world_ee, now.line_ee),
                        1000.0 * (time.perf_counter() - t0),
-                       (cloud_ee, history, T_world_ee, goals, warm_start, sequence[0]))
+                       (cloud_ee, history, T_world_ee, goals, warm_start, pivot, sequence[0]))
 
     def move_pivot(self, now) -> np.ndarray:
         """The point MPPI's samples turn about this action (runtime.mppi.pivot), EE coordinates; the warm start is

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ecs_runtime import se3
 from ecs_runtime.config import EcsConfig
 from ecs_runtime.model import metadata as md
 from ecs_runtime.model.base import ModelInput
@@ -67,17 +68,19 @@ def load_states(paths: list[Path], limit: int | None = None, num_points: int | N
     for path in paths:
         try:
             with np.load(path) as data:
-                missing = [n for n in PLANNER_INPUT_FIELDS if n not in data.files]
+                missing = [n for n in PLANNER_INPUT_FIELDS if n not in data.files and n != "pivot"]
                 if missing:
                     raise PlannerCheckError(f"{path}: not a planner_inputs file (no {missing[0]!r})")
-                arrays = {name: np.asarray(data[name], float) for name in PLANNER_INPUT_FIELDS}
+                arrays = {name: np.asarray(data[name], float) for name in PLANNER_INPUT_FIELDS if name in data.files}
+                # Recorded before samples could turn about the contact: they turned about the EE origin.
+                arrays.setdefault("pivot", np.zeros((len(arrays["action"]), 3)))
         except PlannerCheckError:
             raise
         except (OSError, ValueError, EOFError) as exc:
             raise PlannerCheckError(f"{path}: cannot read recorded planner inputs: {exc}") from None
         n = len(arrays["action"])
         expected = {"cloud_ee": (n, num_points or -1, 3), "wrench_history": (n, 4, 6), "T_world_ee": (n, 4, 4),
-                    "goal_window": (n, -1, 2, 3), "warm_start": (n, -1, 6), "action": (n, 6)}
+                    "goal_window": (n, -1, 2, 3), "warm_start": (n, -1, 6), "pivot": (n, 3), "action": (n, 6)}
         for name, shape in expected.items():
             got = arrays[name].shape
             if len(got) != len(shape) or any(e not in (-1, g) for e, g in zip(shape, got)):
@@ -153,11 +156,14 @@ def check_candidates(model_dir: Path, files: dict[str, Path], horizon: int, stat
         recorded = states["warm_start"][i][:horizon]
         warm[:len(recorded)] = recorded
 
-        def decide(model, full):
+        pivot = states["pivot"][i]
+
+        def decide(model, full):  # as the runtime decides: samples turn about the recorded pivot
             mppi = Mppi(dataclasses.replace(rc.mppi, horizon=horizon, seed=1000 + i))
-            mppi.mean = warm.copy()
-            return mppi.plan(lambda A: eq3.rollout_cost(model, state, T0, A, goals, rc.cost, workspace,
-                                                        full=full)[0]).action
+            mppi.mean = se3.action_at_point(warm, pivot)
+            plan = mppi.plan(lambda A: eq3.rollout_cost(model, state, T0, se3.action_about_point(A, pivot), goals,
+                                                        rc.cost, workspace, full=full)[0])
+            return se3.action_about_point(plan.action, pivot)
         reference = decide(ref, True)
         samples = np.clip(warm + np.random.default_rng(i).normal(size=(K, horizon, 6)) * sigma,
                           -np.asarray(rc.mppi.action_max), np.asarray(rc.mppi.action_max))

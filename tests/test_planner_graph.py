@@ -49,7 +49,8 @@ def recorded_states(path: Path, config, count: int = 2) -> Path:
         T0 = se3.make_pose(se3.rotvec_to_matrix([np.pi, 0.0, 0.0]), [0.5 + 0.01 * i, 0.0, 0.25])
         goals = np.array([[[0.51 + 0.01 * (i + t), -0.04, 0.0], [0.51 + 0.01 * (i + t), 0.04, 0.0]]
                           for t in range(T)])
-        rows.append((cloud.astype(np.float32), rng.normal(0, 0.5, (4, 6)), T0, goals, np.zeros((T, 6)),
+        pivot = np.array([0.0, 0.0, 0.27])  # the blade's contact below the flange: where the samples turn
+        rows.append((cloud.astype(np.float32), rng.normal(0, 0.5, (4, 6)), T0, goals, np.zeros((T, 6)), pivot,
                      np.zeros(6)))
     write_planner_inputs(path, rows)
     return path

@@ -211,12 +211,13 @@ def test_the_planner_inputs_recorded_replay_the_decision(runtime, tmp_path):
     assert n == 2 and inputs["cloud_ee"].shape == (n, P, 3) and inputs["goal_window"].shape == (n, T, 2, 3)
     assert inputs["warm_start"].shape == (n, T, 6) and not inputs["warm_start"][0].any()
     mppi = Mppi(rt.rc.mppi)
-    mppi.mean = inputs["warm_start"][0]
+    pivot = inputs["pivot"][0]
+    mppi.mean = se3.action_at_point(inputs["warm_start"][0], pivot)
     T0 = inputs["T_world_ee"][0]
     state = rt.model.encode(ModelInput(inputs["cloud_ee"][0], inputs["wrench_history"][0], T0))
-    plan = mppi.plan(lambda A: eq3.rollout_cost(rt.model, state, T0, A, inputs["goal_window"][0], rt.rc.cost,
-                                                rt.workspace, full=False)[0])
-    np.testing.assert_allclose(plan.action, inputs["action"][0], atol=1e-12)
+    plan = mppi.plan(lambda A: eq3.rollout_cost(rt.model, state, T0, se3.action_about_point(A, pivot),
+                                                inputs["goal_window"][0], rt.rc.cost, rt.workspace, full=False)[0])
+    np.testing.assert_allclose(se3.action_about_point(plan.action, pivot), inputs["action"][0], atol=1e-12)
     np.testing.assert_allclose(inputs["action"][0], rt.record.plans[0]["action"], atol=1e-6)
 
 

@@ -44,10 +44,10 @@ class RunRecord:
                            "predicted_line_world_m": np.asarray(predicted_line).round(5).tolist(),
                            "predicted_contact_probability": round(probability, 4)})
 
-    def add_planner_input(self, cloud_ee, wrench_history, T_world_ee, goal_window, warm_start, action) -> None:
+    def add_planner_input(self, cloud_ee, wrench_history, T_world_ee, goal_window, warm_start, pivot, action) -> None:
         self.planner_inputs.append((np.asarray(cloud_ee, np.float32), np.asarray(wrench_history, float),
                                     np.asarray(T_world_ee, float), np.asarray(goal_window, float),
-                                    np.asarray(warm_start, float), np.asarray(action, float)))
+                                    np.asarray(warm_start, float), np.asarray(pivot, float), np.asarray(action, float)))
 
     def measured_lines(self) -> tuple[np.ndarray, np.ndarray]:
         lines = np.array([m["line_world_m"] if m["line_world_m"] is not None else np.zeros((2, 3))
@@ -120,7 +120,8 @@ def action_phases(plans: list[dict]) -> dict:
 
 
 PLANNER_INPUTS = "planner_inputs.npz"
-PLANNER_INPUT_FIELDS = ("cloud_ee", "wrench_history", "T_world_ee", "goal_window", "warm_start", "action")
+# warm_start and action: EE-frame twists; pivot: the EE-frame point MPPI's samples turned about (runtime.mppi.pivot).
+PLANNER_INPUT_FIELDS = ("cloud_ee", "wrench_history", "T_world_ee", "goal_window", "warm_start", "pivot", "action")
 
 
 def write_planner_inputs(path: Path, rows: list[tuple]) -> None:

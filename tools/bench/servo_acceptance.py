@@ -7,7 +7,8 @@
 Parts, run in this order through the servoing study's runner (ecs_twin.study; resumable: a killed run of this
 command goes on where it stopped), each run seeded:
   paper     the paper's four goals on train_a and on the unseen tool (goals at its width), learned model and rigid
-  eq3       the paper's four goals on train_a with the paper's planner setting (Eq. 3 alone, white noise)
+  eq3       the paper's four goals on train_a with the paper's planner setting (Eq. 3 alone, white noise, samples
+            turning about the EE)
   families  the nominal instance of every goal family (ecs_twin.goal_families) on train_a, learned model
   heldout   --heldout-count tools drawn from the generated family's ranges with --heldout-seed (not in the data
             set; tools/make_tool_family.py --out), straight and tilt at each tool's width, learned model and rigid
@@ -32,7 +33,8 @@ from ecs_runtime.config import EcsConfig, load_config  # noqa: E402
 from ecs_twin import study  # noqa: E402
 
 PAPER_TARGETS = {"straight": 0.92, "v_shape": 0.90, "tilt": 0.80, "tilt_back": 0.80}
-PAPER_SETTING = ("runtime.cost.length_weight=0.0", "runtime.mppi.noise_correlation=0.0", "runtime.mppi.stall_actions=0")
+PAPER_SETTING = ("runtime.cost.length_weight=0.0", "runtime.mppi.noise_correlation=0.0", "runtime.mppi.stall_actions=0",
+                 "runtime.mppi.pivot=ee")
 
 
 def cell(rows, goal, tool, variant):
@@ -119,7 +121,7 @@ def main() -> int:
             ok = full is not None and rigid is not None and full["iou_mean"] >= target and \
                 full["iou_mean"] > rigid["iou_mean"]
             rep.row(f"{label} {goal}: learned (rigid {fmt(rigid)})", fmt(full), f">= {target}, above rigid", ok)
-    print("the paper's planner setting (Eq. 3 alone, white noise) beside the shipped config, train_a:")
+    print("the paper's planner setting (Eq. 3 alone, white noise, samples about the EE) beside the shipped config, train_a:")
     for goal in PAPER_TARGETS:
         eq3, full = cell(rows, goal, "train_a", "eq3"), cell(rows, goal, "train_a", "full")
         rep.row(f"{goal}: Eq. 3 setting / shipped", f"{fmt(eq3)} / {full['iou_mean']:.3f}" if full else fmt(eq3),
