@@ -253,14 +253,47 @@ class TwinCameraConfig(DepthCameraConfig):
 
 
 @dataclasses.dataclass(frozen=True)
+class Obstacle:
+    name: str
+    center_m: Vec3  # box centre, world frame
+    size_m: Vec3  # full box size x, y, z
+
+
+@dataclasses.dataclass(frozen=True)
 class SceneLayoutConfig:
-    target_center_m: tuple[float, float]  # world x, y of the material patch centre
+    """The twin's scrape scenes: a paste layer on the table (ecs_twin/material.py) and obstacles."""
+    target_center_m: tuple[float, float]  # world x, y of the paste patch centre
     target_size_m: tuple[float, float]
-    piece_size_m: float
-    piece_density_kg_m3: float
-    obstacle_size_m: Vec3
-    obstacle_gap_m: float  # free corridor between the obstacles
+    material_thickness_m: float
+    material_density_kg_m3: float
+    cutting_pressure_pa: float  # force per cross-section of paste the edge cuts off the table
+    adhesion_n_per_m: float  # per metre of edge scraping the table clean (the paste-table bond's fracture energy)
+    pile_friction: float  # of the cut-off paste pushed ahead of the blade
+    pile_depth_m: float  # the cut-off paste heaps over this depth ahead of the edge
+    lift_ratio: float  # upward force on the blade per unit of cutting force
+    residue_m: float  # paste thinner than this is not counted in the footprint (the top-view mask's threshold)
+    material_cell_m: float  # the paste's height grid
+    material_margin_m: float  # the grid reaches this far beyond the patch: paste pushed further leaves the scene
+    material_max_height_m: float  # the camera sees the paste up to this height (a taller pile is cut off)
+    material_period_s: float  # the edge acts on the paste this often (its reaction is held in between)
+    obstacle_centers_m: tuple[tuple[float, float], ...]  # world x, y; the boxes stand on the table
+    obstacle_size_m: Vec3  # full box size x, y, z
     start_tip_position_m: Vec3  # blade tip centre at reset in the target scenes: behind the target, clear of it
+
+    def __post_init__(self):
+        _positive("sim.layout", self, "material_thickness_m", "material_density_kg_m3", "residue_m", "material_cell_m",
+                  "material_max_height_m", "material_period_s", "pile_depth_m")
+        for name in ("cutting_pressure_pa", "adhesion_n_per_m", "pile_friction", "lift_ratio", "material_margin_m"):
+            if getattr(self, name) < 0:
+                raise ConfigError(f"sim.layout.{name}: must be >= 0, got {getattr(self, name)}")
+        if not all(v > 0 for v in (*self.target_size_m, *self.obstacle_size_m)):
+            raise ConfigError("sim.layout: target_size_m and obstacle_size_m must be > 0 in every axis")
+
+    def obstacles(self, table_height_m: float = 0.0) -> tuple[Obstacle, ...]:
+        """The target_obstacles scene's boxes, standing on the table."""
+        sx, sy, sz = self.obstacle_size_m
+        return tuple(Obstacle(f"obstacle_{i}", (float(x), float(y), table_height_m + sz / 2), (sx, sy, sz))
+                     for i, (x, y) in enumerate(self.obstacle_centers_m))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -639,14 +672,21 @@ class RuntimeConfig:
     goal_workspace_max_m: Vec3
     goal_table_tolerance_m: float
     goal_min_line_length_m: float
+    # A goal's lines must be ones the tool's straight edge can make (ecs_runtime/planning/reachability.py).
+    goal_edge_tolerance_m: float  # a line this much longer than the edge still fits; this close to its width: full
+    goal_corner_max_tilt_deg: float  # the most a corner contact tilts the blade, so how high its raised side rises
+    goal_obstacle_clearance_m: float  # the edge keeps this far from an obstacle, beside it and above it
     mppi: MppiConfig
     cost: CostConfig
     model: ModelConfig
 
     def __post_init__(self):
         _positive("runtime", self, "max_steps", "max_steps_without_contact", "max_cloud_age_s", "max_wrench_age_s",
-                  "max_state_age_s", "step_timeout_s", "settle_speed_m_per_s", "scanner_timeout_s")
-        for name in ("settle_s", "settle_force_band_n"):
+                  "max_state_age_s", "step_timeout_s", "settle_speed_m_per_s", "scanner_timeout_s",
+                  "goal_corner_max_tilt_deg")
+        if not self.goal_corner_max_tilt_deg < 90.0:
+            raise ConfigError(f"runtime.goal_corner_max_tilt_deg: must be < 90, got {self.goal_corner_max_tilt_deg}")
+        for name in ("settle_s", "settle_force_band_n", "goal_edge_tolerance_m", "goal_obstacle_clearance_m"):
             if not getattr(self, name) >= 0:
                 raise ConfigError(f"runtime.{name}: must be >= 0, got {getattr(self, name)}")
         _within("runtime", self, "approach_depth_m", -MAX_APPROACH_HEIGHT_M, MAX_APPROACH_DEPTH_M,

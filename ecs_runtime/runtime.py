@@ -42,7 +42,7 @@ from ecs_runtime.model.metadata import ModelMetadataError
 from ecs_runtime.model.onnx_model import OnnxContactModel
 from ecs_runtime.model.rigid import RigidContactModel
 from ecs_runtime.planning import cost as eq3
-from ecs_runtime.planning.goals import Goal, GoalError, GoalLimits, load_goal
+from ecs_runtime.planning.goals import Goal, GoalError, GoalLimits, check_goal_reachable, load_goal
 from ecs_runtime.planning.mppi import CostNotFinite, Mppi
 from ecs_runtime.planning.report import RunRecord, write_report
 from ecs_runtime.recorder import Recorder
@@ -545,6 +545,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         goal = load_goal(args.goal, GoalLimits.of(config))
         spatula_name = config.cell.tool
+        check_goal_reachable(goal, load_spatula(spatula_name).width_m, config)
         model = build_model(config, config_path, spatula_name)
         camera_T = load_camera(Path(config.calibration.camera_file))
         load_ft(Path(config.calibration.ft_file))  # ecs-ft uses it; a missing one is caught here

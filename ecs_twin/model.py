@@ -8,28 +8,20 @@ import dataclasses
 import numpy as np
 
 from ecs_runtime import se3
-from ecs_runtime.config import SCENES
+from ecs_runtime.config import SCENES, SceneLayoutConfig
 from ecs_runtime.spatula import Spatula, blade_frame_in_tool
+from ecs_twin.material import grid_shape
 
 TABLE_TOP_Z_M = 0.0  # the table surface, world frame
 # MuJoCo takes the larger friction of a geom pair, so the table's is low and the spatula file's value governs.
 TABLE_FRICTION = 0.1
 
-# Collision filtering: tool geoms never collide with each other; everything else collides with the tool.
+# Collision filtering: tool geoms never collide with each other; everything else collides with the tool. The paste
+# on the target is a height field nothing collides with: it acts on the blade through ecs_twin/material.py.
 TOOL_BITS = 'contype="1" conaffinity="0"'
 WORLD_BITS = 'contype="0" conaffinity="1"'
-PIECE_BITS = 'contype="1" conaffinity="1"'
-
-
-@dataclasses.dataclass(frozen=True)
-class SceneLayout:
-    """Where the scrape target and obstacles sit (world frame, on the table)."""
-    target_center_m: tuple[float, float]
-    target_size_m: tuple[float, float]  # footprint of the material patch, x and y
-    piece_size_m: float  # edge of one material cube
-    piece_density_kg_m3: float
-    obstacle_size_m: tuple[float, float, float]  # full box size x, y, z
-    obstacle_gap_m: float  # free corridor between the two obstacles, centred on the target's y
+NO_COLLISION = 'contype="0" conaffinity="0"'
+PASTE_HFIELD = "paste"
 
 
 def _f(values) -> str:
@@ -74,29 +66,30 @@ def _blade_xml(spatula: Spatula, damping_time_s: float) -> str:
     return f'<body name="blade_root" pos="{_f(pos)}" quat="{_f(quat)}">{row(0)}</body>'
 
 
-def _scene_xml(scene: str, layout: SceneLayout) -> str:
+def paste_grid(layout: SceneLayoutConfig) -> tuple[int, int]:
+    """(ny, nx): the paste's height grid, cell-centred, material_margin_m beyond the patch on every side."""
+    return grid_shape(layout.target_size_m, layout.material_margin_m, layout.material_cell_m)
+
+
+def _scene_assets(scene: str, layout: SceneLayoutConfig) -> str:
+    if scene == "empty":
+        return ""
+    ny, nx = paste_grid(layout)
+    c = layout.material_cell_m
+    # Elevation samples at the cell centres: the field spans (n - 1) cells.
+    return (f'<asset><hfield name="{PASTE_HFIELD}" nrow="{ny}" ncol="{nx}" '
+            f'size="{_f([(nx - 1) * c / 2, (ny - 1) * c / 2, layout.material_max_height_m, 0.001])}"/></asset>')
+
+
+def _scene_xml(scene: str, layout: SceneLayoutConfig) -> str:
     if scene == "empty":
         return ""
     cx, cy = layout.target_center_m
-    sx, sy = layout.target_size_m
-    a = layout.piece_size_m
-    nx, ny = max(1, int(round(sx / a))), max(1, int(round(sy / a)))
-    pieces = []
-    for i in range(nx):
-        for j in range(ny):
-            x = cx - sx / 2 + (i + 0.5) * sx / nx
-            y = cy - sy / 2 + (j + 0.5) * sy / ny
-            pieces.append(
-                f'<body name="piece_{i}_{j}" pos="{_f([x, y, TABLE_TOP_Z_M + a / 2])}"><freejoint/>'
-                f'<geom name="piece_{i}_{j}" type="box" size="{_f([a / 2 * 0.98] * 3)}" '
-                f'density="{layout.piece_density_kg_m3:.6g}" friction="0.8 0.005 0.0001" {PIECE_BITS} group="2"/></body>')
-    xml = "".join(pieces)
+    xml = (f'<geom name="{PASTE_HFIELD}" type="hfield" hfield="{PASTE_HFIELD}" pos="{_f([cx, cy, TABLE_TOP_Z_M])}" '
+           f'{NO_COLLISION} group="2" rgba="0.85 0.55 0.2 1"/>')
     if scene == "target_obstacles":
-        ox, oy, oz = layout.obstacle_size_m
-        for sign in (+1, -1):
-            y = cy + sign * (layout.obstacle_gap_m / 2 + oy / 2)
-            xml += (f'<geom name="obstacle_{"left" if sign > 0 else "right"}" type="box" '
-                    f'size="{_f([ox / 2, oy / 2, oz / 2])}" pos="{_f([cx, y, TABLE_TOP_Z_M + oz / 2])}" '
+        for ob in layout.obstacles(TABLE_TOP_Z_M):
+            xml += (f'<geom name="{ob.name}" type="box" size="{_f(np.asarray(ob.size_m) / 2)}" pos="{_f(ob.center_m)}" '
                     f'{WORLD_BITS} group="0" rgba="0.8 0.2 0.2 1"/>')
     return xml
 
@@ -118,7 +111,7 @@ def _sphere_tool_xml(sphere: CalibrationSphere, ft_offset_m: float) -> str:
             f'mass="{sphere.mass_kg:.6g}" {TOOL_BITS} group="1"/>')
 
 
-def build_mjcf(spatula: Spatula, scene: str, layout: SceneLayout, *, timestep_s: float, ee_mass_kg: float,
+def build_mjcf(spatula: Spatula, scene: str, layout: SceneLayoutConfig, *, timestep_s: float, ee_mass_kg: float,
                ee_inertia_kgm2: float, ft_offset_m: float, damping_time_s: float,
                contact_solref: tuple[float, float], sphere: CalibrationSphere | None = None) -> str:
     if scene not in SCENES:
@@ -132,6 +125,7 @@ def build_mjcf(spatula: Spatula, scene: str, layout: SceneLayout, *, timestep_s:
 <mujoco model="ecs_cell">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="{timestep_s:.9g}" integrator="discrete" gravity="0 0 -9.81" cone="elliptic"/>
+  {_scene_assets(scene, layout)}
   <default>
     <geom solref="{_f(contact_solref)}" solimp="0.95 0.99 0.0005"/>
   </default>

@@ -29,6 +29,7 @@ VARIANTS = {  # model variants: the runtime config that makes each
     "full": (),
     "rigid": ("runtime.model.kind=rigid",),
     "fp32-rollout": ("runtime.model.planner_graph=false",),  # the full rollout graph instead of the planner graph
+    "wrench-offset": ("runtime.wrench_compensation=true",),  # the paper's Full + wrench-offset action compensation
 }
 # "families": one nominal instance of each family that is not already a paper goal (straight is)
 GOAL_SETS = {"paper": tuple(gf.PAPER), "families": tuple(f for f in gf.FAMILIES if f != "straight")}
@@ -148,6 +149,7 @@ def run_job(job: Job, goal_path: Path, runs_dir: Path, overrides: tuple[str, ...
     line, summary, run_dir = run_result(text)
     return {**dataclasses.asdict(job), "rc": rc, "exit_reason": summary.get("exit_reason") or "no run",
             "iou": summary.get("iou"), "steps": summary.get("steps"), "twin_time_s": summary.get("twin_time_s"),
+            "run_wall_s": summary.get("wall_time_s"), "scrape": summary.get("scrape"),
             "wall_s": round(time.monotonic() - t0, 1), "run_dir": str(run_dir) if run_dir else None, "line": line,
             "overrides": list(overrides) + list(extra)}
 

@@ -21,6 +21,7 @@ import numpy as np
 from ecs_runtime import se3
 from ecs_runtime.config import EcsConfig
 from ecs_runtime.geometry import furthest_pair
+from ecs_twin import material
 from ecs_twin import model as cell
 from ecs_twin.camera import RayCastSensor
 from ecs_runtime.spatula import Spatula, blade_frame_in_tool, ee_pose_for_tip, load_spatula
@@ -79,13 +80,11 @@ class Twin:
 
     def _build(self, spatula: Spatula, scene: str) -> mujoco.MjModel:
         c = self.cfg
-        layout = cell.SceneLayout(c.layout.target_center_m, c.layout.target_size_m, c.layout.piece_size_m,
-                                  c.layout.piece_density_kg_m3, c.layout.obstacle_size_m, c.layout.obstacle_gap_m)
         sphere = None
         if c.tool == "sphere":
             s = c.calibration_sphere
             sphere = cell.CalibrationSphere(s.radius_m, s.offset_in_ee_m, s.rod_radius_m)
-        xml = cell.build_mjcf(spatula, scene, layout, timestep_s=c.timestep_s, ee_mass_kg=c.arm.ee_mass_kg,
+        xml = cell.build_mjcf(spatula, scene, c.layout, timestep_s=c.timestep_s, ee_mass_kg=c.arm.ee_mass_kg,
                               ee_inertia_kgm2=c.arm.ee_inertia_kgm2, ft_offset_m=self.cell.flange_to_tool_m,
                               damping_time_s=c.blade_damping_time_s,
                               contact_solref=(c.contact_timeconst_s, c.contact_dampratio), sphere=sphere)
@@ -113,7 +112,7 @@ class Twin:
         self.T_target = T.copy()
         self.T_setpoint = T
         mujoco.mj_forward(self.model, self.data)
-        self._material_before = self.material_state() if scene != "empty" else None
+        self._material_before = self.material_state() if self.paste is not None else None
         return self._observe(np.zeros((0, 7)), 0.0, True, self.data.time, self.ee_pose())
 
     def _index_model(self):
@@ -130,7 +129,7 @@ class Twin:
             self.blade_geoms = np.array([m.geom(n).id for n in names])
             self.tool_geoms = set(self.blade_geoms.tolist()) | {m.geom("handle").id}
         self.obstacle_geoms = {g for g in range(m.ngeom) if m.geom(g).name.startswith("obstacle")}
-        self.piece_bodies = np.array([b for b in range(m.nbody) if m.body(b).name.startswith("piece")], int)
+        self._index_paste()
         half = np.array([self.spatula.cell_length_m / 2, self.spatula.cell_width_m / 2, self.spatula.thickness_m / 2])
         s = np.linspace(-1.0, 1.0, FACE_SAMPLES)
         gx, gy = np.meshgrid(s, s)
@@ -227,12 +226,81 @@ class Twin:
         self._ee_xfrc[:3] = f
         self._ee_xfrc[3:] = tq
 
+    def _index_paste(self):
+        """The paste on the target (scenes but empty): its grids, its height field, the blade edge that scrapes it."""
+        m, lay = self.model, self.cfg.layout
+        self.paste = self._paste_before = None
+        self._paste_body = -1
+        self._paste_countdown = 0
+        if self.scene == "empty" or not len(self.blade_geoms):
+            return
+        self.paste = material.Paste.patch(lay.target_center_m, lay.target_size_m, lay.material_thickness_m,
+                                          lay.material_margin_m, lay.material_cell_m)
+        self._paste_before = self.paste.copy()
+        self._paste_params = material.PasteParams(lay.cutting_pressure_pa, lay.adhesion_n_per_m, lay.pile_friction,
+                                                  lay.lift_ratio, lay.material_density_kg_m3, lay.residue_m,
+                                                  lay.pile_depth_m)
+        hf = m.hfield(cell.PASTE_HFIELD).id
+        self._hfield = (int(m.hfield_adr[hf]), int(m.hfield_nrow[hf] * m.hfield_ncol[hf]))
+        self._paste_shown = False
+        cols = self.spatula.blade_cols
+        self._edge_geoms = self.blade_geoms[(self.spatula.blade_rows - 1) * cols:]
+        dl, dw, t = self.spatula.cell_length_m, self.spatula.cell_width_m, self.spatula.thickness_m
+        # Per tip cell (geom frame at its centre): the front edge's two corners on either face; the lower one scrapes.
+        self._edge_local = np.array([[[dl / 2, -dw / 2, -t / 2], [dl / 2, -dw / 2, t / 2]],
+                                     [[dl / 2, dw / 2, -t / 2], [dl / 2, dw / 2, t / 2]]])
+        self._paste_period_steps = max(1, int(round(lay.material_period_s / self.cfg.timestep_s)))
+        self._edge_before = None
+
+    def blade_edge(self) -> np.ndarray:
+        """(cols + 1, 3) points along the blade's tip edge, world frame, its lower face, across the width."""
+        d = self.data
+        xpos = d.geom_xpos[self._edge_geoms]
+        xmat = d.geom_xmat[self._edge_geoms].reshape(-1, 3, 3)
+        corners = np.einsum("gij,abj->gabi", xmat, self._edge_local) + xpos[:, None, None, :]  # (cols, side, face, 3)
+        lower = np.take_along_axis(corners, corners[..., 2:3].argmin(axis=2)[..., None], axis=2)[:, :, 0]
+        return np.concatenate([lower[:, 0], lower[-1:, 1]])
+
+    def _act_on_paste(self):
+        """The edge scrapes the paste since the last time; its reaction is held on the nearest tip cell until next."""
+        edge = self.blade_edge()
+        d = self.data
+        if self._paste_body >= 0:
+            d.xfrc_applied[self._paste_body] = 0.0
+            self._paste_body = -1
+        before, self._edge_before = self._edge_before, edge
+        if before is None:
+            return
+        result = material.scrape(self.paste, before, edge, self._paste_params)
+        if result.cut_m3 == 0.0 and result.pushed_m3 == 0.0:
+            return
+        self._paste_shown = False
+        nearest = self._edge_geoms[np.argmin(np.linalg.norm(d.geom_xpos[self._edge_geoms] - result.point_m, axis=1))]
+        body = int(self.model.geom_bodyid[nearest])
+        d.xfrc_applied[body, :3] = result.force_n
+        d.xfrc_applied[body, 3:] = np.cross(result.point_m - d.xipos[body], result.force_n)
+        self._paste_body = body
+
+    def _show_paste(self):
+        """Writes the paste's heights into its height field, so the camera and the scanner see it as it is."""
+        if self.paste is None or self._paste_shown:
+            return
+        adr, n = self._hfield
+        self.model.hfield_data[adr:adr + n] = np.clip(self.paste.height / self.cfg.layout.material_max_height_m,
+                                                      0.0, 1.0).ravel()
+        self._paste_shown = True
+
     def physics_step(self, n: int = 1):
         # The controller runs at the Panda's 1 kHz and holds its wrench between ticks (zero-order hold).
         for _ in range(n):
             if self._control_countdown <= 0:
                 self._apply_control()
                 self._control_countdown = self._control_period_steps
+            if self.paste is not None:
+                if self._paste_countdown <= 0:
+                    self._act_on_paste()
+                    self._paste_countdown = self._paste_period_steps
+                self._paste_countdown -= 1
             self._control_countdown -= 1
             mujoco.mj_step(self.model, self.data)
 
@@ -367,28 +435,20 @@ class Twin:
         rest = se3.transform_points(blade_frame_in_tool(self.spatula), [[self.spatula.length_m, 0, 0]])[0]
         return float(np.linalg.norm(tip_tool - rest))
 
+    def material_mask(self) -> np.ndarray:
+        """Top view of the paste over its grid (rows along y, columns along x): thicker than the residue threshold."""
+        if self.paste is None:
+            raise TwinError("scene has no target material")
+        return self.paste.mask(self._paste_params)
+
     def material_state(self) -> dict:
-        """Mass (kg) of target material still inside the original footprint, and its top-view area (m^2)."""
-        if len(self.piece_bodies) == 0:
+        """Mass (kg) of paste still on the target's original footprint, and the area of that footprint it covers."""
+        if self.paste is None:
             return {"mass_kg": 0.0, "footprint_m2": 0.0}
-        c = self.cfg.layout
-        lo = np.array(c.target_center_m) - np.array(c.target_size_m) / 2
-        hi = lo + np.array(c.target_size_m)
-        xy = self.data.xpos[self.piece_bodies, :2]
-        on_table = self.data.xpos[self.piece_bodies, 2] < cell.TABLE_TOP_Z_M + 1.5 * c.piece_size_m
-        inside = np.all((xy >= lo) & (xy <= hi), axis=1) & on_table
-        mass = float(np.sum(self.model.body_mass[self.piece_bodies][inside]))
-        # Footprint on a 1 mm raster of the original region, each piece a square of its size.
-        res = 0.001
-        gx = np.arange(lo[0] + res / 2, hi[0], res)
-        gy = np.arange(lo[1] + res / 2, hi[1], res)
-        X, Y = np.meshgrid(gx, gy)
-        covered = np.zeros(X.shape, bool)
-        half = c.piece_size_m / 2
-        for (x, y), ok in zip(xy, on_table):
-            if ok:
-                covered |= (np.abs(X - x) <= half) & (np.abs(Y - y) <= half)
-        return {"mass_kg": mass, "footprint_m2": float(covered.sum() * res * res)}
+        region = self.paste.footprint0
+        covered = self.paste.mask(self._paste_params) & region
+        return {"mass_kg": self.paste.mass_kg(self._paste_params, region),
+                "footprint_m2": float(covered.sum() * self.paste.cell_m**2)}
 
     def material_removed(self) -> dict:
         """Percent of the target's mass and footprint no longer in the original region."""
@@ -404,10 +464,12 @@ class Twin:
 
     def camera_cloud(self) -> np.ndarray:
         """(N, 3) float32, camera optical frame, D435-like noise."""
+        self._show_paste()
         return self.camera.cloud(self.model, self.data, self.rng, "sensor")
 
     def scan(self, box_world: tuple | None = None) -> np.ndarray:
         """(M, 3) float32, world frame, noise-free dense scan; box_world = (min, max) limits it to a 3-D ROI."""
+        self._show_paste()
         return self.scanner.cloud(self.model, self.data, None, "world", box_world)
 
     def _observe(self, stream: np.ndarray, settle_s: float, settled: bool, move_end_time_s: float,

@@ -97,6 +97,17 @@ def test_malformed_goal_exits_2_and_nothing_moves(tmp_path):
     assert run is None  # refused before a run folder, a process or a message existed
 
 
+def test_a_goal_the_edge_cannot_make_exits_2_and_nothing_moves(tmp_path):
+    bad = short_goal(tmp_path, lines=1)
+    data = json.loads(bad.read_text())
+    data["lines"].append([[0.6, -0.06, 0.0], [0.6, 0.06, 0.0]])  # 12 cm on the 8 cm edge of train_a
+    bad.write_text(json.dumps(data))
+    proc, run = run_runtime(tmp_path, bad, timeout=60)
+    assert proc.returncode == 2
+    assert proc.stderr.count("\n") == 1 and "line 1: 12.0 cm long, more than the tool's 8.0 cm edge" in proc.stderr
+    assert run is None
+
+
 def test_stale_cloud_stops_the_run(tmp_path):
     proc, run = run_runtime(tmp_path, short_goal(tmp_path), "sim.camera.rate_hz=0.5",
                             "sim.camera.answers_requests=false", "runtime.max_cloud_age_s=0.5")

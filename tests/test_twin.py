@@ -99,12 +99,20 @@ def test_scanner_samples_the_blade_below_a_millimetre(twin):
     assert spacing["median_spacing_m"] < 1e-3
 
 
-def test_target_scene_material_is_measured_and_scraped(twin):
+def test_target_scene_paste_is_measured_seen_and_scraped_off(twin):
     twin.reset(0, "train_a", "target")
+    lay = twin.cfg.layout
     before = twin.material_state()
-    assert before["mass_kg"] > 0 and before["footprint_m2"] > 0.8 * np.prod(twin.cfg.layout.target_size_m)
+    assert before["mass_kg"] == pytest.approx(lay.material_density_kg_m3 * np.prod(lay.target_size_m)
+                                              * lay.material_thickness_m, rel=0.02)
+    assert before["footprint_m2"] == pytest.approx(np.prod(lay.target_size_m), rel=0.02)
     assert twin.material_removed() == pytest.approx({"mass_removed_pct": 0.0, "footprint_removed_pct": 0.0})
-    # The tool starts behind the target; press, and sweep through it along +x.
+    lo = np.array(lay.target_center_m) - np.array(lay.target_size_m) / 2
+    hi = lo + np.array(lay.target_size_m)
+    scan = twin.scan()
+    on_target = np.all((scan[:, :2] > lo + 0.002) & (scan[:, :2] < hi - 0.002), axis=1)
+    assert np.median(scan[on_target, 2]) == pytest.approx(lay.material_thickness_m, abs=3e-4)  # the camera sees it
+    # The tool starts behind the target; press the full edge on the table and sweep through it along +x.
     start = twin.T_target.copy()
     start[2, 3] -= 0.04
     twin.move_to(start)
@@ -114,13 +122,24 @@ def test_target_scene_material_is_measured_and_scraped(twin):
         T[0, 3] += 0.02
         twin.move_to(T)
     removed = twin.material_removed()
-    assert removed["mass_removed_pct"] > 20.0
-    assert removed["footprint_removed_pct"] > 20.0
+    assert removed["mass_removed_pct"] > 95.0
+    assert removed["footprint_removed_pct"] > 95.0
+    T = twin.T_target.copy()
+    T[1, 3] += 0.3  # out of the scanner's view of the target
+    T[2, 3] += 0.1
+    twin.move_to(T)
+    scan = twin.scan()
+    on_target = np.all((scan[:, :2] > lo + 0.002) & (scan[:, :2] < hi - 0.002), axis=1)
+    assert np.median(scan[on_target, 2]) < 3e-4  # the table again
 
 
-def test_obstacle_scene_has_obstacles_near_the_target(twin):
+def test_obstacle_scene_has_the_configured_obstacles(twin):
     twin.reset(0, "train_a", "target_obstacles")
-    assert len(twin.obstacle_geoms) == 2
+    assert len(twin.obstacle_geoms) == len(twin.cfg.layout.obstacle_centers_m) > 0
+    for ob in twin.cfg.layout.obstacles():
+        g = twin.model.geom(ob.name)
+        np.testing.assert_allclose(twin.data.geom_xpos[g.id], ob.center_m)
+        np.testing.assert_allclose(2 * twin.model.geom_size[g.id], ob.size_m)
     assert twin.ground_truth().obstacle_contacts == 0
 
 

@@ -14,6 +14,7 @@ import numpy as np
 
 from ecs_runtime.config import SCENES
 from ecs_runtime.files import InputFileError, read_text
+from ecs_runtime.planning.reachability import ReachLimits, UnreachableGoal, check_reachable
 
 KEYS = {"name", "frame", "epsilon_m", "lines", "scene", "description"}
 
@@ -103,3 +104,20 @@ def load_goal(path: Path, limits: GoalLimits) -> Goal:
             raise GoalError(f"{name}: endpoint {line[np.nonzero(outside)[0][0]].round(4).tolist()} is outside the "
                             f"workspace x {lo[0]}..{hi[0]} m, y {lo[1]}..{hi[1]} m")
     return Goal(data["name"], float(eps), lines, scene, str(path))
+
+
+def scene_obstacles(config, scene: str) -> tuple:
+    """The obstacles a goal's scene puts on the table: the twin's layout for its obstacle scene; none on hardware,
+    where nothing in the config knows them."""
+    if config.sim is None or scene != "target_obstacles":
+        return ()
+    return config.sim.layout.obstacles(config.cell.table_height_m)
+
+
+def check_goal_reachable(goal: Goal, edge_width_m: float, config) -> None:
+    """GoalError naming the file and the line if the tool's straight edge cannot make one of the goal's lines."""
+    try:
+        check_reachable(goal.lines, edge_width_m, scene_obstacles(config, goal.scene), ReachLimits.of(config),
+                        config.cell.table_height_m)
+    except UnreachableGoal as exc:
+        raise GoalError(f"goal {goal.path}: {exc}") from None
