@@ -258,10 +258,18 @@ class SimProcess:
         tw = self.twin
         msg = ecs_lcm.twin_scene_t()
         msg.utime, msg.scene, msg.spatula = self.utime(), tw.scene, tw.spatula.name
-        msg.has_target = tw.scene != "empty"
+        msg.has_target = tw.paste is not None
         if msg.has_target:
             removed = tw.material_removed()
             msg.mass_removed_pct, msg.footprint_removed_pct = removed["mass_removed_pct"], removed["footprint_removed_pct"]
+            mask, paste = tw.material_mask(), tw.paste
+            msg.mask_rows, msg.mask_cols = mask.shape
+            msg.mask_origin_m, msg.mask_cell_m = [float(v) for v in paste.origin_m], float(paste.cell_m)
+            msg.mask = np.packbits(mask).tobytes()
+            msg.footprint = np.packbits(paste.footprint0).tobytes()
+            msg.num_mask_bytes, msg.num_footprint_bytes = len(msg.mask), len(msg.footprint)
+            self.obstacle_touched |= tw.obstacle_touches > 0
+            msg.obstacle_peak_force_n = tw.obstacle_peak_force_n
         msg.obstacle_contacts, msg.obstacle_touched = obstacle_contacts, self.obstacle_touched
         self.bus.publish(channels.TWIN_SCENE, msg.encode())
 

@@ -232,6 +232,7 @@ class Twin:
         self.paste = self._paste_before = None
         self._paste_body = -1
         self._paste_countdown = 0
+        self.obstacle_touches, self.obstacle_peak_force_n = 0, 0.0
         if self.scene == "empty" or not len(self.blade_geoms):
             return
         self.paste = material.Paste.patch(lay.target_center_m, lay.target_size_m, lay.material_thickness_m,
@@ -250,6 +251,7 @@ class Twin:
         self._edge_local = np.array([[[dl / 2, -dw / 2, -t / 2], [dl / 2, -dw / 2, t / 2]],
                                      [[dl / 2, dw / 2, -t / 2], [dl / 2, dw / 2, t / 2]]])
         self._paste_period_steps = max(1, int(round(lay.material_period_s / self.cfg.timestep_s)))
+        self._obstacle_force6 = np.zeros(6)
         self._edge_before = None
 
     def blade_edge(self) -> np.ndarray:
@@ -281,6 +283,22 @@ class Twin:
         d.xfrc_applied[body, 3:] = np.cross(result.point_m - d.xipos[body], result.force_n)
         self._paste_body = body
 
+    def _watch_obstacles(self):
+        """Counts the scene ticks with the tool on an obstacle and keeps the largest contact force: a touch between
+        two camera frames counts too."""
+        if not self.obstacle_geoms:
+            return
+        d, force6, total = self.data, self._obstacle_force6, 0.0
+        for i in range(d.ncon):
+            g1, g2 = int(d.contact[i].geom[0]), int(d.contact[i].geom[1])
+            on_obstacle = g1 in self.obstacle_geoms or g2 in self.obstacle_geoms
+            if on_obstacle and (g1 in self.tool_geoms or g2 in self.tool_geoms):
+                mujoco.mj_contactForce(self.model, d, i, force6)
+                total += float(np.linalg.norm(force6[:3]))
+        if total > 0.0:
+            self.obstacle_touches += 1
+            self.obstacle_peak_force_n = max(self.obstacle_peak_force_n, total)
+
     def _show_paste(self):
         """Writes the paste's heights into its height field, so the camera and the scanner see it as it is."""
         if self.paste is None or self._paste_shown:
@@ -299,6 +317,7 @@ class Twin:
             if self.paste is not None:
                 if self._paste_countdown <= 0:
                     self._act_on_paste()
+                    self._watch_obstacles()
                     self._paste_countdown = self._paste_period_steps
                 self._paste_countdown -= 1
             self._control_countdown -= 1

@@ -97,6 +97,19 @@ def test_malformed_goal_exits_2_and_nothing_moves(tmp_path):
     assert run is None  # refused before a run folder, a process or a message existed
 
 
+def test_a_scrape_run_scores_the_paste_and_pictures_its_footprint(tmp_path):
+    """The first actions of scrape_obstacles: the twin's scene figures reach the summary, the masks footprint.png."""
+    proc, run = run_runtime(tmp_path, REPO / "goals" / "scrape_obstacles.json", "runtime.max_steps=12")
+    assert "Traceback" not in proc.stderr, proc.stderr
+    summary = json.loads((run / "summary.json").read_text())
+    scrape = summary["scrape"]
+    assert summary["scene"] == "target_obstacles" and summary["steps"] == 12
+    assert 0.0 < scrape["mass_removed_pct"] <= 100.0 and 0.0 < scrape["footprint_removed_pct"] <= 100.0
+    assert scrape["obstacle_peak_force_n"] >= 0.0
+    assert scrape["obstacle_touched"] == (scrape["obstacle_peak_force_n"] > 0)
+    assert (run / "footprint.png").stat().st_size > 0
+
+
 def test_a_goal_the_edge_cannot_make_exits_2_and_nothing_moves(tmp_path):
     bad = short_goal(tmp_path, lines=1)
     data = json.loads(bad.read_text())

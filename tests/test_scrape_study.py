@@ -18,7 +18,8 @@ def scrape_study(repo):
 def record(goal, variant, seed, mass, footprint, touched=False, reason="goal reached"):
     return {"goal": goal, "tool": "train_a", "variant": variant, "seed": seed, "exit_reason": reason, "iou": 0.5,
             "steps": 40, "twin_time_s": 20.0, "run_wall_s": 10.0, "wall_s": 14.0, "line": f"ecs-runtime: {goal}",
-            "scrape": {"mass_removed_pct": mass, "footprint_removed_pct": footprint, "obstacle_touched": touched}}
+            "run_dir": None, "scrape": {"mass_removed_pct": mass, "footprint_removed_pct": footprint,
+                                        "obstacle_touched": touched, "obstacle_peak_force_n": 1.5 if touched else 0.0}}
 
 
 def test_the_table_holds_each_goal_and_variant_with_its_runs(scrape_study):
@@ -30,7 +31,7 @@ def test_the_table_holds_each_goal_and_variant_with_its_runs(scrape_study):
     assert target["runs"] == 3 and target["footprint_removed_pct"]["mean"] == 92.0
     assert target["footprint_removed_pct"]["min"] == 91.0 and target["obstacle_touched"] == 0
     assert obstacles["mass_removed_pct"]["mean"] == 90.0 and obstacles["obstacle_touched"] == 1
-    assert obstacles["failed"] == 1 and obstacles["faults"] == 1
+    assert obstacles["failed"] == 1 and obstacles["faults"] == 1 and obstacles["obstacle_peak_force_n"] == 1.5
     assert target["wall_s_per_action_median"] == 0.25 and target["realtime_factor_median"] == 2.0
 
 
@@ -62,7 +63,7 @@ def test_the_report_is_written_from_the_records_on_file(repo, tmp_path):
                           timeout=120)
     assert proc.returncode == 0, proc.stderr
     md = (tmp_path / "scraping_study.md").read_text()
-    assert "| scrape_target | full | 100.0 ± 0.0 (100.0) | 80.0 ± 0.0 (80.0) | 0/2 | 0/2 |" in md
+    assert "| scrape_target | full | 100.0 ± 0.0 (100.0) | 80.0 ± 0.0 (80.0) | 0/2 (0.00) | 0/2 |" in md
     assert (tmp_path / "scraping_study.png").stat().st_size > 0
     assert "footprint_removed_pct mean" in proc.stdout
 

@@ -141,6 +141,17 @@ def test_obstacle_scene_has_the_configured_obstacles(twin):
         np.testing.assert_allclose(twin.data.geom_xpos[g.id], ob.center_m)
         np.testing.assert_allclose(2 * twin.model.geom_size[g.id], ob.size_m)
     assert twin.ground_truth().obstacle_contacts == 0
+    assert twin.obstacle_touches == 0 and twin.obstacle_peak_force_n == 0.0
+
+
+def test_a_blade_pressed_on_the_obstacle_is_seen_touching_it(twin):
+    twin.reset(0, "train_a", "target_obstacles")
+    ob = twin.cfg.layout.obstacles()[0]
+    T = twin.T_target.copy()
+    T[:2, 3] += np.array(ob.center_m[:2]) - twin.cfg.layout.start_tip_position_m[:2]  # the tip over the obstacle
+    twin.move_to(T)
+    ex.press_to_force(twin, T, 3.0, iterations=6)
+    assert twin.obstacle_touches > 0 and twin.obstacle_peak_force_n > 1.0
 
 
 def test_furthest_pair():

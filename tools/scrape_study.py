@@ -50,7 +50,10 @@ def summarise(records: list[dict]) -> list[dict]:
         row = {"goal": goal, "variant": variant, "runs": len(rs), "seeds": [r["seed"] for r in rs],
                "failed": sum(r["exit_reason"] != study.SUCCESS for r in rs),
                "faults": sum(r["exit_reason"] not in (study.SUCCESS, "max steps") for r in rs),
-               "obstacle_touched": sum(bool(s.get("obstacle_touched")) for s in scrape)}
+               "obstacle_touched": sum(bool(s.get("obstacle_touched")) for s in scrape),
+               "obstacle_peak_force_n": round(max([s.get("obstacle_peak_force_n") or 0.0 for s in scrape]), 3),
+               "footprint_pictures": [str(Path(r["run_dir"]) / "footprint.png") for r in rs
+                                      if r.get("run_dir") and (Path(r["run_dir"]) / "footprint.png").exists()]}
         for key in TARGETS:
             v = np.array([s.get(key, 0.0) for s in scrape], float)  # a run without figures counts as nothing removed
             row[key] = {"mean": round(float(v.mean()), 2), "std": round(float(v.std()), 2),
@@ -63,19 +66,21 @@ def summarise(records: list[dict]) -> list[dict]:
     return rows
 
 
-def markdown(rows, records, command, meta) -> str:
+def markdown(rows, records, command, meta, masks_name: str = "") -> str:
     out = ["# Scraping study", "", f"Made by `{command}`.", ""] + [f"- {k}: {v}" for k, v in meta.items()] + [""]
     out += ["Percent of the paste's mass and of its top-view footprint removed from where it lay (the twin's "
             "`sim.layout`), mean ± std (min) over seeded runs; runs that touched an obstacle; runs that did not reach "
             "the goal (their figures count as they stood). Wall time per action and the twin's real-time factor on "
             "this host, the twin running as fast as the lockstep allows.", "",
-            "| goal | variant | mass removed % | footprint removed % | obstacle touched | not reached | s/action | "
-            "twin RTF |", "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+            "| goal | variant | mass removed % | footprint removed % | obstacle touched (peak N) | not reached | "
+            "s/action | twin RTF |", "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in rows:
         m, f = r["mass_removed_pct"], r["footprint_removed_pct"]
         out.append(f"| {r['goal']} | {r['variant']} | {m['mean']:.1f} ± {m['std']:.1f} ({m['min']:.1f}) | "
-                   f"{f['mean']:.1f} ± {f['std']:.1f} ({f['min']:.1f}) | {r['obstacle_touched']}/{r['runs']} | "
+                   f"{f['mean']:.1f} ± {f['std']:.1f} ({f['min']:.1f}) | {r['obstacle_touched']}/{r['runs']} "
+                   f"({r['obstacle_peak_force_n']:.2f}) | "
                    f"{r['failed']}/{r['runs']} | {r['wall_s_per_action_median']} | {r['realtime_factor_median']} |")
+    out += ["", f"Footprint before and after, the first run of each goal and variant: `{masks_name}`.", ""]
     failed = [r for r in records if r["exit_reason"] != study.SUCCESS]
     out += ["", "## Runs that did not reach the goal", ""]
     out += [f"- {r['goal']} / {r['variant']} / seed {r['seed']}: {r['exit_reason']} — {r['line']}"
@@ -114,6 +119,26 @@ def figure(rows, path: Path) -> Path:
     return Path(path)
 
 
+def masks_figure(rows, path: Path) -> Path | None:
+    """The footprint pictures (footprint.png, before and after) of the first run of each goal and variant, stacked."""
+    pictures = [(r["goal"], r["variant"], r["footprint_pictures"][0]) for r in rows if r["footprint_pictures"]]
+    if not pictures:
+        return None
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.image as mpimg
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(len(pictures), 1, figsize=(8, 3.2 * len(pictures)), squeeze=False)
+    for ax, (goal, variant, picture) in zip(axes[:, 0], pictures):
+        ax.imshow(mpimg.imread(picture))
+        ax.set_axis_off()
+        ax.set_title(f"{goal} / {variant}", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
 def report(rows) -> int:
     """Each acceptance figure next to its target; the number that miss."""
     misses = 0
@@ -122,6 +147,8 @@ def report(rows) -> int:
         checks += [("obstacle touched", f"{r['obstacle_touched']}/{r['runs']}", "0",
                     r["obstacle_touched"] == 0 or r["goal"] == "scrape_target"),
                    ("runs ended on a fault", f"{r['faults']}/{r['runs']}", "0", r["faults"] == 0)]
+        print(f"  {r['goal']:<18} {r['variant']:<14} {'obstacle peak force N':<26} "
+              f"{r['obstacle_peak_force_n']!s:>10}  (figure)")
         for name, value, target, ok in checks:
             misses += not ok
             print(f"  {r['goal']:<18} {r['variant']:<14} {name:<26} {value!s:>10}  target {target:<6} "
@@ -175,7 +202,8 @@ def main(argv=None) -> int:
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.with_suffix(".json").write_text(json.dumps({"command": command, **meta, "table": rows,
                                                          "runs": records}, indent=1, default=str))
-    args.out.with_suffix(".md").write_text(markdown(rows, records, command, meta))
+    masks = masks_figure(rows, args.out.parent / f"{args.out.name}_masks.png")
+    args.out.with_suffix(".md").write_text(markdown(rows, records, command, meta, masks.name if masks else "none"))
     if rows:
         figure(rows, args.out.with_suffix(".png"))
     print(f"scrape_study: wrote {args.out}.{{md,json,png}}")

@@ -10,11 +10,11 @@ import struct
 class twin_scene_t(object):
     """ The twin's scene state (ecs-sim only; evaluation, never control): scrape scores and obstacle contact. """
 
-    __slots__ = ["utime", "scene", "spatula", "has_target", "mass_removed_pct", "footprint_removed_pct", "obstacle_contacts", "obstacle_touched"]
+    __slots__ = ["utime", "scene", "spatula", "has_target", "mass_removed_pct", "footprint_removed_pct", "obstacle_contacts", "obstacle_touched", "obstacle_peak_force_n", "mask_rows", "mask_cols", "mask_origin_m", "mask_cell_m", "num_mask_bytes", "mask", "num_footprint_bytes", "footprint"]
 
-    __typenames__ = ["int64_t", "string", "string", "boolean", "double", "double", "int32_t", "boolean"]
+    __typenames__ = ["int64_t", "string", "string", "boolean", "double", "double", "int32_t", "boolean", "double", "int32_t", "int32_t", "double", "double", "int32_t", "byte", "int32_t", "byte"]
 
-    __dimensions__ = [None, None, None, None, None, None, None, None]
+    __dimensions__ = [None, None, None, None, None, None, None, None, None, None, None, [2], None, None, ["num_mask_bytes"], None, ["num_footprint_bytes"]]
 
     def __init__(self):
         self.utime = 0
@@ -61,8 +61,63 @@ class twin_scene_t(object):
 
         self.obstacle_touched = False
         """
-        true once the tool has touched an obstacle since the scene was loaded
+        true once the tool has touched an obstacle since the scene was loaded (watched every sim.layout.material_period_s)
         LCM Type: boolean
+        """
+
+        self.obstacle_peak_force_n = 0.0
+        """
+        N, the largest tool-obstacle contact force since the scene was loaded
+        LCM Type: double
+        """
+
+        self.mask_rows = 0
+        """
+        cells along world y of the paste's top-view masks below (has_target; 0 otherwise)
+        LCM Type: int32_t
+        """
+
+        self.mask_cols = 0
+        """
+        cells along world x of the masks
+        LCM Type: int32_t
+        """
+
+        self.mask_origin_m = [ 0.0 for dim0 in range(2) ]
+        """
+        m, world x, y of the masks' corner (their first cell's lower-left)
+        LCM Type: double[2]
+        """
+
+        self.mask_cell_m = 0.0
+        """
+        m, the masks' cell size
+        LCM Type: double
+        """
+
+        self.num_mask_bytes = 0
+        """
+        bytes in mask
+        LCM Type: int32_t
+        """
+
+        self.mask = b""
+        """
+        the paste's top view now: one bit per cell, row-major from mask_origin_m (numpy packbits order), set where the
+        paste is thicker than sim.layout.residue_m
+        LCM Type: byte[num_mask_bytes]
+        """
+
+        self.num_footprint_bytes = 0
+        """
+        bytes in footprint
+        LCM Type: int32_t
+        """
+
+        self.footprint = b""
+        """
+        the same layout: where the paste lay when the scene was loaded (its original footprint)
+        LCM Type: byte[num_footprint_bytes]
         """
 
 
@@ -82,7 +137,12 @@ class twin_scene_t(object):
         buf.write(struct.pack('>I', len(__spatula_encoded)+1))
         buf.write(__spatula_encoded)
         buf.write(b"\0")
-        buf.write(struct.pack(">bddib", self.has_target, self.mass_removed_pct, self.footprint_removed_pct, self.obstacle_contacts, self.obstacle_touched))
+        buf.write(struct.pack(">bddibdii", self.has_target, self.mass_removed_pct, self.footprint_removed_pct, self.obstacle_contacts, self.obstacle_touched, self.obstacle_peak_force_n, self.mask_rows, self.mask_cols))
+        buf.write(struct.pack('>2d', *self.mask_origin_m[:2]))
+        buf.write(struct.pack(">di", self.mask_cell_m, self.num_mask_bytes))
+        buf.write(bytearray(self.mask[:self.num_mask_bytes]))
+        buf.write(struct.pack(">i", self.num_footprint_bytes))
+        buf.write(bytearray(self.footprint[:self.num_footprint_bytes]))
 
     @staticmethod
     def decode(data: bytes):
@@ -105,12 +165,18 @@ class twin_scene_t(object):
         self.has_target = bool(struct.unpack('b', buf.read(1))[0])
         self.mass_removed_pct, self.footprint_removed_pct, self.obstacle_contacts = struct.unpack(">ddi", buf.read(20))
         self.obstacle_touched = bool(struct.unpack('b', buf.read(1))[0])
+        self.obstacle_peak_force_n, self.mask_rows, self.mask_cols = struct.unpack(">dii", buf.read(16))
+        self.mask_origin_m = struct.unpack('>2d', buf.read(16))
+        self.mask_cell_m, self.num_mask_bytes = struct.unpack(">di", buf.read(12))
+        self.mask = buf.read(self.num_mask_bytes)
+        self.num_footprint_bytes = struct.unpack(">i", buf.read(4))[0]
+        self.footprint = buf.read(self.num_footprint_bytes)
         return self
 
     @staticmethod
     def _get_hash_recursive(parents):
         if twin_scene_t in parents: return 0
-        tmphash = (0x50e03c9b355d677b) & 0xffffffffffffffff
+        tmphash = (0x5ffd333c4dc18705) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None

@@ -36,7 +36,8 @@ class RunRecord:
             self.scene = {"scene": scene.scene, "has_target": scene.has_target,
                           "mass_removed_pct": scene.mass_removed_pct,
                           "footprint_removed_pct": scene.footprint_removed_pct,
-                          "obstacle_touched": scene.obstacle_touched}
+                          "obstacle_touched": scene.obstacle_touched,
+                          "obstacle_peak_force_n": scene.obstacle_peak_force_n, "masks": scene_masks(scene)}
 
     def add_plan(self, index, action, cost, planning_ms, goal_index, predicted_line, probability) -> None:
         self.plans.append({"index": index, "action": np.asarray(action).round(6).tolist(), "cost": float(cost),
@@ -63,6 +64,42 @@ def run_iou(record: RunRecord) -> tuple[float | None, object, object]:
         return None, goal_area, swept_area(np.zeros((0, 2, 3)))
     realized = swept_area(lines, contact)
     return iou(goal_area, realized), goal_area, realized
+
+
+def scene_masks(scene) -> dict | None:
+    """The paste's top view at the start and now from a twin_scene_t: {"before", "after": (rows, cols) bool,
+    "extent_m": (x0, x1, y0, y1)}, or None when it carries none."""
+    rows, cols = scene.mask_rows, scene.mask_cols
+    n = rows * cols
+    if not scene.has_target or n <= 0 or len(scene.mask) * 8 < n or len(scene.footprint) * 8 < n:
+        return None
+    unpack = lambda b: np.unpackbits(np.frombuffer(bytes(b), np.uint8))[:n].reshape(rows, cols).astype(bool)  # noqa
+    x0, y0 = scene.mask_origin_m
+    c = scene.mask_cell_m
+    return {"before": unpack(scene.footprint), "after": unpack(scene.mask),
+            "extent_m": (x0, x0 + cols * c, y0, y0 + rows * c)}
+
+
+def footprint_picture(masks: dict, scrape: dict, title: str, path: Path) -> None:
+    """The paste's footprint before and after, as the paper's appendix shows them, with the two scores."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(1, 2, figsize=(8, 3.2), sharey=True)
+    left = masks["after"] & masks["before"]
+    for ax, img, name in zip(axes, (masks["before"], np.where(left, 2, masks["after"].astype(int))),
+                             ("before", "after (orange: left on the footprint)")):
+        ax.imshow(img, origin="lower", extent=masks["extent_m"], cmap=matplotlib.colors.ListedColormap(
+            ["white", "0.7", "tab:orange"][:int(img.max()) + 1]), interpolation="nearest")
+        ax.contour(masks["before"], levels=[0.5], extent=masks["extent_m"], colors="k", linewidths=0.6)
+        ax.set_title(name, fontsize=9)
+        ax.set_xlabel("x (m)")
+    axes[0].set_ylabel("y (m)")
+    fig.suptitle(f"{title}: mass removed {scrape['mass_removed_pct']:.1f} %, footprint removed "
+                 f"{scrape['footprint_removed_pct']:.1f} %", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 def picture(record: RunRecord, goal_area, realized, value, path: Path) -> None:
@@ -120,6 +157,7 @@ def action_phases(plans: list[dict]) -> dict:
 
 
 PLANNER_INPUTS = "planner_inputs.npz"
+FOOTPRINT = "footprint.png"  # the target's paste before and after (scrape scenes)
 # warm_start and action: EE-frame twists; pivot: the EE-frame point MPPI's samples turned about (runtime.mppi.pivot).
 PLANNER_INPUT_FIELDS = ("cloud_ee", "wrench_history", "T_world_ee", "goal_window", "warm_start", "pivot", "action")
 
@@ -150,7 +188,7 @@ def write_report(record: RunRecord, run_dir: Path, reason: str, message: str, wa
     }
     if record.scene is not None and record.scene["has_target"]:
         summary["scrape"] = {k: record.scene[k] for k in ("mass_removed_pct", "footprint_removed_pct",
-                                                          "obstacle_touched")}
+                                                          "obstacle_touched", "obstacle_peak_force_n")}
     summary = json.loads(json.dumps(summary, default=float), parse_constant=lambda c: None)
     path = run_dir / "summary.json"
     write_text_atomic(path, json.dumps(summary, indent=1, allow_nan=False) + "\n")
@@ -159,6 +197,9 @@ def write_report(record: RunRecord, run_dir: Path, reason: str, message: str, wa
         if record.planner_inputs:
             write_planner_inputs(run_dir / PLANNER_INPUTS, record.planner_inputs)
         picture(record, goal_area, realized, value, pic)
+        masks = record.scene and record.scene.get("masks")
+        if masks is not None:
+            footprint_picture(masks, summary["scrape"], f"{record.goal.name} ({record.model})", run_dir / FOOTPRINT)
     except OSError:
         return path, None
     return path, pic
