@@ -66,15 +66,10 @@ def _blade_xml(spatula: Spatula, damping_time_s: float) -> str:
     return f'<body name="blade_root" pos="{_f(pos)}" quat="{_f(quat)}">{row(0)}</body>'
 
 
-def paste_grid(layout: SceneLayoutConfig) -> tuple[int, int]:
-    """(ny, nx): the paste's height grid, cell-centred, material_margin_m beyond the patch on every side."""
-    return grid_shape(layout.target_size_m, layout.material_margin_m, layout.material_cell_m)
-
-
 def _scene_assets(scene: str, layout: SceneLayoutConfig) -> str:
     if scene == "empty":
         return ""
-    ny, nx = paste_grid(layout)
+    ny, nx = grid_shape(layout.target_size_m, layout.material_margin_m, layout.material_cell_m)
     c = layout.material_cell_m
     # Elevation samples at the cell centres: the field spans (n - 1) cells.
     return (f'<asset><hfield name="{PASTE_HFIELD}" nrow="{ny}" ncol="{nx}" '

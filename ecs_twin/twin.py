@@ -229,7 +229,7 @@ class Twin:
     def _index_paste(self):
         """The paste on the target (scenes but empty): its grids, its height field, the blade edge that scrapes it."""
         m, lay = self.model, self.cfg.layout
-        self.paste = self._paste_before = None
+        self.paste = None
         self._paste_body = -1
         self._paste_countdown = 0
         self.obstacle_touches, self.obstacle_peak_force_n = 0, 0.0
@@ -237,7 +237,6 @@ class Twin:
             return
         self.paste = material.Paste.patch(lay.target_center_m, lay.target_size_m, lay.material_thickness_m,
                                           lay.material_margin_m, lay.material_cell_m)
-        self._paste_before = self.paste.copy()
         self._paste_params = material.PasteParams(lay.cutting_pressure_pa, lay.adhesion_n_per_m, lay.pile_friction,
                                                   lay.lift_ratio, lay.material_density_kg_m3, lay.residue_m,
                                                   lay.pile_depth_m)
@@ -251,7 +250,6 @@ class Twin:
         self._edge_local = np.array([[[dl / 2, -dw / 2, -t / 2], [dl / 2, -dw / 2, t / 2]],
                                      [[dl / 2, dw / 2, -t / 2], [dl / 2, dw / 2, t / 2]]])
         self._paste_period_steps = max(1, int(round(lay.material_period_s / self.cfg.timestep_s)))
-        self._obstacle_force6 = np.zeros(6)
         self._edge_before = None
 
     def blade_edge(self) -> np.ndarray:
@@ -288,13 +286,8 @@ class Twin:
         two camera frames counts too."""
         if not self.obstacle_geoms:
             return
-        d, force6, total = self.data, self._obstacle_force6, 0.0
-        for i in range(d.ncon):
-            g1, g2 = int(d.contact[i].geom[0]), int(d.contact[i].geom[1])
-            on_obstacle = g1 in self.obstacle_geoms or g2 in self.obstacle_geoms
-            if on_obstacle and (g1 in self.tool_geoms or g2 in self.tool_geoms):
-                mujoco.mj_contactForce(self.model, d, i, force6)
-                total += float(np.linalg.norm(force6[:3]))
+        total = sum(float(np.linalg.norm(force)) for _, other, force, _ in self._tool_contacts()
+                    if other in self.obstacle_geoms)
         if total > 0.0:
             self.obstacle_touches += 1
             self.obstacle_peak_force_n = max(self.obstacle_peak_force_n, total)

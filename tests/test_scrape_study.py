@@ -1,18 +1,16 @@
 """tools/scrape_study.py: the scraping study's table, figure and acceptance lines from its run records."""
-import importlib.util
 import json
 import subprocess
 import sys
 
 import pytest
 
+from conftest import assert_study_refuses, load_tool
+
 
 @pytest.fixture(scope="module")
-def scrape_study(repo):
-    spec = importlib.util.spec_from_file_location("scrape_study", repo / "tools" / "scrape_study.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+def scrape_study():
+    return load_tool("scrape_study")
 
 
 def record(goal, variant, seed, mass, footprint, touched=False, reason="goal reached"):
@@ -73,8 +71,5 @@ def test_the_report_is_written_from_the_records_on_file(repo, tmp_path):
     (["--variants", "shiny"], "variant 'shiny'"),
     (["--set", "runtime.no_such_key=1"], "no_such_key"),
 ])
-def test_bad_input_is_refused_in_one_line_before_any_run(repo, tmp_path, args, message):
-    proc = subprocess.run([sys.executable, str(repo / "tools" / "scrape_study.py"), "--runs-dir", str(tmp_path),
-                           "--out", str(tmp_path / "report"), *args], capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 2 and message in proc.stderr and "Traceback" not in proc.stderr, proc.stderr
-    assert not (tmp_path / "runs.jsonl").exists()
+def test_bad_input_is_refused_in_one_line_before_any_run(tmp_path, args, message):
+    assert_study_refuses("scrape_study", tmp_path, args, message)

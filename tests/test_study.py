@@ -4,6 +4,7 @@ import json
 import numpy as np
 import pytest
 
+from conftest import assert_study_refuses
 from ecs_runtime.config import EcsConfig, load_config
 from ecs_runtime.planning.goals import GoalLimits, load_goal
 from ecs_twin import goal_families as gf
@@ -151,13 +152,8 @@ def test_tool_files_are_named_by_their_stem_and_get_goals_at_their_width(tmp_pat
     (["--tools", "no_such_tool"], "no_such_tool"),
     (["--seeds", "0"], "--seeds must be >= 1"),
 ])
-def test_the_study_command_refuses_bad_input_in_one_line_before_any_run(repo, tmp_path, args, message):
-    import subprocess
-    import sys
-    proc = subprocess.run([sys.executable, str(repo / "tools" / "servo_study.py"), "--runs-dir", str(tmp_path),
-                           "--out", str(tmp_path / "report"), *args], capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 2 and message in proc.stderr and "Traceback" not in proc.stderr, proc.stderr
-    assert not (tmp_path / "runs.jsonl").exists()
+def test_the_study_command_refuses_bad_input_in_one_line_before_any_run(tmp_path, args, message):
+    assert_study_refuses("servo_study", tmp_path, args, message)
 
 
 def test_progress_is_a_bar_on_a_terminal_and_lines_otherwise(monkeypatch, capsys):
