@@ -646,6 +646,13 @@ class ModelConfig:
     threads: int  # onnxruntime intra-op threads; 0 = its default
     planner_graph: bool  # MPPI's samples through the model's planner graph (no wrench head, its checked precision)
     rigid_point_spacing_m: float  # the rigid baseline's sampling of the blade
+    # "approach": the learned line is moved onto the tool's geometry where the approach pressed the blade flat
+    # (ecs_runtime/model/anchor.py); "none": the model's line as it is (the paper's)
+    line_anchor: Literal["none", "approach"]
+    line_anchor_max_m: float  # a larger disagreement there refuses the run: wrong spatula file or model
+
+    def __post_init__(self):
+        _positive("runtime.model", self, "rigid_point_spacing_m", "line_anchor_max_m")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -676,6 +683,13 @@ class RuntimeConfig:
     goal_edge_tolerance_m: float  # a line this much longer than the edge still fits; this close to its width: full
     goal_corner_max_tilt_deg: float  # the most a corner contact tilts the blade, so how high its raised side rises
     goal_obstacle_clearance_m: float  # the edge keeps this far from an obstacle, beside it and above it
+    # A goal line counts as reached when the line "predicted" for after the next action is within its epsilon (the
+    # paper's), or when the "current" line, encoded from the state after the actions so far, is (the last line:
+    # predicted in both)
+    goal_advance: Literal["predicted", "current"]
+    # The planner tracks the goal with lines interpolated so that consecutive ones are at most this far apart
+    # (cost.resample_goals; 0: the file's lines alone, the paper's)
+    goal_spacing_m: float
     mppi: MppiConfig
     cost: CostConfig
     model: ModelConfig
@@ -686,7 +700,8 @@ class RuntimeConfig:
                   "goal_corner_max_tilt_deg")
         if not self.goal_corner_max_tilt_deg < 90.0:
             raise ConfigError(f"runtime.goal_corner_max_tilt_deg: must be < 90, got {self.goal_corner_max_tilt_deg}")
-        for name in ("settle_s", "settle_force_band_n", "goal_edge_tolerance_m", "goal_obstacle_clearance_m"):
+        for name in ("settle_s", "settle_force_band_n", "goal_edge_tolerance_m", "goal_obstacle_clearance_m",
+                     "goal_spacing_m"):
             if not getattr(self, name) >= 0:
                 raise ConfigError(f"runtime.{name}: must be >= 0, got {getattr(self, name)}")
         _within("runtime", self, "approach_depth_m", -MAX_APPROACH_HEIGHT_M, MAX_APPROACH_DEPTH_M,

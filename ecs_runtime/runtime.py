@@ -40,6 +40,7 @@ from ecs_runtime.mirror import BusMirror
 from ecs_runtime.model.base import ModelInput
 from ecs_runtime.model.metadata import ModelMetadataError
 from ecs_runtime.model.onnx_model import OnnxContactModel
+from ecs_runtime.model.anchor import AnchoredModel, AnchorRefused, line_offset
 from ecs_runtime.model.rigid import RigidContactModel
 from ecs_runtime.planning import cost as eq3
 from ecs_runtime.planning.goals import Goal, GoalError, GoalLimits, check_goal_reachable, load_goal
@@ -177,12 +178,19 @@ class Runtime:
                              check=self.check_faults, key=cell.auth_key, mirror=self.mirror)
         self.spatula = load_spatula(spatula_name)
         self.rigid = RigidContactModel(self.spatula, config.cell.flange_to_tool_m, config.cell.table_height_m, 0.01)
+        self.geometry = RigidContactModel(self.spatula, config.cell.flange_to_tool_m, config.cell.table_height_m,
+                                          self.rc.model.rigid_point_spacing_m)
+        self.line_offset: np.ndarray | None = None  # the model's line anchor (anchor_line), set at the first plan
         self.labeler = LabelerConfig(table_z_m=config.cell.table_height_m)
         self.mppi = Mppi(self.rc.mppi)
         self.workspace = eq3.planner_workspace(g)
         self.max_step_m = eq3.planner_step_limit(g)
         self.pivot = np.zeros(3)  # where MPPI's samples turn (move_pivot); the EE origin until contact is seen
-        self.goal_index = 1  # g_0 is where the approach puts the blade; the planner tracks g_1 first
+        # What the planner tracks: the goal's lines, resampled (runtime.goal_spacing_m); source maps each back to
+        # the goal's own line at or after it, the index published and recorded.
+        self.track, self.track_source = (eq3.resample_goals(goal.lines, self.rc.goal_spacing_m)
+                                         if self.rc.goal_spacing_m > 0 else (goal.lines, np.arange(len(goal.lines))))
+        self.goal_index = 1  # into track: its line 0 is where the approach puts the blade; the planner tracks 1 first
         self.actions_on_goal = 0  # actions since the tracked goal line last advanced
         self.without_contact = 0
         self.scan_id = random.randint(1, 2**62)  # scan ids of this run, not the first ones of an earlier run
@@ -341,7 +349,7 @@ class Runtime:
     def publish_status(self, index, plan_cost, planning_ms, action, safety, message) -> None:
         msg = ecs_lcm.planner_status_t()
         msg.utime, msg.action_index = self.clock.now_utime(), index
-        msg.goal_index = min(self.goal_index, len(self.goal.lines))
+        msg.goal_index = self.goal_line_index()
         msg.num_goals, msg.cost, msg.planning_time_ms = len(self.goal.lines), plan_cost, planning_ms
         msg.num_samples, msg.horizon = self.rc.mppi.num_samples, self.rc.mppi.horizon
         msg.action = [float(a) for a in action]
@@ -399,7 +407,7 @@ class Runtime:
                 # run at its last goal line or step plans nothing. A plan that cannot be made ends the run once
                 # this state's measurement is recorded, as when the measurement came first.
                 planned = refused = None
-                if self.goal_index < len(self.goal.lines) and index < rc.max_steps:
+                if self.goal_index < len(self.track) and index < rc.max_steps:
                     try:
                         planned = self.plan(cloud_camera, history, T_world_ee)
                     except Stop as stop:
@@ -415,11 +423,11 @@ class Runtime:
                 if self.without_contact >= rc.max_steps_without_contact:
                     raise Stop(FAULT.FAULT_CONTACT_LOST, f"no measured contact for {self.without_contact} actions "
                                f"(max_steps_without_contact = {rc.max_steps_without_contact})", "contact lost")
-                if self.goal_index >= len(self.goal.lines):
+                if self.goal_index >= len(self.track):
                     return Stop(FAULT.FAULT_CLEARED, f"all {len(self.goal.lines)} goal lines reached", "goal reached")
                 if index == rc.max_steps:
                     raise Stop(FAULT.FAULT_CLEARED, f"max_steps = {rc.max_steps} actions without reaching the last "
-                               f"goal line (at {self.goal_index}/{len(self.goal.lines)})", "max steps")
+                               f"goal line (at {self.goal_line_index()}/{len(self.goal.lines)})", "max steps")
                 if refused is not None:
                     raise refused
                 action, planning_ms, plan_cost = self.commit(index, planned)
@@ -449,7 +457,13 @@ class Runtime:
         if not (np.all(np.isfinite(now.line_ee)) and np.isfinite(now.probability)):
             raise Stop(FAULT.FAULT_MODEL_NOT_FINITE, f"{self.model.name} encoded a non-finite contact state",
                        "model not finite")
-        goals = eq3.goal_window(self.goal.lines, self.goal_index, rc.mppi.horizon)
+        if self.line_offset is None:
+            self.anchor_line(now, T_world_ee)
+            now = self.model.current(state)
+        now_world = eq3.lines_to_world(T_world_ee, now.line_ee)
+        if rc.goal_advance == "current":
+            self.advance_goal(now_world, len(self.track) - 1)
+        goals = eq3.goal_window(self.track, self.goal_index, rc.mppi.horizon)
         stalled = 0 < rc.mppi.stall_actions <= self.actions_on_goal
         self.mppi.explore(rc.mppi.stall_sigma_scale if stalled else 1.0)
         pivot = self.move_pivot(now)
@@ -472,9 +486,28 @@ class Runtime:
             action = action + eq3.wrench_compensation(history[-1], roll.wrench[0, 0], self.cfg.cell.arm.stiffness())
             bound = np.asarray(rc.mppi.action_max)
             action = to_ee(np.clip(se3.action_at_point(action, pivot), -bound, bound))
-        return Planned(action, plan, roll, world, now, eq3.lines_to_world(T_world_ee, now.line_ee),
+        return Planned(action, plan, roll, world, now, now_world,
                        1000.0 * (time.perf_counter() - t0),
-                       (cloud_ee, history, T_world_ee, goals, warm_start, pivot, sequence[0]))
+                       (cloud_ee, history, T_world_ee, goals, warm_start, pivot, self.line_offset, sequence[0]))
+
+    def anchor_line(self, now, T_world_ee: np.ndarray) -> None:
+        """runtime.model.line_anchor = approach: at the first plan, right after the approach pressed the blade flat on
+        the first goal line, every line the model gives from here on is moved by the offset between its contact and
+        the tool geometry's there (ecs_runtime/model/anchor.py). Without contact in either, nothing is moved."""
+        self.line_offset = np.zeros(3)
+        if self.rc.model.line_anchor != "approach":  # (the rigid model is the geometry: its offset is zero)
+            return
+        geometry = self.geometry.current(T_world_ee)
+        if not (now.probability >= self.rc.cost.psi and geometry.probability > 0):
+            log.warning("line anchor: no contact at the approach (p(contact) %.2f, geometry %s); the model's lines "
+                        "stay as they are", now.probability, "touching" if geometry.probability else "clear")
+            return
+        try:
+            self.line_offset = line_offset(now.line_ee, geometry.line_ee, self.rc.model.line_anchor_max_m)
+        except AnchorRefused as exc:
+            raise Stop(FAULT.FAULT_MODEL_NOT_FINITE, f"line anchor: {exc}", "model refused") from None
+        self.model = AnchoredModel(self.model, self.line_offset)
+        log.info("line anchor: the model's lines move by %s mm (EE frame)", np.round(1e3 * self.line_offset, 1))
 
     def move_pivot(self, now) -> np.ndarray:
         """The point MPPI's samples turn about this action (runtime.mppi.pivot), EE coordinates; the warm start is
@@ -492,15 +525,28 @@ class Runtime:
         self.publish_contact(channels.CONTACT_PREDICTED, ecs_lcm.contact_state_t.SOURCE_PREDICTED, self.model.name,
                              index, [float(p.now.probability)] + list(p.roll.probability[0]),
                              [p.now_world] + list(p.world[0]), [p.now.wrench] + list(p.roll.wrench[0]))
-        tracked = self.goal_index
-        self.goal_index = eq3.advance_goal(p.world[0, 0], self.goal.lines, self.goal_index, self.goal.epsilon_m)
-        self.actions_on_goal = 0 if self.goal_index > tracked else self.actions_on_goal + 1
+        tracked = self.goal_line_index()
+        if self.rc.goal_advance == "predicted" or self.goal_index == len(self.track) - 1:
+            self.advance_goal(p.world[0, 0], len(self.track))
         self.record.add_plan(index, p.action, p.plan.cost, p.planning_ms, tracked, p.world[0, 0],
                              float(p.roll.probability[0, 0]))
         self.record.add_planner_input(*p.inputs)
         log.info("action %d: goal %d/%d, cost %.4f, p(contact) %.2f, planned in %.0f ms", index, tracked,
                  len(self.goal.lines) - 1, p.plan.cost, p.roll.probability[0, 0], p.planning_ms)
         return p.action, p.planning_ms, p.plan.cost
+
+    def goal_line_index(self) -> int:
+        """The goal file's line the planner is on its way to (len(goal.lines) once the last is reached)."""
+        return int(self.track_source[self.goal_index]) if self.goal_index < len(self.track) else len(self.goal.lines)
+
+    def advance_goal(self, line_world: np.ndarray, at_most: int) -> None:
+        """The tracked goal index past every goal line_world has reached, up to at_most. runtime.goal_advance says
+        which line: the one predicted after the action (the paper's rule), or the current one, which paces the
+        horizon by the progress made; the last goal line is reached by the prediction in both, so the run does
+        not stop short of it by up to epsilon."""
+        tracked = self.goal_index
+        self.goal_index = min(at_most, eq3.advance_goal(line_world, self.track, self.goal_index, self.goal.epsilon_m))
+        self.actions_on_goal = 0 if self.goal_index > tracked else self.actions_on_goal + 1
 
     def request_stop(self, *_):
         self._stop_requested = True

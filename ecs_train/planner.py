@@ -21,11 +21,14 @@ import numpy as np
 from ecs_runtime import se3
 from ecs_runtime.config import EcsConfig
 from ecs_runtime.model import metadata as md
+from ecs_runtime.model.anchor import AnchoredModel
 from ecs_runtime.model.base import ModelInput
 from ecs_runtime.model.onnx_model import OnnxContactModel, open_session
 from ecs_runtime.planning import cost as eq3
 from ecs_runtime.planning.mppi import Mppi
 from ecs_runtime.planning.report import PLANNER_INPUT_FIELDS
+
+OPTIONAL = ("pivot", "line_offset")  # fields files recorded before them lack (read as zeros)
 
 CANDIDATE_FILES = {"fp32": "planner_T{T}.onnx", "int8": "planner_T{T}_int8.onnx",
                    "int8-per-channel": "planner_T{T}_int8pc.onnx"}
@@ -68,19 +71,20 @@ def load_states(paths: list[Path], limit: int | None = None, num_points: int | N
     for path in paths:
         try:
             with np.load(path) as data:
-                missing = [n for n in PLANNER_INPUT_FIELDS if n not in data.files and n != "pivot"]
+                missing = [n for n in PLANNER_INPUT_FIELDS if n not in data.files and n not in OPTIONAL]
                 if missing:
                     raise PlannerCheckError(f"{path}: not a planner_inputs file (no {missing[0]!r})")
                 arrays = {name: np.asarray(data[name], float) for name in PLANNER_INPUT_FIELDS if name in data.files}
                 # Recorded before samples could turn about the contact: they turned about the EE origin.
                 arrays.setdefault("pivot", np.zeros((len(arrays["action"]), 3)))
+                arrays.setdefault("line_offset", np.zeros((len(arrays["action"]), 3)))  # and moved no line
         except PlannerCheckError:
             raise
         except (OSError, ValueError, EOFError) as exc:
             raise PlannerCheckError(f"{path}: cannot read recorded planner inputs: {exc}") from None
         n = len(arrays["action"])
         expected = {"cloud_ee": (n, num_points or -1, 3), "wrench_history": (n, 4, 6), "T_world_ee": (n, 4, 4),
-                    "goal_window": (n, -1, 2, 3), "warm_start": (n, -1, 6), "pivot": (n, 3), "action": (n, 6)}
+                    "goal_window": (n, -1, 2, 3), "warm_start": (n, -1, 6), "pivot": (n, 3), "line_offset": (n, 3), "action": (n, 6)}
         for name, shape in expected.items():
             got = arrays[name].shape
             if len(got) != len(shape) or any(e not in (-1, g) for e, g in zip(shape, got)):
@@ -157,19 +161,20 @@ def check_candidates(model_dir: Path, files: dict[str, Path], horizon: int, stat
         warm[:len(recorded)] = recorded
 
         pivot = states["pivot"][i]
+        anchored = {name: AnchoredModel(m, states["line_offset"][i]) for name, m in [("ref", ref), *models.items()]}
 
-        def decide(model, full):  # as the runtime decides: samples turn about the recorded pivot
+        def decide(model, full):  # as the runtime decides: samples turn about the recorded pivot, lines anchored
             mppi = Mppi(dataclasses.replace(rc.mppi, horizon=horizon, seed=1000 + i))
             mppi.mean = se3.action_at_point(warm, pivot)
             plan = mppi.plan(lambda A: eq3.rollout_cost(model, state, T0, se3.action_about_point(A, pivot), goals,
                                                         rc.cost, workspace, full=full)[0])
             return se3.action_about_point(plan.action, pivot)
-        reference = decide(ref, True)
+        reference = decide(anchored["ref"], True)
         samples = np.clip(warm + np.random.default_rng(i).normal(size=(K, horizon, 6)) * sigma,
                           -np.asarray(rc.mppi.action_max), np.asarray(rc.mppi.action_max))
         ref_line = ref.rollout(state, samples).line_ee
         for name, m in models.items():
-            delta = decide(m, False) - reference
+            delta = decide(anchored[name], False) - reference
             shifts[name][0].append(1e3 * np.linalg.norm(delta[:3]))
             shifts[name][1].append(1e3 * np.linalg.norm(delta[3:]))
             line_err[name].append(np.linalg.norm(m.plan_rollout(state, samples).line_ee - ref_line, axis=-1).ravel())

@@ -50,8 +50,9 @@ def recorded_states(path: Path, config, count: int = 2) -> Path:
         goals = np.array([[[0.51 + 0.01 * (i + t), -0.04, 0.0], [0.51 + 0.01 * (i + t), 0.04, 0.0]]
                           for t in range(T)])
         pivot = np.array([0.0, 0.0, 0.27])  # the blade's contact below the flange: where the samples turn
+        line_offset = np.array([0.0, 0.0, 0.01 * (i % 2)])  # the runtime's line anchor, on some of the states
         rows.append((cloud.astype(np.float32), rng.normal(0, 0.5, (4, 6)), T0, goals, np.zeros((T, 6)), pivot,
-                     np.zeros(6)))
+                     line_offset, np.zeros(6)))
     write_planner_inputs(path, rows)
     return path
 

@@ -8,6 +8,7 @@ from shapely.geometry import box
 
 from ecs_runtime import se3
 from ecs_runtime.config import CostConfig, MppiConfig
+from ecs_runtime.geometry import line_distance
 from ecs_runtime.planning import cost as eq3
 from ecs_runtime.planning.goals import GoalError, GoalLimits, load_goal
 from ecs_runtime.planning.iou import iou, swept_area
@@ -295,3 +296,17 @@ def test_explore_widens_the_search_from_a_cold_start_and_keeps_the_control_cost(
     np.testing.assert_array_equal(mppi.mean, 0.01)
     mppi.explore(1.0)
     np.testing.assert_allclose(mppi.sigma, 0.02)
+
+
+def test_goals_resampled_keep_the_given_lines_and_space_the_rest_evenly():
+    lines = np.array([[[0.50, -0.04, 0.0], [0.50, 0.04, 0.0]],
+                      [[0.51, 0.04, 0.0], [0.51, -0.04, 0.0]],  # the other way round: matched, not crossed
+                      [[0.512, -0.04, 0.0], [0.512, 0.04, 0.0]]])
+    dense, source = eq3.resample_goals(lines, 0.004)
+    # 10 mm in 3 steps of 3.3 mm, then 2 mm in one
+    assert len(dense) == 5 and source.tolist() == [0, 1, 1, 1, 2]
+    np.testing.assert_allclose(dense[[0, 3, 4]], lines)
+    np.testing.assert_allclose(dense[1], [[0.50 + 0.01 / 3, -0.04, 0.0], [0.50 + 0.01 / 3, 0.04, 0.0]])
+    steps = [line_distance(a, b) for a, b in zip(dense[:-1], dense[1:])]
+    assert max(steps) <= 0.004 + 1e-12
+    np.testing.assert_allclose(np.linalg.norm(dense[:, 1] - dense[:, 0], axis=1), 0.08)  # no line shrinks

@@ -1,6 +1,7 @@
 """The runtime's loop without a process: Runtime against an in-process bus (memq://) and a simulated clock, with a
 scripted cell on the other side that speaks the bridge's, ecs-ft's and the camera's messages. One test per way a run
 ends; each takes well under a second."""
+import dataclasses
 import json
 import subprocess
 import types
@@ -172,6 +173,80 @@ class NanModel(RigidContactModel):
     def current(self, state):
         f = super().current(state)
         return type(f)(f.probability, np.full_like(f.line_ee, np.nan), f.wrench)
+
+
+class MisplacedModel(RigidContactModel):
+    """A model that puts the contact `shift` (EE frame) from where the tool's geometry has it, in every state: an
+    encoder reading a tool unlike those it was trained on."""
+    name = "misplaced"
+
+    def __init__(self, *args, shift):
+        super().__init__(*args)
+        self.shift = np.asarray(shift, float)
+
+    def features_at(self, T_world_ee):
+        f = super().features_at(T_world_ee)
+        return type(f)(f.probability, f.line_ee + self.shift, f.wrench)
+
+
+def misplaced(runtime_config_tool, shift):
+    config, tool = runtime_config_tool
+    return MisplacedModel(tool, config.cell.flange_to_tool_m, config.cell.table_height_m, 0.004, shift=shift)
+
+
+@pytest.fixture
+def config_tool():
+    config = load_config(EcsConfig, None, QUICK)
+    return config, load_spatula(config.cell.tool)
+
+
+def test_the_line_anchor_moves_a_misplaced_models_lines_back_onto_the_geometry(runtime, config_tool):
+    """line_anchor = approach: at the first plan the offset between the model's contact and the geometry's is taken
+    and every line after it is moved by it; the record keeps it, so a recorded decision replays."""
+    shift = np.array([0.015, 0.0, -0.004])
+    rt, _ = runtime(STRAIGHT, "runtime.model.line_anchor=approach", model=misplaced(config_tool, shift))
+    stop = rt.run()
+    assert stop.reason in ("goal reached", "max steps"), stop.message
+    np.testing.assert_allclose(rt.line_offset, -shift, atol=1e-9)
+    assert all(np.allclose(row[6], -shift) for row in rt.record.planner_inputs)
+    state = rt.model.encode(ModelInput(None, None, rt.arm.pose()))
+    np.testing.assert_allclose(rt.model.current(state).line_ee, rt.geometry.current(rt.arm.pose()).line_ee,
+                               atol=1e-9)
+
+
+def test_without_the_line_anchor_the_models_lines_stay_as_they_are(runtime, config_tool):
+    rt, _ = runtime(STRAIGHT, "runtime.model.line_anchor=none", model=misplaced(config_tool, [0.015, 0.0, 0.0]))
+    rt.run()
+    assert not rt.line_offset.any() and rt.model.name == "misplaced" and not hasattr(rt.model, "offset")
+
+
+def test_a_model_far_from_the_tools_geometry_is_refused_before_any_action(runtime, config_tool):
+    rt, cell = runtime(STRAIGHT, "runtime.model.line_anchor=approach",
+                       "runtime.model.line_anchor_max_m=0.02", model=misplaced(config_tool, [0.03, 0.0, 0.0]))
+    accepted_after_approach = []
+    approach = rt.approach
+
+    def approach_and_count():
+        move_end = approach()
+        accepted_after_approach.append(cell.accepted)
+        return move_end
+    rt.approach = approach_and_count
+    stop = rt.run()
+    assert stop.reason == "model refused" and "30.0 mm" in stop.message and "--spatula" in stop.message
+    assert not rt.record.plans and cell.accepted == accepted_after_approach[0] > 0  # no target after the approach
+
+
+def test_goal_lines_the_current_line_has_reached_are_passed_before_planning(runtime):
+    """goal_advance = current: where the approach put the blade on every line of a goal, the first action is
+    planned for the last one; the paper's rule (predicted) plans it for line 1, since it only looks at the line after
+    an action. The last line is reached by the prediction in both: one action."""
+    here = [STRAIGHT[0]] * 4
+    for advance, tracked in (("current", 3), ("predicted", 1)):
+        rt, _ = runtime(here, f"runtime.goal_advance={advance}", "runtime.goal_spacing_m=0")
+        # wide enough for the unbent blade's contact at the approach, a few mm behind the edge it is aimed with
+        rt.goal = dataclasses.replace(rt.goal, epsilon_m=0.02)
+        assert rt.run().reason == "goal reached"
+        assert [p["goal_index"] for p in rt.record.plans] == [tracked], advance
 
 
 def test_a_goal_the_rigid_model_tracks_is_reached(runtime):

@@ -14,17 +14,37 @@ def goal_window(goals: np.ndarray, index: int, horizon: int) -> np.ndarray:
     return goals[idx]
 
 
-def advance_goal(predicted_line: np.ndarray, goals: np.ndarray, index: int, epsilon_m: float) -> int:
-    """The goal index after this action: past g_i when the predicted next line is within epsilon of it (the paper's
-    rule), or when it is already nearer the goal after it (a tool carried past a goal would otherwise chase it
-    backwards for ever)."""
+def advance_goal(line: np.ndarray, goals: np.ndarray, index: int, epsilon_m: float) -> int:
+    """The goal index past g_i when line (the predicted next line: the paper's rule; or the current one) is within
+    epsilon of it, or when it is already nearer the goal after it (a tool carried past a goal would otherwise chase
+    it backwards for ever)."""
     while index < len(goals):
-        here = line_distance(predicted_line, goals[index])
-        if here < epsilon_m or (index + 1 < len(goals) and line_distance(predicted_line, goals[index + 1]) < here):
+        here = line_distance(line, goals[index])
+        if here < epsilon_m or (index + 1 < len(goals) and line_distance(line, goals[index + 1]) < here):
             index += 1
         else:
             break
     return index
+
+
+def resample_goals(goals: np.ndarray, max_spacing_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """The goal lines with lines interpolated (endpoint by endpoint, matched the cheaper way round) between
+    consecutive ones, so that none lies more than max_spacing_m from the one before: each step of MPPI's horizon
+    then aims about one action's reach ahead, not a whole goal spacing, and a path that turns is not cut short.
+    -> (lines (M, 2, 3), source (M,)): source[j] is the index of the given line at or after line j."""
+    goals = np.asarray(goals, float)
+    lines, source = [goals[0]], [0]
+    for i in range(1, len(goals)):
+        a, b = goals[i - 1], goals[i]
+        if np.linalg.norm(b[::-1] - a, axis=1).mean() < np.linalg.norm(b - a, axis=1).mean():
+            b = b[::-1]
+        steps = max(1, int(np.ceil(line_distance(a, b) / max_spacing_m - 1e-9)))
+        for k in range(1, steps):
+            lines.append(a + (b - a) * (k / steps))
+            source.append(i)
+        lines.append(goals[i])
+        source.append(i)
+    return np.array(lines), np.array(source)
 
 
 def lines_to_world(frames: np.ndarray, line_ee: np.ndarray) -> np.ndarray:

@@ -45,10 +45,12 @@ class RunRecord:
                            "predicted_line_world_m": np.asarray(predicted_line).round(5).tolist(),
                            "predicted_contact_probability": round(probability, 4)})
 
-    def add_planner_input(self, cloud_ee, wrench_history, T_world_ee, goal_window, warm_start, pivot, action) -> None:
+    def add_planner_input(self, cloud_ee, wrench_history, T_world_ee, goal_window, warm_start, pivot, line_offset,
+                          action) -> None:
         self.planner_inputs.append((np.asarray(cloud_ee, np.float32), np.asarray(wrench_history, float),
                                     np.asarray(T_world_ee, float), np.asarray(goal_window, float),
-                                    np.asarray(warm_start, float), np.asarray(pivot, float), np.asarray(action, float)))
+                                    np.asarray(warm_start, float), np.asarray(pivot, float),
+                                    np.asarray(line_offset, float), np.asarray(action, float)))
 
     def measured_lines(self) -> tuple[np.ndarray, np.ndarray]:
         lines = np.array([m["line_world_m"] if m["line_world_m"] is not None else np.zeros((2, 3))
@@ -159,7 +161,9 @@ def action_phases(plans: list[dict]) -> dict:
 PLANNER_INPUTS = "planner_inputs.npz"
 FOOTPRINT = "footprint.png"  # the target's paste before and after (scrape scenes)
 # warm_start and action: EE-frame twists; pivot: the EE-frame point MPPI's samples turned about (runtime.mppi.pivot).
-PLANNER_INPUT_FIELDS = ("cloud_ee", "wrench_history", "T_world_ee", "goal_window", "warm_start", "pivot", "action")
+# line_offset: the EE-frame offset added to every line the model gave (runtime.model.line_anchor).
+PLANNER_INPUT_FIELDS = ("cloud_ee", "wrench_history", "T_world_ee", "goal_window", "warm_start", "pivot", "line_offset",
+                        "action")
 
 
 def write_planner_inputs(path: Path, rows: list[tuple]) -> None:
@@ -181,6 +185,8 @@ def write_report(record: RunRecord, run_dir: Path, reason: str, message: str, wa
         "iou": value, "goal_area_m2": goal_area.area, "realized_area_m2": realized.area,
         "goal_lines": len(record.goal.lines), "goal_reached": reason == "goal reached",
         "faults": [] if reason in ("goal reached",) else [{"reason": reason, "message": message}],
+        "line_offset_mm": (np.round(1e3 * record.planner_inputs[0][6], 2).tolist() if record.planner_inputs
+                           else None),
         "median_planning_ms": float(np.median([p["planning_ms"] for p in record.plans])) if record.plans else None,
         **action_phases(record.plans),
         "log": str(run_dir / "run.lcmlog"), "logged_events": logged_events,

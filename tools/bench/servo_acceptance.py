@@ -8,7 +8,8 @@ Parts, run in this order through the servoing study's runner (ecs_twin.study; re
 command goes on where it stopped), each run seeded:
   paper     the paper's four goals on train_a and on the unseen tool (goals at its width), learned model and rigid
   eq3       the paper's four goals on train_a with the paper's planner setting (Eq. 3 alone, white noise, samples
-            turning about the EE)
+            turning about the EE, the goal file's lines alone, each reached by the prediction, the model's lines as
+            they are)
   families  the nominal instance of every goal family (ecs_twin.goal_families) on train_a, learned model
   heldout   --heldout-count tools drawn from the generated family's ranges with --heldout-seed (not in the data
             set; tools/make_tool_family.py --out), straight and tilt at each tool's width, learned model and rigid
@@ -34,7 +35,8 @@ from ecs_twin import study  # noqa: E402
 
 PAPER_TARGETS = {"straight": 0.92, "v_shape": 0.90, "tilt": 0.80, "tilt_back": 0.80}
 PAPER_SETTING = ("runtime.cost.length_weight=0.0", "runtime.mppi.noise_correlation=0.0", "runtime.mppi.stall_actions=0",
-                 "runtime.mppi.pivot=ee")
+                 "runtime.mppi.pivot=ee", "runtime.goal_advance=predicted", "runtime.goal_spacing_m=0",
+                 "runtime.model.line_anchor=none")
 
 
 def cell(rows, goal, tool, variant):

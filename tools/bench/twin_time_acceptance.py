@@ -41,7 +41,7 @@ from ecs_twin.study import run_result  # noqa: E402
 PY = str(REPO / ".venv" / "bin" / "python")
 GOALS = ("straight", "v_shape", "tilt", "tilt_back")
 # A run that ends for any other reason than these ended on a fault (a dead or silent process, a stale input...).
-TASK_REASONS = ("goal reached", "max steps", "contact lost", "model not finite")
+TASK_REASONS = ("goal reached", "max steps", "contact lost", "model not finite", "model refused")
 
 
 def busy(count: int):

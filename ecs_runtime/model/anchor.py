@@ -1,0 +1,56 @@
+"""A learned model's contact line, held to the tool's known geometry.
+
+The encoder reads the tool's shape from the cloud; on a tool unlike those it was trained on it can misplace the whole
+contact along the blade (the unseen spatula, 2 cm longer than the training tools: 17 mm behind the scanned contact in
+every state of a servoing run, while the unbent geometry was within 1-3 mm). With the blade pressed flat on the first
+goal line after the approach, the geometry is at its most trustworthy (the blade barely bends), so the difference
+between its contact and the encoder's there is taken as the encoder's error on this tool: a fixed offset in the
+tool's (EE) frame, added to every line the model gives for the rest of the run. What the model learned about how the
+line moves and bends stays its own."""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from ecs_runtime.model.base import Features, Rollout
+
+
+class AnchorRefused(ValueError):
+    """The model and the tool's geometry disagree by more than a model's error: wrong spatula file or wrong model."""
+
+
+def line_offset(learned_line_ee: np.ndarray, geometry_line_ee: np.ndarray, max_offset_m: float) -> np.ndarray:
+    """(3,) EE-frame offset moving the learned contact's midpoint onto the geometry's; AnchorRefused beyond
+    max_offset_m."""
+    offset = np.asarray(geometry_line_ee, float).mean(axis=0) - np.asarray(learned_line_ee, float).mean(axis=0)
+    distance = float(np.linalg.norm(offset))
+    if not distance <= max_offset_m:
+        raise AnchorRefused(f"the model puts the contact {1e3 * distance:.1f} mm from where the tool's geometry puts "
+                            f"it with the blade pressed on the first goal line (runtime.model.line_anchor_max_m = "
+                            f"{max_offset_m}): is --spatula the tool on the arm, and the model one trained for it?")
+    return offset
+
+
+class AnchoredModel:
+    """Any ContactModel with every contact line moved by a fixed EE-frame offset."""
+
+    def __init__(self, model, offset_ee: np.ndarray):
+        self.model = model
+        self.name = model.name
+        self.offset = np.asarray(offset_ee, float).reshape(3)
+
+    def _moved(self, features):
+        return dataclasses.replace(features, line_ee=np.asarray(features.line_ee, float) + self.offset)
+
+    def encode(self, obs):
+        return self.model.encode(obs)
+
+    def current(self, state) -> Features:
+        return self._moved(self.model.current(state))
+
+    def rollout(self, state, actions: np.ndarray) -> Rollout:
+        return self._moved(self.model.rollout(state, actions))
+
+    def plan_rollout(self, state, actions: np.ndarray) -> Rollout:
+        return self._moved(self.model.plan_rollout(state, actions))
