@@ -249,6 +249,20 @@ def test_goal_lines_the_current_line_has_reached_are_passed_before_planning(runt
         assert [p["goal_index"] for p in rt.record.plans] == [tracked], advance
 
 
+def test_the_record_and_the_status_speak_of_the_goal_files_lines_whatever_the_resampling(runtime):
+    """goal_spacing_m: the planner tracks 10 mm goals as 4 mm steps (three per goal), but what it publishes and
+    records counts the file's lines."""
+    rt, _ = runtime(STRAIGHT, "runtime.goal_spacing_m=0.004", "runtime.max_steps=8")
+    statuses = []
+    rt.bus.subscribe(channels.PLANNER_STATUS, lambda _c, data: statuses.append(ecs_lcm.planner_status_t.decode(data)))
+    assert len(rt.track) == 1 + 3 * (len(STRAIGHT) - 1) and rt.track_source.tolist() == [0, 1, 1, 1, 2, 2, 2, 3, 3, 3]
+    rt.run()
+    indices = [p["goal_index"] for p in rt.record.plans]
+    assert indices and indices == sorted(indices) and set(indices) <= {1, 2, 3}
+    assert statuses and {m.num_goals for m in statuses} == {len(STRAIGHT)}
+    assert all(0 <= m.goal_index <= len(STRAIGHT) for m in statuses)
+
+
 def test_a_goal_the_rigid_model_tracks_is_reached(runtime):
     rt, cell = runtime([STRAIGHT[0], STRAIGHT[0]])  # the approach puts the blade on line 0, which is line 1 too
     stop = rt.run()
