@@ -542,8 +542,8 @@ class Runtime:
     def advance_goal(self, line_world: np.ndarray, at_most: int) -> None:
         """The tracked goal index past every goal line_world has reached, up to at_most. runtime.goal_advance says
         which line: the one predicted after the action (the paper's rule), or the current one, which paces the
-        horizon by the progress made; the last goal line is reached by the prediction in both, so the run does
-        not stop short of it by up to epsilon."""
+        horizon by the progress made; the last goal line is passed by the prediction in both, so the run ends on an
+        action aimed at it, not as soon as the current line comes within epsilon of it."""
         tracked = self.goal_index
         self.goal_index = min(at_most, eq3.advance_goal(line_world, self.track, self.goal_index, self.goal.epsilon_m))
         self.actions_on_goal = 0 if self.goal_index > tracked else self.actions_on_goal + 1
