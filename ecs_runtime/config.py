@@ -685,7 +685,7 @@ class RuntimeConfig:
     goal_obstacle_clearance_m: float  # the edge keeps this far from an obstacle, beside it and above it
     # A goal line counts as reached when the line "predicted" for after the next action is within its epsilon (the
     # paper's), or when the "current" line, encoded from the state after the actions so far, is (the last line:
-    # predicted in both)
+    # the prediction once the current line is within epsilon too)
     goal_advance: Literal["predicted", "current"]
     # The planner tracks the goal with lines interpolated so that consecutive ones are at most this far apart
     # (cost.resample_goals; 0: the file's lines alone, the paper's)

@@ -40,6 +40,7 @@ from ecs_runtime.mirror import BusMirror
 from ecs_runtime.model.base import ModelInput
 from ecs_runtime.model.metadata import ModelMetadataError
 from ecs_runtime.model.onnx_model import OnnxContactModel
+from ecs_runtime.geometry import line_distance
 from ecs_runtime.model.anchor import AnchoredModel, AnchorRefused, line_offset
 from ecs_runtime.model.rigid import RigidContactModel
 from ecs_runtime.planning import cost as eq3
@@ -526,7 +527,9 @@ class Runtime:
                              index, [float(p.now.probability)] + list(p.roll.probability[0]),
                              [p.now_world] + list(p.world[0]), [p.now.wrench] + list(p.roll.wrench[0]))
         tracked = self.goal_line_index()
-        if self.rc.goal_advance == "predicted" or self.goal_index == len(self.track) - 1:
+        last = len(self.track) - 1
+        if self.rc.goal_advance == "predicted" or (
+                self.goal_index == last and line_distance(p.now_world, self.track[last]) < self.goal.epsilon_m):
             self.advance_goal(p.world[0, 0], len(self.track))
         self.record.add_plan(index, p.action, p.plan.cost, p.planning_ms, tracked, p.world[0, 0],
                              float(p.roll.probability[0, 0]))
@@ -542,8 +545,9 @@ class Runtime:
     def advance_goal(self, line_world: np.ndarray, at_most: int) -> None:
         """The tracked goal index past every goal line_world has reached, up to at_most. runtime.goal_advance says
         which line: the one predicted after the action (the paper's rule), or the current one, which paces the
-        horizon by the progress made; the last goal line is passed by the prediction in both, so the run ends on an
-        action aimed at it, not as soon as the current line comes within epsilon of it."""
+        horizon by the progress made; with the current one the last line is passed by the prediction once the
+        current line is within epsilon of it too (commit), so the run ends on an action aimed at it from close by,
+        not on a prediction that may over-state the motion."""
         tracked = self.goal_index
         self.goal_index = min(at_most, eq3.advance_goal(line_world, self.track, self.goal_index, self.goal.epsilon_m))
         self.actions_on_goal = 0 if self.goal_index > tracked else self.actions_on_goal + 1

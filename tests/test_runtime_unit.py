@@ -249,6 +249,20 @@ def test_goal_lines_the_current_line_has_reached_are_passed_before_planning(runt
         assert [p["goal_index"] for p in rt.record.plans] == [tracked], advance
 
 
+def test_the_last_line_is_passed_only_from_within_epsilon_of_it(runtime):
+    """goal_advance = current: an action predicted to reach the last line does not end the run while the current
+    line is still further than epsilon from it (the prediction may over-state the motion); the paper's rule ends it
+    on that prediction."""
+    far = [STRAIGHT[0], [[0.562, -0.04, 0.0], [0.562, 0.04, 0.0]]]
+    plans = {}
+    for advance in ("current", "predicted"):
+        rt, _ = runtime(far, f"runtime.goal_advance={advance}", "runtime.goal_spacing_m=0")
+        assert rt.run().reason == "goal reached"
+        plans[advance] = len(rt.record.plans)
+    # one goal line ahead, so both modes differ only in how the last line is passed
+    assert plans["current"] > plans["predicted"], plans
+
+
 def test_the_record_and_the_status_speak_of_the_goal_files_lines_whatever_the_resampling(runtime):
     """goal_spacing_m: the planner tracks 10 mm goals as 4 mm steps (three per goal), but what it publishes and
     records counts the file's lines."""
