@@ -30,6 +30,7 @@ from ecs_runtime.arm_client import ArmClient, ArmClientError
 from ecs_runtime.clock import ClockStalled, handle_pending
 from ecs_runtime.calibration.files import CalibrationFileError, load_camera, load_ft
 from ecs_runtime.config import EcsConfig, add_config_args, config_from_args, default_config_path
+from ecs_runtime.geometry import line_distance
 from ecs_runtime.perception.cloud import EmptyCloudError, prepare_cloud
 from ecs_runtime.perception.labeler import LabelerConfig, label_scan, scan_region
 from ecs_runtime.files import slug
@@ -37,11 +38,10 @@ from ecs_runtime.ft_filter import MODEL_WRENCH_HISTORY, WrenchHistory
 from ecs_runtime.launcher import Cell, CellError
 from ecs_runtime.messages import cloud_points
 from ecs_runtime.mirror import BusMirror
+from ecs_runtime.model.anchor import AnchoredModel, AnchorRefused, line_offset
 from ecs_runtime.model.base import ModelInput
 from ecs_runtime.model.metadata import ModelMetadataError
 from ecs_runtime.model.onnx_model import OnnxContactModel
-from ecs_runtime.geometry import line_distance
-from ecs_runtime.model.anchor import AnchoredModel, AnchorRefused, line_offset
 from ecs_runtime.model.rigid import RigidContactModel
 from ecs_runtime.planning import cost as eq3
 from ecs_runtime.planning.goals import Goal, GoalError, GoalLimits, check_goal_reachable, load_goal

@@ -84,7 +84,8 @@ def load_states(paths: list[Path], limit: int | None = None, num_points: int | N
             raise PlannerCheckError(f"{path}: cannot read recorded planner inputs: {exc}") from None
         n = len(arrays["action"])
         expected = {"cloud_ee": (n, num_points or -1, 3), "wrench_history": (n, 4, 6), "T_world_ee": (n, 4, 4),
-                    "goal_window": (n, -1, 2, 3), "warm_start": (n, -1, 6), "pivot": (n, 3), "line_offset": (n, 3), "action": (n, 6)}
+                    "goal_window": (n, -1, 2, 3), "warm_start": (n, -1, 6), "pivot": (n, 3), "line_offset": (n, 3),
+                    "action": (n, 6)}
         for name, shape in expected.items():
             got = arrays[name].shape
             if len(got) != len(shape) or any(e not in (-1, g) for e, g in zip(shape, got)):

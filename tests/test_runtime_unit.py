@@ -208,7 +208,8 @@ def test_the_line_anchor_moves_a_misplaced_models_lines_back_onto_the_geometry(r
     stop = rt.run()
     assert stop.reason in ("goal reached", "max steps"), stop.message
     np.testing.assert_allclose(rt.line_offset, -shift, atol=1e-9)
-    assert all(np.allclose(row[6], -shift) for row in rt.record.planner_inputs)
+    column = PLANNER_INPUT_FIELDS.index("line_offset")
+    assert all(np.allclose(row[column], -shift) for row in rt.record.planner_inputs)
     state = rt.model.encode(ModelInput(None, None, rt.arm.pose()))
     np.testing.assert_allclose(rt.model.current(state).line_ee, rt.geometry.current(rt.arm.pose()).line_ee,
                                atol=1e-9)

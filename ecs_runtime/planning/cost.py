@@ -36,9 +36,10 @@ def resample_goals(goals: np.ndarray, max_spacing_m: float) -> tuple[np.ndarray,
     lines, source = [goals[0]], [0]
     for i in range(1, len(goals)):
         a, b = goals[i - 1], goals[i]
-        if np.linalg.norm(b[::-1] - a, axis=1).mean() < np.linalg.norm(b - a, axis=1).mean():
+        distance = line_distance(a, b)
+        if np.linalg.norm(b - a, axis=1).mean() > distance:  # line_distance matched them the other way round
             b = b[::-1]
-        steps = max(1, int(np.ceil(line_distance(a, b) / max_spacing_m - 1e-9)))
+        steps = max(1, int(np.ceil(distance / max_spacing_m - 1e-9)))
         for k in range(1, steps):
             lines.append(a + (b - a) * (k / steps))
             source.append(i)

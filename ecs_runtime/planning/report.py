@@ -185,8 +185,8 @@ def write_report(record: RunRecord, run_dir: Path, reason: str, message: str, wa
         "iou": value, "goal_area_m2": goal_area.area, "realized_area_m2": realized.area,
         "goal_lines": len(record.goal.lines), "goal_reached": reason == "goal reached",
         "faults": [] if reason in ("goal reached",) else [{"reason": reason, "message": message}],
-        "line_offset_mm": (np.round(1e3 * record.planner_inputs[0][6], 2).tolist() if record.planner_inputs
-                           else None),
+        "line_offset_mm": (np.round(1e3 * record.planner_inputs[0][PLANNER_INPUT_FIELDS.index("line_offset")], 2)
+                           .tolist() if record.planner_inputs else None),
         "median_planning_ms": float(np.median([p["planning_ms"] for p in record.plans])) if record.plans else None,
         **action_phases(record.plans),
         "log": str(run_dir / "run.lcmlog"), "logged_events": logged_events,
