@@ -34,6 +34,12 @@ VARIANTS = {  # model variants: the runtime config that makes each
 # "families": one nominal instance of each family that is not already a paper goal (straight is)
 GOAL_SETS = {"paper": tuple(gf.PAPER), "families": tuple(f for f in gf.FAMILIES if f != "straight")}
 SUCCESS = "goal reached"
+# Exit reasons that are no outcome of the run: the runtime wrote no summary (it did not start, or died before one),
+# or its log could not be written (a full disk). A resumed study does these runs again.
+UNFINISHED = ("no run", "disk")
+# A run writes ~50-100 MB (run.lcmlog); below this much free space in the runs folder no run is started, so a
+# filling disk stops the study with what it has instead of recording every remaining run as "no run".
+MIN_FREE_BYTES = 1 << 30
 
 
 class StudyError(ValueError):
@@ -116,6 +122,11 @@ def write_goals(specs: list[GoalSpec], tools: list[str], out_dir: Path, table_he
             doc = gf.goal_document(spec.name, spec.family, spec.params, width, table_height_m)
             paths[spec.name, tool] = gf.write_goal(Path(out_dir) / "goals" / label / f"{spec.name}.json", doc)
     return paths
+
+
+def done_keys(records: list[dict]) -> set[tuple]:
+    """The runs on record that a resumed study skips: all but the UNFINISHED."""
+    return {(r["goal"], r["tool"], r["variant"], r["seed"]) for r in records if r["exit_reason"] not in UNFINISHED}
 
 
 def plan_jobs(specs, tools, variants, seeds, done_keys=frozenset()) -> list[Job]:
@@ -223,7 +234,16 @@ def run_study(jobs: list[Job], goal_paths: dict, runs_dir: Path, variants: dict,
                 finish(scale.place_study_run(result, goal_paths[job["goal"], job["tool"]], runs_dir))
         return done
 
-    def one(job: Job) -> dict:
+    out_of_room = threading.Event()
+
+    def one(job: Job) -> dict | None:
+        free = shutil.disk_usage(runs_dir).free
+        if free < MIN_FREE_BYTES:
+            if not out_of_room.is_set():
+                out_of_room.set()
+                log(f"study: {free / 1e6:.0f} MB free in {runs_dir} (a run writes up to ~100 MB): no more runs "
+                    f"started; free some space and run the study again to do the {len(jobs) - len(done)} left")
+            return None
         return finish(run_job(job, goal_paths[job.goal, job.tool], runs_dir, variants[job.variant], extra))
 
     with ThreadPoolExecutor(max_workers=max(1, parallel)) as pool:

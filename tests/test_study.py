@@ -105,6 +105,25 @@ def test_resume_skips_runs_on_record_and_a_cut_record_is_redone(tmp_path):
                                      ("tilt", "train_a", "full", 2)]
 
 
+def test_resume_redoes_runs_that_gave_no_outcome_and_keeps_failed_ones(tmp_path):
+    specs = study.goal_specs(["straight"])
+    records = [record("straight", "train_a", "full", 1, "no run", None),  # the runtime wrote no summary
+               record("straight", "train_a", "full", 2, "disk", 0.9),  # its log could not be written
+               record("straight", "train_a", "full", 3, "max steps", 0.4)]  # an outcome: a failed run
+    jobs = study.plan_jobs(specs, ["train_a"], ["full"], [1, 2, 3], study.done_keys(records))
+    assert [j.seed for j in jobs] == [1, 2]
+
+
+def test_a_full_disk_starts_no_run_and_says_so(tmp_path, monkeypatch):
+    monkeypatch.setattr(study, "MIN_FREE_BYTES", 1 << 62)  # more than any disk has free
+    monkeypatch.setattr(study, "run_job", lambda *a, **k: pytest.fail("a run was started"))
+    lines = []
+    jobs = study.plan_jobs(study.goal_specs(["straight"]), ["train_a"], ["full"], [1, 2, 3])
+    done = study.run_study(jobs, {}, tmp_path, {"full": ()}, 2, log=lines.append)
+    assert done == [] and not (tmp_path / "runs.jsonl").exists()
+    assert len(lines) == 1 and "MB free in" in lines[0] and "run the study again" in lines[0]
+
+
 def test_summary_counts_failed_runs_as_failed_and_keeps_their_iou():
     rows = study.summarise([record("tilt", "unseen", "full", 1, iou=0.8),
                             record("tilt", "unseen", "full", 2, "max steps", 0.4),

@@ -188,7 +188,7 @@ def main(argv=None) -> int:
     records = study.load_records(runs_dir / "runs.jsonl")
     specs = [study.GoalSpec(name, "", {}) for name in goals]
     jobs = study.plan_jobs(specs, [tool], variants, seeds,
-                           {(r["goal"], r["tool"], r["variant"], r["seed"]) for r in records})
+                           study.done_keys(records))
     if jobs and not args.report_only:
         print(f"scrape_study: {len(jobs)} runs to do, {args.parallel} at a time")
         ray = scale.connect(args.ray) if args.ray else None

@@ -67,7 +67,7 @@ def main(argv=None) -> int:
         return 2
     records = study.load_records(args.runs_dir / "runs.jsonl")
     if not args.report_only:
-        done = {(r["goal"], r["tool"], r["variant"], r["seed"]) for r in records}
+        done = study.done_keys(records)
         jobs = study.plan_jobs(specs, tools, variants, seeds, done)
         where = scale.describe(ray) if ray else f"{args.parallel} at a time"
         print(f"study: {len(specs)} goals x {len(tools)} tools x {len(variants)} variants x {len(seeds)} seeds; "

@@ -80,8 +80,7 @@ def main() -> int:
         if name in skip or not tools:
             continue
         paths = study.write_goals(specs, tools, runs_dir, config.cell.table_height_m)
-        jobs = study.plan_jobs(specs, tools, vs, seeds, {(r["goal"], r["tool"], r["variant"], r["seed"])
-                                                         for r in records})
+        jobs = study.plan_jobs(specs, tools, vs, seeds, study.done_keys(records))
         print(f"{name}: {len(jobs)} runs to do", flush=True)
         if jobs and not args.report_only:
             bar, progress = study.progress_bar(len(jobs), name)

@@ -331,8 +331,7 @@ def main() -> int:
         paths = study.write_goals(specs, [tool], out, config.cell.table_height_m)
         records = study.load_records(out / "runs.jsonl")
         seeds = study.seeds_list(args.runs)
-        jobs = study.plan_jobs(specs, [tool], variants, seeds, {(r["goal"], r["tool"], r["variant"], r["seed"])
-                                                                for r in records})
+        jobs = study.plan_jobs(specs, [tool], variants, seeds, study.done_keys(records))
         print(f"twin: {len(records)} runs on record in {out}, {len(jobs)} to go", flush=True)
         records += study.run_study(jobs, paths, out, variants, args.parallel, log=lambda m: print("   ", m, flush=True))
         rows = {(r["goal"], r["variant"]): r for r in study.summarise(records)}
