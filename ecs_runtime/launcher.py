@@ -230,6 +230,8 @@ class Cell:
                 self._unlock()
                 raise CellError(str(exc)) from None
         mirror, seen = heartbeats(self.bus)
+        # The processes just heard count as live: waiting for their next heartbeat cost an attach up to a period.
+        seen.update({name: msg for name, msg in live.items() if name in {PROCESS_NAMES[k] for k in self.need}})
         try:
             for key in missing:  # a child that cannot start stops the ones started before it (the except below)
                 log_file = (open(self.log_dir / f"{PROCESS_NAMES[key]}.log", "w") if self.log_dir is not None else

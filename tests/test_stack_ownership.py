@@ -1,6 +1,7 @@
 """A job never adopts a stack it did not start unless told to (--attach), and then only one that runs its config;
 a child that cannot start stops the ones started before it."""
 import json
+import os
 import subprocess
 import sys
 
@@ -72,3 +73,29 @@ def test_on_hardware_the_job_starts_nothing_and_asks_for_no_twin():
         with Cell(config, path, ["lcm.url=memq://"], need=("sim", "bridge", "ft")):
             pass
     assert "ecs-sim" not in str(error.value)
+
+
+def test_attach_takes_the_heartbeats_it_has_heard_and_waits_for_no_more(tmp_path, monkeypatch):
+    """Each process of the stack beats once, before the job looks (and never again here): the job attaches on
+    those, it does not wait a period (or, for silent ones, its 30 s timeout) for the next."""
+    from ecs_runtime import auth, launcher
+    from ecs_runtime.config import EcsConfig, config_fingerprint, default_config_path, load_config
+    from ecs_runtime.ecs_lcm import heartbeat_t
+    path = default_config_path().parent / "hardware.toml"
+    sets = ["lcm.url=memq://", f"bridge.auth_key_file={auth.write_key_file(tmp_path / 'arm.key')}"]
+    config = load_config(EcsConfig, path, sets)
+
+    def heard_once(bus, window_s=1.5, more_s=2.5, enough=()):
+        beats = {}
+        for name in enough:
+            msg = heartbeat_t()
+            msg.process, msg.pid, msg.state = name, os.getpid(), heartbeat_t.STATE_RUNNING
+            msg.config_sha256 = config_fingerprint(path, sets)
+            beats[name] = msg
+        return beats
+    monkeypatch.setattr(launcher, "live_processes", heard_once)
+    wait_live = launcher.Cell._wait_live  # a job that waited for more would fail in 0.5 s, not 30
+    monkeypatch.setattr(launcher.Cell, "_wait_live", lambda self, mirror, seen, timeout_s=30.0:
+                        wait_live(self, mirror, seen, 0.5))
+    with launcher.Cell(config, path, sets, need=("bridge", "ft")) as cell:
+        assert cell.attach
