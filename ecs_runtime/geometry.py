@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial import ConvexHull, QhullError
 
 
 def furthest_pair(points: np.ndarray) -> np.ndarray:
@@ -12,6 +11,9 @@ def furthest_pair(points: np.ndarray) -> np.ndarray:
         return np.stack([points[0], points[0]])
     candidates = points
     if len(points) > 3:
+        # Imported here: only the twin (its labeler and ground truth) gets this far, and scipy.spatial costs every
+        # process that imports this module ~0.3 s of start-up and ~28 MB it would not use on the robot PC.
+        from scipy.spatial import ConvexHull, QhullError
         try:
             candidates = points[ConvexHull(points[:, :2]).vertices]
         except QhullError:  # collinear in xy: the extremes along the principal direction

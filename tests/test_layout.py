@@ -60,3 +60,10 @@ def test_every_robot_pc_module_imports_without_the_twin_or_training():
     assert proc.returncode == 0, proc.stderr
     count = int(proc.stdout.split()[-1])
     assert count >= len(list((REPO / "ecs_runtime").rglob("*.py"))) - 1  # every module, __init__ of the root aside
+
+
+def test_the_runtime_starts_without_scipy():
+    """scipy.spatial is the labeler's (the twin's scanner): importing it cost ecs-runtime ~0.3 s and ~28 MB."""
+    code = "import sys, ecs_runtime.runtime; print(sorted(m for m in sys.modules if m.split('.')[0] == 'scipy'))"
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=REPO)
+    assert proc.returncode == 0 and proc.stdout.strip() == "[]", proc.stdout[-500:] + proc.stderr[-500:]
