@@ -239,10 +239,11 @@ def run_study(jobs: list[Job], goal_paths: dict, runs_dir: Path, variants: dict,
     def one(job: Job) -> dict | None:
         free = shutil.disk_usage(runs_dir).free
         if free < MIN_FREE_BYTES:
-            if not out_of_room.is_set():
-                out_of_room.set()
-                log(f"study: {free / 1e6:.0f} MB free in {runs_dir} (a run writes up to ~100 MB): no more runs "
-                    f"started; free some space and run the study again to do the {len(jobs) - len(done)} left")
+            with lock:  # said once, whichever worker finds it first
+                if not out_of_room.is_set():
+                    out_of_room.set()
+                    log(f"study: {free / 1e6:.0f} MB free in {runs_dir} (a run writes up to ~100 MB): no more runs "
+                        f"started; free some space and run the study again to do the {len(jobs) - len(done)} left")
             return None
         return finish(run_job(job, goal_paths[job.goal, job.tool], runs_dir, variants[job.variant], extra))
 
