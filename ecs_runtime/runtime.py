@@ -121,11 +121,16 @@ class Planned:
 
 class Phases:
     """Wall time of each part of one action, in ms (summary.json: plans[i].phases_ms and the medians): where an
-    action's time goes beyond the arm's move and settle."""
+    action's time goes beyond the arm's move and settle; and the process's CPU time over the action (plans[i].cpu_ms),
+    which another process on the host does not lengthen by waiting for a core."""
 
     def __init__(self):
         self.ms: dict[str, float] = {}
         self._last = time.perf_counter()
+        self._cpu_start = time.process_time()
+
+    def cpu_ms(self) -> float:
+        return round(1e3 * (time.process_time() - self._cpu_start), 2)
 
     def mark(self, name: str) -> None:
         now = time.perf_counter()
@@ -438,6 +443,7 @@ class Runtime:
                 self.mppi.shift()
                 phases.mark("publish")
                 record.plans[-1]["phases_ms"] = phases.ms
+                record.plans[-1]["cpu_ms"] = phases.cpu_ms()
         except Stop as stop:
             return stop
         except ArmClientError as exc:  # the bridge stopped answering (no state, no arm): it holds the arm

@@ -332,9 +332,10 @@ def test_each_executed_action_says_where_its_time_went(runtime, tmp_path):
         assert list(plan["phases_ms"]) == ["cloud", "wrench", "plan", "measure", "send", "move", "settle", "dwell",
                                            "publish"]
         assert all(v >= 0 for v in plan["phases_ms"].values())
+        assert plan["cpu_ms"] > 0  # it planned: the process did work
     summary = json.loads(write_report(rt.record, tmp_path, "max steps", "", 1.0, 0)[0].read_text())
     assert set(summary["action_phases_ms_median"]) == set(rt.record.plans[0]["phases_ms"])
-    assert summary["actions_per_s"] > 0
+    assert summary["actions_per_s"] > 0 and summary["action_cpu_ms_median"] > 0
 
 
 @pytest.mark.parametrize("band_n", [0.0, 0.2])
@@ -357,12 +358,16 @@ def test_a_contact_that_never_settles_ends_the_run_saying_so(runtime):
 
 
 def test_action_phases_known_numbers():
-    plans = [{"phases_ms": {"cloud": 10.0, "move": 40.0, "settle": 200.0, "plan": 50.0}},
-             {"phases_ms": {"cloud": 30.0, "move": 60.0, "settle": 240.0, "plan": 70.0}}, {"index": 2}]
+    plans = [{"phases_ms": {"cloud": 10.0, "move": 40.0, "settle": 200.0, "plan": 50.0, "dwell": 100.0},
+              "cpu_ms": 30.0},
+             {"phases_ms": {"cloud": 30.0, "move": 60.0, "settle": 240.0, "plan": 70.0, "dwell": 100.0},
+              "cpu_ms": 50.0}, {"index": 2}]
     figures = action_phases(plans)
-    assert figures["action_phases_ms_median"] == {"cloud": 20.0, "move": 50.0, "settle": 220.0, "plan": 60.0}
-    assert figures["action_overhead_ms_median"] == 80.0  # (60 + 100) / 2: everything but move and settle
-    assert figures["actions_per_s"] == round(2 / 0.7, 3)  # 2 actions in 300 + 400 ms
+    assert figures["action_phases_ms_median"] == {"cloud": 20.0, "move": 50.0, "settle": 220.0, "plan": 60.0,
+                                                  "dwell": 100.0}
+    assert figures["action_overhead_ms_median"] == 80.0  # (60 + 100) / 2: everything but move, settle and dwell
+    assert figures["action_cpu_ms_median"] == 40.0
+    assert figures["actions_per_s"] == round(2 / 0.9, 3)  # 2 actions in 400 + 500 ms
     assert action_phases([{"index": 0}]) == {}
 
 

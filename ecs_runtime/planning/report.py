@@ -142,20 +142,27 @@ def picture(record: RunRecord, goal_area, realized, value, path: Path) -> None:
     plt.close(fig)
 
 
-PHYSICS_PHASES = ("move", "settle")  # the arm's own time; everything else of an action is ours
+# The arm's own time, on its clock: the move, the settle, and the settle_s dwell after it; everything else is ours
+PHYSICS_PHASES = ("move", "settle", "dwell")
 
 
 def action_phases(plans: list[dict]) -> dict:
-    """Median wall ms of each phase of the executed actions, the median of everything but the arm's move and
-    settle, and actions per second of wall time while servoing."""
+    """Median wall ms of each phase of the executed actions, the median of everything but the arm's move, settle
+    and dwell, the runtime's median CPU ms per action (all its threads), and actions per second of wall time while
+    servoing."""
     timed = [p["phases_ms"] for p in plans if "phases_ms" in p]
     if not timed:
         return {}
     names = list(dict.fromkeys(name for t in timed for name in t))
     ours = [sum(v for k, v in t.items() if k not in PHYSICS_PHASES) for t in timed]
-    return {"action_phases_ms_median": {k: round(float(np.median([t.get(k, 0.0) for t in timed])), 2) for k in names},
-            "action_overhead_ms_median": round(float(np.median(ours)), 2),
-            "actions_per_s": round(1e3 * len(timed) / sum(sum(t.values()) for t in timed), 3)}
+    figures = {"action_phases_ms_median": {k: round(float(np.median([t.get(k, 0.0) for t in timed])), 2)
+                                           for k in names},
+               "action_overhead_ms_median": round(float(np.median(ours)), 2),
+               "actions_per_s": round(1e3 * len(timed) / sum(sum(t.values()) for t in timed), 3)}
+    cpu = [p["cpu_ms"] for p in plans if "cpu_ms" in p]
+    if cpu:
+        figures["action_cpu_ms_median"] = round(float(np.median(cpu)), 2)
+    return figures
 
 
 PLANNER_INPUTS = "planner_inputs.npz"

@@ -11,8 +11,8 @@
   decisions  the planner graph's check recorded in the model's metadata (tools/make_planner.py)
   collect    data collection with 2 workers on the twin (tools/collect.py into a temporary folder): transitions/s
   twin       the four paper goals x --runs seeds on the twin with the planner graph and with the fp32 rollout graph
-             (the servoing study's runner, ecs_twin.study): IoU of each, and the action time outside move and settle
-             (summary.json's phases)
+             (the servoing study's runner, ecs_twin.study): IoU of each, and the action time outside the arm's move,
+             settle and dwell (summary.json's phases)
 Not a test: figures depend on the host; the machine is shared, so every comparison is in one run.
 """
 from __future__ import annotations
@@ -347,7 +347,7 @@ def main() -> int:
         ours = [s["action_overhead_ms_median"] for s in summaries if "action_overhead_ms_median" in s]
         rate = [s["actions_per_s"] for s in summaries if "actions_per_s" in s]
         if ours:
-            report.row("action time outside move and settle (median of runs)", f"{np.median(ours):.0f} ms",
+            report.row("action time outside move, settle, dwell (median of runs)", f"{np.median(ours):.0f} ms",
                        "<= 40 ms", float(np.median(ours)) <= 40.0)
             report.row("actions per second while servoing (median of runs)", f"{np.median(rate):.2f}", "-", None)
         phases = [s["action_phases_ms_median"] for s in summaries if "action_phases_ms_median" in s]

@@ -1,13 +1,13 @@
 #!/usr/bin/env python3
 """Every acceptance figure of the live view and the scale-out, each next to its target.
 
-    .venv/bin/python tools/bench/view_acceptance.py [--pairs 8] [--skip record,live,ray,raystudy]
+    .venv/bin/python tools/bench/view_acceptance.py [--pairs 12] [--skip record,live,ray,raystudy]
 
   record    one twin run of goals/straight.json with --record-view: each entity's rows in view.rrd (read back with
             Rerun's own reader) against what the run implies; ecs-view --log on the same log, events/s
   live      --pairs pairs of goals/straight.json runs (seeds 1..N) without and with a live `ecs-view --save` on the
-            run's bus, the order alternating: the runtime's per-action time (its phases summed, median per run), the
-            median change over the pairs and their spread
+            run's bus, the order alternating: the runtime's per-action time (whole, and outside the arm's move, settle
+            and dwell) and its CPU per action, median per run; the median change over the pairs and their quartiles
   ray       tools/collect.py on the local path and on a two-node Ray cluster started on this host (`ray start`):
             the manifest's schema each way, transitions/s side by side
   raystudy  a 5-seed study of goals/tilt.json, local runner and Ray: per-seed IoUs equal
@@ -52,6 +52,17 @@ def run_goal(goal: str, seed: int, out_dir: Path, *extra: str) -> dict:
 def action_ms(summary: dict) -> float:
     """The runtime's median time per action: its phases (cloud, wrench, plan, ... publish) summed."""
     return statistics.median(sum(p["phases_ms"].values()) for p in summary["plans"])
+
+
+def change(value: float, base: float) -> float:
+    return 100.0 * (value / base - 1.0)
+
+
+def spread(values: list[float], bases: list[float]) -> str:
+    """Each pair's % change: the median and the quartiles."""
+    changes = [change(v, b) for v, b in zip(values, bases)]
+    q1, _, q3 = statistics.quantiles(changes, n=4) if len(changes) > 1 else changes * 3
+    return f"{statistics.median(changes):+.1f} % [{q1:+.1f} .. {q3:+.1f}]"
 
 
 def part_record(report: Report, work: Path) -> None:
@@ -115,7 +126,7 @@ def part_live(report: Report, work: Path, pairs: int) -> None:
         seen.append(out.strip().splitlines()[-1] if out.strip() else "no output")
         return run
 
-    overhead = ([], [])
+    overhead, cpu = ([], []), ([], [])
     for seed in range(1, pairs + 1):
         plain_first = seed % 2 == 1
         first = run_goal("straight", seed, work / "live", "--set", f"lcm.url={url}") if plain_first else \
@@ -130,29 +141,33 @@ def part_live(report: Report, work: Path, pairs: int) -> None:
         for k, run in enumerate((plain, viewed)):
             plan[k].append(statistics.median(p["phases_ms"]["plan"] for p in run["summary"]["plans"]))
             overhead[k].append(run["summary"]["action_overhead_ms_median"])
+            cpu[k].append(run["summary"]["action_cpu_ms_median"])
         without.append(action_ms(plain["summary"]))
         with_view.append(action_ms(viewed["summary"]))
-        print(f"    seed {seed} ({'alone first' if plain_first else 'viewed first'}): {without[-1]:.1f} ms per "
-              f"action alone, {with_view[-1]:.1f} ms with the view ({100 * (with_view[-1] / without[-1] - 1):+.1f} %;"
-              f" {seen[-1]})")
+        print(f"    seed {seed} ({'alone first' if plain_first else 'viewed first'}): whole action {without[-1]:.1f} "
+              f"-> {with_view[-1]:.1f} ms ({change(with_view[-1], without[-1]):+.1f} %), outside the arm's motion "
+              f"{overhead[0][-1]:.1f} -> {overhead[1][-1]:.1f} ms ({change(overhead[1][-1], overhead[0][-1]):+.1f} "
+              f"%), CPU {cpu[0][-1]:.1f} -> {cpu[1][-1]:.1f} ms; {seen[-1]}")
     a, b = statistics.median(without), statistics.median(with_view)
-    report.row("per-action ms, runtime alone (median of runs)", f"{a:.1f}", "figure", None)
-    report.row("per-action ms, live ecs-view beside it", f"{b:.1f}", "figure", None)
-    ratios = sorted(100.0 * (v / w - 1.0) for v, w in zip(with_view, without))
-    report.row("per-pair changes, min .. max", f"{ratios[0]:+.0f} .. {ratios[-1]:+.0f} %", "figure", None)
-    report.row("change of the whole action's time (median of pairs)", f"{statistics.median(ratios):+.1f} %",
+    report.row("whole action ms, runtime alone | live ecs-view beside it (median of runs)", f"{a:.1f} | {b:.1f}",
                "figure", None)
-    # The target is judged on the runtime's own part of an action: its move and settle are the twin's simulated
-    # seconds, paced by how fast the host steps MuJoCo (on hardware they are the arm's, whatever the load).
-    own = sorted(100.0 * (v / w - 1.0) for v, w in zip(overhead[1], overhead[0]))
-    report.row("runtime's own per-action time (outside move, settle): alone | viewed ms",
+    report.row("change of the whole action's time, pairs' median [quartiles]", spread(with_view, without),
+               "figure", None)
+    # The target is judged on the runtime's own part of an action: the move, settle and dwell are the arm's time on
+    # its clock (on the twin its simulated seconds; on hardware the arm's, whatever the load). Its CPU per action
+    # (all the runtime's threads) is the work the view could add to it without the host's scheduling noise.
+    own = [change(v, w) for v, w in zip(overhead[1], overhead[0])]
+    report.row("runtime's own per-action time (outside the arm's move, settle, dwell): alone | viewed ms",
                f"{statistics.median(overhead[0]):.1f} | {statistics.median(overhead[1]):.1f}", "figure", None)
-    change = statistics.median(own)
-    report.row("change of the runtime's own per-action time (median of pairs)", f"{change:+.1f} %", "< 5 %",
-               abs(change) < 5.0)
+    report.row("change of the runtime's own per-action time, pairs' median [quartiles]",
+               spread(overhead[1], overhead[0]), "< 5 %", abs(statistics.median(own)) < 5.0)
+    report.row("runtime's CPU per action: alone | viewed ms",
+               f"{statistics.median(cpu[0]):.1f} | {statistics.median(cpu[1]):.1f}", "figure", None)
+    report.row("change of the runtime's CPU per action, pairs' median [quartiles]", spread(cpu[1], cpu[0]), "< 5 %",
+               abs(statistics.median(change(v, w) for v, w in zip(cpu[1], cpu[0]))) < 5.0)
     p0, p1 = statistics.median(plan[0]), statistics.median(plan[1])
     report.row("its planning phase alone: ms without | with the view",
-               f"{p0:.1f} | {p1:.1f} ({100 * (p1 - p0) / p0:+.1f} %)", "figure", None)
+               f"{p0:.1f} | {p1:.1f} ({change(p1, p0):+.1f} %)", "figure", None)
     share = statistics.median(c / r for c, r in zip(cpu_s, run_s))
     report.row("live view's CPU, share of one core over the run", f"{100 * share:.0f} %", "figure", None)
     got = all("messages" in s and not s.startswith("ecs-view: 0 ") for s in seen)
@@ -161,7 +176,7 @@ def part_live(report: Report, work: Path, pairs: int) -> None:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--pairs", type=int, default=8)
+    parser.add_argument("--pairs", type=int, default=12)
     parser.add_argument("--skip", default="", help="comma-separated parts to skip")
     args = parser.parse_args()
     skip = set(filter(None, args.skip.split(",")))
