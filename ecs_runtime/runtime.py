@@ -31,6 +31,7 @@ from ecs_runtime.clock import ClockStalled, handle_pending
 from ecs_runtime.calibration.files import CalibrationFileError, load_camera, load_ft
 from ecs_runtime.config import EcsConfig, add_config_args, config_from_args, default_config_path
 from ecs_runtime.geometry import line_distance
+from ecs_runtime.perception import import_open3d_early
 from ecs_runtime.perception.cloud import EmptyCloudError, prepare_cloud
 from ecs_runtime.perception.labeler import LabelerConfig, label_scan, scan_region
 from ecs_runtime.files import slug
@@ -235,13 +236,17 @@ class Runtime:
         msg.severity, msg.latched, msg.message = FAULT.SEVERITY_ERROR, False, message
         self.bus.publish(channels.FAULT, msg.encode())
 
-    def execute(self, T_target: np.ndarray, what: str, phases: Phases) -> float:
-        """Sends one target, waits until it is reached and the arm has settled; returns the move-end utime."""
+    def execute(self, T_target: np.ndarray, what: str, phases: Phases, accepted=None) -> float:
+        """Sends one target, calls accepted() once the bridge has taken it, waits until it is reached and the arm
+        has settled; returns the move-end utime."""
         try:
             self.arm.send_and_confirm(T_target)
         except ArmClientError as exc:
             raise Stop(FAULT.FAULT_COMMAND_REJECTED, f"{what}: {exc}", "bridge fault") from None
         phases.mark("send")
+        if accepted is not None:
+            accepted()
+            phases.mark("publish")
         if not self.arm.reached(self.rc.step_timeout_s):
             raise Stop(FAULT.FAULT_COMMAND_EXPIRED, f"{what}: target not reached in {self.rc.step_timeout_s} s",
                        "bridge fault")
@@ -437,11 +442,12 @@ class Runtime:
                 if refused is not None:
                     raise refused
                 action, planning_ms, plan_cost = self.commit(index, planned)
-                T_target = T_world_ee @ se3.exp6(action)
-                move_end = self.execute(T_target, f"action {index}", phases)
-                self.publish_status(index, plan_cost, planning_ms, action, ecs_lcm.planner_status_t.SAFETY_OK, "")
                 self.mppi.shift()
-                phases.mark("publish")
+                T_target = T_world_ee @ se3.exp6(action)
+                # The status says the action is planned and the bridge has it, when it is so (not once it is done):
+                # what a view shows and what the start-up figure times
+                move_end = self.execute(T_target, f"action {index}", phases, accepted=lambda: self.publish_status(
+                    index, plan_cost, planning_ms, action, ecs_lcm.planner_status_t.SAFETY_OK, ""))
                 record.plans[-1]["phases_ms"] = phases.ms
                 record.plans[-1]["cpu_ms"] = phases.cpu_ms()
         except Stop as stop:
@@ -563,6 +569,14 @@ class Runtime:
 
 
 def main(argv: list[str] | None = None) -> int:
+    open3d_import = import_open3d_early()
+    try:
+        return serve(argv)
+    finally:
+        open3d_import.join()  # exiting while it loads would abort the process (ecs_runtime.perception)
+
+
+def serve(argv: list[str] | None) -> int:
     parser = argparse.ArgumentParser(prog=PROCESS, description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--goal", type=Path, required=True, help="goal file (goals/*.json)")

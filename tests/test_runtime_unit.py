@@ -329,8 +329,8 @@ def test_each_executed_action_says_where_its_time_went(runtime, tmp_path):
     rt, _ = runtime(STRAIGHT, "runtime.max_steps=2")
     rt.run()
     for plan in rt.record.plans:
-        assert list(plan["phases_ms"]) == ["cloud", "wrench", "plan", "measure", "send", "move", "settle", "dwell",
-                                           "publish"]
+        assert list(plan["phases_ms"]) == ["cloud", "wrench", "plan", "measure", "send", "publish", "move", "settle",
+                                           "dwell"]
         assert all(v >= 0 for v in plan["phases_ms"].values())
         assert plan["cpu_ms"] > 0  # it planned: the process did work
     summary = json.loads(write_report(rt.record, tmp_path, "max steps", "", 1.0, 0)[0].read_text())

@@ -4,7 +4,6 @@ The data set builder and the runtime both call `prepare_cloud`, so the model see
 from __future__ import annotations
 
 import numpy as np
-import open3d as o3d
 
 from ecs_runtime import se3
 from ecs_runtime.config import CloudConfig
@@ -17,6 +16,7 @@ class EmptyCloudError(ValueError):
 def prepare_cloud(points_camera: np.ndarray, T_base_camera: np.ndarray, T_base_ee: np.ndarray,
                   cfg: CloudConfig) -> np.ndarray:
     """(N, 3) camera-frame points -> (P, 3) float32 points in the EE frame."""
+    import open3d as o3d  # here, not at module level: see ecs_runtime.perception
     T_ee_camera = se3.inverse(T_base_ee) @ T_base_camera
     p = se3.transform_points(T_ee_camera, np.asarray(points_camera, float))
     p = p[np.all((p >= cfg.box_min_m) & (p <= cfg.box_max_m), axis=1)]

@@ -14,7 +14,6 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
-import open3d as o3d
 
 from ecs_runtime.geometry import furthest_pair, line_distance
 
@@ -54,6 +53,7 @@ def label_scan(scan_world: np.ndarray, ee_position_m: np.ndarray, force_n: float
     pts = pts[np.linalg.norm(pts[:, :2] - np.asarray(ee_position_m)[:2], axis=1) < cfg.radius_m]
     if len(pts) < cfg.min_cluster_points:
         return Label(False, None, len(pts), force_n)
+    import open3d as o3d  # here, not at module level: see ecs_runtime.perception
     pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
     labels = np.asarray(pcd.cluster_dbscan(eps=cfg.cluster_eps_m, min_points=cfg.cluster_min_points))
     valid = labels[labels >= 0]
