@@ -336,6 +336,7 @@ def test_each_executed_action_says_where_its_time_went(runtime, tmp_path):
     summary = json.loads(write_report(rt.record, tmp_path, "max steps", "", 1.0, 0)[0].read_text())
     assert set(summary["action_phases_ms_median"]) == set(rt.record.plans[0]["phases_ms"])
     assert summary["actions_per_s"] > 0 and summary["action_cpu_ms_median"] > 0
+    assert set(summary["startup_s"]) == {"arm_s", "approach_s"} and summary["startup_s"]["approach_s"] > 0
 
 
 @pytest.mark.parametrize("band_n", [0.0, 0.2])

@@ -27,6 +27,8 @@ class RunRecord:
     # What the planner saw at each action (planner_inputs.npz): to replay its decisions offline, e.g. to check a
     # planner graph's precision against fp32 on real states (ecs_train.planner).
     planner_inputs: list[tuple] = dataclasses.field(default_factory=list)
+    # Seconds on the stack's clock: arming the bridge, and the approach's moves (the arm's motion before any plan)
+    startup_s: dict = dataclasses.field(default_factory=dict)
 
     def add_measurement(self, index, T_world_ee, in_contact, line, force_n, scene) -> None:
         self.measurements.append({"index": index, "ee_position_m": np.asarray(T_world_ee)[:3, 3].round(5).tolist(),
@@ -188,6 +190,7 @@ def write_report(record: RunRecord, run_dir: Path, reason: str, message: str, wa
         "goal": record.goal.name, "goal_file": record.goal.path, "scene": record.goal.scene, "model": record.model,
         "config": record.config_path, "overrides": record.overrides, "seed": record.seed,
         "exit_reason": reason, "message": message, "steps": len(record.plans), "wall_time_s": round(wall_s, 2),
+        "startup_s": record.startup_s,
         "twin_time_s": None if twin_s is None else round(twin_s, 3),
         "iou": value, "goal_area_m2": goal_area.area, "realized_area_m2": realized.area,
         "goal_lines": len(record.goal.lines), "goal_reached": reason == "goal reached",

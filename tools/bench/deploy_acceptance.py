@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import ast
+import json
 import os
 import statistics
 import subprocess
@@ -239,7 +240,7 @@ def part_startup(report: Report, work: Path, repeats: int = 3) -> None:
     from ecs_runtime import channels
 
     print(f"startup: ecs-runtime --attach to a live stack, start -> first planned action, {repeats} times")
-    times = []
+    times, motion = [], []
     for k in range(repeats):
         url, port = private_lcm_url(), free_udp_port()
         procs, rec = Processes(), Recorder(url, (channels.HEARTBEAT, channels.PLANNER_STATUS))
@@ -263,6 +264,9 @@ def part_startup(report: Report, work: Path, repeats: int = 3) -> None:
                                      f"{(work / f'startup-{k}.log').read_text().strip()[-300:]}")
             times.append(rec.get(channels.PLANNER_STATUS)[0][0] - t0)  # its arrival, as the recorder stamped it
             runtime.wait(timeout=300)
+            runs = sorted((work / "startup-runs").glob("*/summary.json"), key=lambda f: f.stat().st_mtime)
+            startup = json.loads(runs[-1].read_text()).get("startup_s", {}) if runs else {}
+            motion.append(startup.get("approach_s", float("nan")))
         except AssertionError as exc:
             report.row("first planned action", "none", "<= 3 s", False)
             print(f"    {exc}")
@@ -270,9 +274,15 @@ def part_startup(report: Report, work: Path, repeats: int = 3) -> None:
         finally:
             procs.stop_all()
             rec.close()
-        print(f"    {k + 1}: {times[-1]:.2f} s")
+        print(f"    {k + 1}: {times[-1]:.2f} s, of which the approach's arm motion {motion[-1]:.2f} s")
     median = statistics.median(times)
     report.row("ecs-runtime start -> first planned action (median, s)", f"{median:.2f}", "<= 3 s", median <= 3.0)
+    # The approach (above the first goal line, then pressed onto it) is the arm's motion at the bridge's speed limit,
+    # on hardware as here; the rest is the software's: imports, the model, the wait for the stack, arming, the
+    # first cloud and plan.
+    report.row("  of it the approach's arm motion (median, s)", f"{statistics.median(motion):.2f}", "figure", None)
+    report.row("  the rest: start -> first planned action less the approach (median, s)",
+               f"{statistics.median(t - m for t, m in zip(times, motion)):.2f}", "figure", None)
 
 
 def main() -> int:

@@ -73,6 +73,17 @@ def spread(values: list[float], bases: list[float]) -> str:
     return f"{statistics.median(changes):+.1f} % [{q1:+.1f} .. {q3:+.1f}]"
 
 
+def change_interval(values: list[float], bases: list[float], statistic=np.median,
+                    resamples: int = 4000) -> tuple[float, float, float]:
+    """% change of statistic(values) against statistic(bases), and its 95 % bootstrap interval (each group resampled
+    with replacement, seeded: the same data give the same interval)."""
+    rng = np.random.default_rng(0)
+    v, b = np.asarray(values, float), np.asarray(bases, float)
+    draws = [change(statistic(rng.choice(v, len(v))), statistic(rng.choice(b, len(b)))) for _ in range(resamples)]
+    low, high = np.percentile(draws, [2.5, 97.5])
+    return change(statistic(v), statistic(b)), float(low), float(high)
+
+
 def part_record(report: Report, work: Path) -> None:
     print("record: goals/straight.json, seed 1, --record-view")
     run = run_goal("straight", 1, work / "record", "--record-view")
@@ -193,13 +204,14 @@ def part_alternating(report: Report, work: Path, runs: int) -> None:
     url = "udpm://239.255.76.67:17932?ttl=0"
     print(f"live, alternating: {runs} runs of goals/straight.json on {url}, a live ecs-view --save stopped and "
           "continued at every other action")
-    own_on, own_off, cpu_on, cpu_off, changes, cpu_changes = [], [], [], [], [], []
+    own_on, own_off, cpu_on, cpu_off, changes = [], [], [], [], []
+    phase_ms: dict[tuple[str, bool], list[float]] = {}
     for seed in range(1, runs + 1):
         viewer = subprocess.Popen([str(BIN / "ecs-view"), "--set", f"lcm.url={url}", "--save",
                                    str(work / f"alternating-{seed}.rrd")], stdout=subprocess.PIPE,
                                   stderr=subprocess.STDOUT, text=True)
         time.sleep(4.0)  # its imports and the bus subscription, before the run starts
-        bus, done = open_bus(url), threading.Event()
+        bus, done = open_bus(url + "&recv_buf_size=2097152"), threading.Event()  # the stack's clouds reach it too
         running: dict[int, bool] = {}  # action index -> whether the view worked from its status to the next
 
         def on_status(_channel, data):
@@ -229,29 +241,43 @@ def part_alternating(report: Report, work: Path, runs: int) -> None:
             if "phases_ms" not in plan or k - 1 not in running:
                 continue
             own = sum(v for name, v in plan["phases_ms"].items() if name not in PHYSICS_PHASES)
+            for name, v in plan["phases_ms"].items():
+                phase_ms.setdefault((name, running[k - 1]), []).append(v)
             (on if running[k - 1] else off).append(own)
             (c_on if running[k - 1] else c_off).append(plan["cpu_ms"])
         changes.append(change(statistics.median(on), statistics.median(off)))
-        cpu_changes.append(change(statistics.median(c_on), statistics.median(c_off)))
         own_on += on
         own_off += off
         cpu_on += c_on
         cpu_off += c_off
         print(f"    seed {seed}: {len(off)} actions without, {len(on)} with the view: outside the arm's motion "
               f"{statistics.median(off):.1f} -> {statistics.median(on):.1f} ms ({changes[-1]:+.1f} %), CPU "
-              f"{statistics.median(c_off):.1f} -> {statistics.median(c_on):.1f} ms ({cpu_changes[-1]:+.1f} %); "
+              f"{statistics.median(c_off):.1f} -> {statistics.median(c_on):.1f} ms; "
               f"{seen[-1] if seen else 'no output'}")
-    q = statistics.quantiles(changes, n=4) if len(changes) > 1 else changes * 3
+    # An action's own time is heavy-tailed on this host (a hiccup of the VM adds 100s of ms to one action: one run's
+    # mean moved +60 % while its median did not), so the target is judged on the median over every action of every
+    # run, with a bootstrap interval, met only when the whole interval is under 5 %; the mean is a figure.
+    median_change, low, high = change_interval(own_on, own_off)
     report.row("alternating: runtime's own per-action time without | with the view (median of actions, ms)",
-               f"{statistics.median(own_off):.1f} | {statistics.median(own_on):.1f}", "figure", None)
-    report.row("alternating: change of the runtime's own per-action time, runs' median [quartiles]",
-               f"{statistics.median(changes):+.1f} % [{q[0]:+.1f} .. {q[2]:+.1f}]", "< 5 %",
-               abs(statistics.median(changes)) < 5.0)
-    q = statistics.quantiles(cpu_changes, n=4) if len(cpu_changes) > 1 else cpu_changes * 3
+               f"{statistics.median(own_off):.1f} | {statistics.median(own_on):.1f} ({len(own_off)} | {len(own_on)} "
+               "actions)", "figure", None)
+    report.row("alternating: change of the runtime's own per-action time, median [95 % interval]",
+               f"{median_change:+.1f} % [{low:+.1f} .. {high:+.1f}]", "< 5 % (the interval)", high < 5.0)
+    mean_change, low, high = change_interval(own_on, own_off, np.mean)
+    report.row("alternating: the same, mean [95 % interval]", f"{mean_change:+.1f} % [{low:+.1f} .. {high:+.1f}]",
+               "figure", None)
+    q = statistics.quantiles(changes, n=4) if len(changes) > 1 else changes * 3
+    report.row("alternating: the same, runs' medians: median [quartiles]",
+               f"{statistics.median(changes):+.1f} % [{q[0]:+.1f} .. {q[2]:+.1f}]", "figure", None)
+    names = list(dict.fromkeys(name for name, _ in phase_ms))
+    print("    each phase, median ms without -> with the view: " + ", ".join(
+        f"{n} {statistics.median(phase_ms[n, False]):.1f} -> {statistics.median(phase_ms[n, True]):.1f}"
+        for n in names if (n, False) in phase_ms and (n, True) in phase_ms))
+    median_change, low, high = change_interval(cpu_on, cpu_off)
     report.row("alternating: runtime's CPU per action without | with the view (median of actions, ms)",
                f"{statistics.median(cpu_off):.1f} | {statistics.median(cpu_on):.1f}", "figure", None)
-    report.row("alternating: change of the runtime's CPU per action, runs' median [quartiles]",
-               f"{statistics.median(cpu_changes):+.1f} % [{q[0]:+.1f} .. {q[2]:+.1f}]", "figure", None)
+    report.row("alternating: change of the runtime's CPU per action, median [95 % interval]",
+               f"{median_change:+.1f} % [{low:+.1f} .. {high:+.1f}]", "figure", None)
 
 
 def main() -> int:
