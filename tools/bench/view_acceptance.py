@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Every acceptance figure of the live view and the scale-out, each next to its target.
 
-    .venv/bin/python tools/bench/view_acceptance.py [--pairs 6] [--runs 8]
+    .venv/bin/python tools/bench/view_acceptance.py [--pairs 6] [--runs 24] [--aa]
         [--skip record,live,alternating,ray,raystudy]
 
   record    one twin run of goals/straight.json with --record-view: each entity's rows in view.rrd (read back with
@@ -12,7 +12,8 @@
             (figures: the host's drift between runs moves them by up to 20 %)
   alternating  --runs runs of goals/straight.json, each with a live `ecs-view --save` stopped and continued at every
             other action: the runtime's own per-action time and CPU with and without the view working, consecutive
-            actions of one run compared, the median change over the runs (the target is judged here)
+            actions of one run compared (which parity has the view alternates by seed), the median change over
+            every action with a bootstrap interval (the target is judged here); --aa: the same with no view
   ray       tools/collect.py on the local path and on a two-node Ray cluster started on this host (`ray start`):
             the manifest's schema each way, transitions/s side by side
   raystudy  a 5-seed study of goals/tilt.json, local runner and Ray: per-seed IoUs equal
@@ -192,12 +193,13 @@ def part_live(report: Report, work: Path, pairs: int) -> None:
     report.row("live view received the runs' messages", "yes" if got else "no", "yes", got)
 
 
-def part_alternating(report: Report, work: Path, runs: int) -> None:
+def part_alternating(report: Report, work: Path, runs: int, aa: bool = False) -> None:
     """One live ecs-view beside each run, stopped (SIGSTOP) and continued (SIGCONT) at every other action, on the
     planner status that says an action was sent: consecutive actions of one run, with and without the view working,
     are the pairs, so the host's drift over seconds and minutes cancels (runs apart, it moved a run's action time by
     up to 20 %). A continued view first works off what waited in its socket, up to an action's worth more: the
-    "with" actions carry that too, so the change measured is, if anything, larger than a view's steady cost."""
+    "with" actions carry that too, so the change measured is, if anything, larger than a view's steady cost.
+    aa: the same with no view (a sleeping process stopped and continued): the design's own bias, which should be 0."""
     import threading
     from ecs_runtime import channels, ecs_lcm
     from ecs_runtime.bus import open_bus
@@ -207,9 +209,9 @@ def part_alternating(report: Report, work: Path, runs: int) -> None:
     own_on, own_off, cpu_on, cpu_off, changes = [], [], [], [], []
     phase_ms: dict[tuple[str, bool], list[float]] = {}
     for seed in range(1, runs + 1):
-        viewer = subprocess.Popen([str(BIN / "ecs-view"), "--set", f"lcm.url={url}", "--save",
-                                   str(work / f"alternating-{seed}.rrd")], stdout=subprocess.PIPE,
-                                  stderr=subprocess.STDOUT, text=True)
+        command = ([str(BIN / "ecs-view"), "--set", f"lcm.url={url}", "--save", str(work / f"alternating-{seed}.rrd")]
+                   if not aa else ["sleep", "3600"])
+        viewer = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         time.sleep(4.0)  # its imports and the bus subscription, before the run starts
         bus, done = open_bus(url + "&recv_buf_size=2097152"), threading.Event()  # the stack's clouds reach it too
         running: dict[int, bool] = {}  # action index -> whether the view worked from its status to the next
@@ -218,7 +220,10 @@ def part_alternating(report: Report, work: Path, runs: int) -> None:
             msg = ecs_lcm.planner_status_t.decode(data)
             if not np.isfinite(msg.cost):  # the closing status: no action
                 return
-            work_now = msg.action_index % 2 == 1
+            # Which parity works alternates by seed: with no view at all and one parity, odd actions and even ones
+            # differed by +4.1 % [-3.3 .. +11.2] over 12 runs; chance or a period-2 pattern in an action's time,
+            # one fixed parity would count it as the view's
+            work_now = (msg.action_index + seed) % 2 == 0
             viewer.send_signal(signal.SIGCONT if work_now else signal.SIGSTOP)
             running[msg.action_index] = work_now
 
@@ -283,7 +288,8 @@ def part_alternating(report: Report, work: Path, runs: int) -> None:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--pairs", type=int, default=6)
-    parser.add_argument("--runs", type=int, default=8, help="runs of the alternating part")
+    parser.add_argument("--runs", type=int, default=24, help="runs of the alternating part")
+    parser.add_argument("--aa", action="store_true", help="the alternating part with no view: its own bias")
     parser.add_argument("--skip", default="", help="comma-separated parts to skip")
     args = parser.parse_args()
     skip = set(filter(None, args.skip.split(",")))
@@ -295,7 +301,7 @@ def main() -> int:
         if "live" not in skip:
             part_live(report, work, args.pairs)
         if "alternating" not in skip:
-            part_alternating(report, work, args.runs)
+            part_alternating(report, work, args.runs, args.aa)
         if "ray" not in skip or "raystudy" not in skip:
             from ray_acceptance import part_ray, part_ray_study
             if "ray" not in skip:
