@@ -403,10 +403,11 @@ class Runtime:
             return Stop(FAULT.FAULT_PROCESS_DIED, str(exc), "process died")
         except Stop as stop:
             return stop
-        record.startup_s["arm_s"] = round(self.clock.now_s() - started_s, 3)
+        armed_s = self.clock.now_s()
+        record.startup_s["arm_s"] = round(armed_s - started_s, 3)
         try:
             move_end = self.approach()
-            record.startup_s["approach_s"] = round(self.clock.now_s() - started_s - record.startup_s["arm_s"], 3)
+            record.startup_s["approach_s"] = round(self.clock.now_s() - armed_s, 3)
             log.info("armed in %.2f s, approach %.2f s", record.startup_s["arm_s"], record.startup_s["approach_s"])
             for index in range(rc.max_steps + 1):
                 phases = Phases()

@@ -148,6 +148,11 @@ def picture(record: RunRecord, goal_area, realized, value, path: Path) -> None:
 PHYSICS_PHASES = ("move", "settle", "dwell")
 
 
+def own_ms(phases_ms: dict) -> float:
+    """An action's wall ms outside the arm's own phases: the runtime's part of it."""
+    return sum(v for k, v in phases_ms.items() if k not in PHYSICS_PHASES)
+
+
 def action_phases(plans: list[dict]) -> dict:
     """Median wall ms of each phase of the executed actions, the median of everything but the arm's move, settle
     and dwell, the runtime's median CPU ms per action (all its threads), and actions per second of wall time while
@@ -156,7 +161,7 @@ def action_phases(plans: list[dict]) -> dict:
     if not timed:
         return {}
     names = list(dict.fromkeys(name for t in timed for name in t))
-    ours = [sum(v for k, v in t.items() if k not in PHYSICS_PHASES) for t in timed]
+    ours = [own_ms(t) for t in timed]
     figures = {"action_phases_ms_median": {k: round(float(np.median([t.get(k, 0.0) for t in timed])), 2)
                                            for k in names},
                "action_overhead_ms_median": round(float(np.median(ours)), 2),

@@ -44,7 +44,7 @@ from report import Report  # noqa: E402
 from test_view import entity_rows, strips_per_row  # noqa: E402
 from ecs_runtime import view  # noqa: E402
 from ecs_runtime.config import EcsConfig, load_config  # noqa: E402
-from ecs_runtime.planning.report import PHYSICS_PHASES  # noqa: E402
+from ecs_runtime.planning.report import own_ms  # noqa: E402
 from ecs_twin.study import run_result  # noqa: E402
 
 BIN = REPO / ".venv" / "bin"
@@ -67,11 +67,14 @@ def change(value: float, base: float) -> float:
     return 100.0 * (value / base - 1.0)
 
 
-def spread(values: list[float], bases: list[float]) -> str:
-    """Each pair's % change: the median and the quartiles."""
-    changes = [change(v, b) for v, b in zip(values, bases)]
+def median_quartiles(changes: list[float]) -> str:
     q1, _, q3 = statistics.quantiles(changes, n=4) if len(changes) > 1 else changes * 3
     return f"{statistics.median(changes):+.1f} % [{q1:+.1f} .. {q3:+.1f}]"
+
+
+def spread(values: list[float], bases: list[float]) -> str:
+    """Each pair's % change: the median and the quartiles."""
+    return median_quartiles([change(v, b) for v, b in zip(values, bases)])
 
 
 def change_interval(values: list[float], bases: list[float], statistic=np.median,
@@ -245,7 +248,7 @@ def part_alternating(report: Report, work: Path, runs: int, aa: bool = False) ->
         for k, plan in enumerate(plans[1:], start=1):  # action k's own phases follow action k-1's status
             if "phases_ms" not in plan or k - 1 not in running:
                 continue
-            own = sum(v for name, v in plan["phases_ms"].items() if name not in PHYSICS_PHASES)
+            own = own_ms(plan["phases_ms"])
             for name, v in plan["phases_ms"].items():
                 phase_ms.setdefault((name, running[k - 1]), []).append(v)
             (on if running[k - 1] else off).append(own)
@@ -271,9 +274,7 @@ def part_alternating(report: Report, work: Path, runs: int, aa: bool = False) ->
     mean_change, low, high = change_interval(own_on, own_off, np.mean)
     report.row("alternating: the same, mean [95 % interval]", f"{mean_change:+.1f} % [{low:+.1f} .. {high:+.1f}]",
                "figure", None)
-    q = statistics.quantiles(changes, n=4) if len(changes) > 1 else changes * 3
-    report.row("alternating: the same, runs' medians: median [quartiles]",
-               f"{statistics.median(changes):+.1f} % [{q[0]:+.1f} .. {q[2]:+.1f}]", "figure", None)
+    report.row("alternating: the same, runs' medians: median [quartiles]", median_quartiles(changes), "figure", None)
     names = list(dict.fromkeys(name for name, _ in phase_ms))
     print("    each phase, median ms without -> with the view: " + ", ".join(
         f"{n} {statistics.median(phase_ms[n, False]):.1f} -> {statistics.median(phase_ms[n, True]):.1f}"
