@@ -8,6 +8,9 @@ What it shows, in the base frame on one timeline of the messages' own stamps (tw
 cloud, the tool at its measured pose, the goal lines and the area they sweep, the predicted contact line of every
 planned step (coloured by step), the measured line of every action and the area swept so far, the raw and filtered
 wrench, MPPI's cost, p(contact), planning time and the swept-area IoU so far, and every fault as a text event.
+Live, it is an observer that keeps off the loop's way: it runs at idle priority, and what arrives while the runtime
+works on an action (from its camera request to the planner status that says the bridge has the action, ~0.1 s) is
+shown once the arm moves (--no-hold shows it at once).
 
 A run folder's summary.json names its goal file, config and overrides; --log takes them from there unless --goal /
 --config / --set say otherwise. Rerun is the optional [view] extra (pip install 'ecs[view]'); nothing else in ecs
@@ -35,7 +38,7 @@ from ecs_runtime.calibration.files import CalibrationFileError, load_camera
 from ecs_runtime.config import ConfigError, EcsConfig, add_config_args, load_config
 from ecs_runtime.messages import cloud_points
 from ecs_runtime.planning.goals import GoalError, GoalLimits, load_goal
-from ecs_runtime.planning.iou import iou, swept_area
+from ecs_runtime.planning.iou import iou, swept_area, swept_piece
 from ecs_runtime.spatula import SpatulaError, blade_frame_in_tool, load_spatula
 
 PROCESS = "ecs-view"
@@ -160,8 +163,8 @@ class ViewLogger:
         self.min_period_us = {ch: 1e6 / hz for ch, hz in rate_limit_hz.items()}
         self.last_logged_us: dict[str, int] = {}
         self.malformed: dict[str, int] = {}
-        self.measured_lines: list[np.ndarray] = []
-        self.measured_contact: list[bool] = []
+        self.last_measured: tuple[np.ndarray, bool] | None = None  # the previous action's line, in contact
+        self.realized_area = swept_area(np.zeros((0, 2, 3)))  # grown one piece an action, not rebuilt
         self.goal_area = swept_area(scene.goal_lines) if scene.goal_lines is not None else None
         self.action: int | None = None  # the runtime's latest action index (the "action" timeline)
         self.batches: dict = {}  # TOOL or a wrench kind -> [(utime, ...), ...], not yet sent
@@ -198,6 +201,9 @@ class ViewLogger:
         handler = self.handlers.get(channel)
         if handler is None:
             return
+        period = self.min_period_us.get(channel)
+        if period is not None and self.thinned_out(channel, data, period):
+            return  # before decoding: most of a 1 kHz stream's cost in Python was its decoder
         try:
             msg = channels.decode_as(channels.MESSAGE_TYPES[channel], data, channel)
         except ValueError as exc:
@@ -205,15 +211,20 @@ class ViewLogger:
             if self.malformed[channel] == 1:
                 log.warning("%s (skipped; later ones counted)", exc)
             return
-        period = self.min_period_us.get(channel)
         if period is not None:
-            last = self.last_logged_us.get(channel)
-            if last is not None and 0 <= msg.utime - last < period:
-                return
             self.last_logged_us[channel] = msg.utime
         if channel not in BATCHED:  # a batch carries its own stamps
             self.rec.set_time(TIMELINE, timestamp=msg.utime * 1e-6)
         handler(msg)
+
+    def thinned_out(self, channel: str, data: bytes, period_us: float) -> bool:
+        """Whether a rate-limited message falls within period_us of the last one shown, by its stamp read from the
+        encoding (every rate-limited type starts with int64 utime after lcm's 8-byte fingerprint). A message too short
+        to hold one is left to the decoder, which counts it as malformed."""
+        last = self.last_logged_us.get(channel)
+        if last is None or len(data) < 16:
+            return False
+        return 0 <= encoded_utime(data) - last < period_us
 
     def on_cloud(self, msg) -> None:
         points = cloud_points(msg)
@@ -278,10 +289,11 @@ class ViewLogger:
         self.set_action(msg.action_index)
         in_contact = bool(msg.num_steps and msg.contact_probability[0] >= 0.5)
         line = np.asarray(msg.line_world_m[0], float).reshape(2, 3) if msg.num_steps else np.zeros((2, 3))
-        self.measured_lines.append(line)
-        self.measured_contact.append(in_contact)
+        if in_contact and self.last_measured is not None and self.last_measured[1]:
+            self.realized_area = self.realized_area.union(swept_piece(self.last_measured[0], line))
+        self.last_measured = (line, in_contact)
+        realized = self.realized_area
         self.rec.log(MEASURED, rr.LineStrips3D([line] if in_contact else [], colors=MEASURED_COLOR, radii=0.002))
-        realized = swept_area(np.asarray(self.measured_lines), np.asarray(self.measured_contact))
         vertices, faces = area_mesh(realized)
         self.rec.log(REALIZED_AREA, rr.Mesh3D(vertex_positions=vertices + [0, 0, self.table_z() + 0.0005],
                                               triangle_indices=faces, albedo_factor=(*MEASURED_COLOR, 90)))
@@ -304,6 +316,48 @@ class ViewLogger:
     def on_fault(self, msg) -> None:
         level = "INFO" if msg.code == ecs_lcm.fault_t.FAULT_CLEARED else SEVERITY.get(msg.severity, "ERROR")
         self.rec.log(FAULTS, self.rr.TextLog(f"{msg.source}: fault {msg.code}: {msg.message}", level=level))
+
+
+def encoded_utime(data: bytes) -> int:
+    """The utime of an encoded message whose first field is int64 utime (lcm: big-endian, after the 8-byte
+    fingerprint)."""
+    return int.from_bytes(data[8:16], "big", signed=True)
+
+
+class HoldWhilePlanning:
+    """Live: what arrives while the runtime works on an action -- from its camera request, which opens the action's
+    own phases, to the planner status that says the bridge has the action -- waits, and is shown once the arm moves
+    (the view lags the bus by those ~0.1 s). On a 2-core host a view at idle priority beside those phases still
+    slowed them (the camera's cloud and the bridge's confirmation came later; the runtime's own time per action
+    +9 %); held, a message costs them a list append. A runtime that sends no status (it refused, stopped, or is gone)
+    holds the view at most max_hold_s."""
+
+    def __init__(self, handle, max_hold_s: float = 0.5, clock=time.monotonic):
+        self.handle, self.max_hold_s, self.clock = handle, max_hold_s, clock
+        self.held: list[tuple[str, bytes]] = []
+        self.since: float | None = None  # when the runtime's request opened the hold
+
+    def __call__(self, channel: str, data: bytes) -> None:
+        if channel == channels.CAMERA_REQUEST:
+            if self.since is None:
+                self.since = self.clock()
+        elif self.since is None:
+            self.handle(channel, data)
+        else:
+            self.held.append((channel, data))
+            if channel == channels.PLANNER_STATUS:
+                self.release()
+            else:
+                self.poll()
+
+    def poll(self) -> None:
+        if self.since is not None and self.clock() - self.since > self.max_hold_s:
+            self.release()
+
+    def release(self) -> None:
+        held, self.held, self.since = self.held, [], None
+        for channel, data in held:
+            self.handle(channel, data)
 
 
 def yield_cpu() -> None:
@@ -347,19 +401,22 @@ def replay(view: ViewLogger, path: Path, speed: float = 0.0, stop=lambda: False)
     return count
 
 
-def follow_bus(view: ViewLogger, url: str, stop, duration_s: float | None = None) -> int:
-    """Feeds every message on the bus to the view until stop() or duration_s. -> messages seen."""
+def follow_bus(view: ViewLogger, url: str, stop, duration_s: float | None = None, hold: bool = True) -> int:
+    """Feeds every message on the bus to the view until stop() or duration_s, held while the runtime plans
+    (HoldWhilePlanning) unless hold is False. -> messages seen."""
     try:
         bus = open_bus(url)
     except BusError as exc:
         raise ViewError(str(exc)) from None
     count = 0
+    feed = HoldWhilePlanning(view.handle) if hold else None
 
     def on_message(channel, data):
         nonlocal count
         count += 1
-        view.handle(channel, data)
-    for channel in view.handlers:  # only what it shows: the rest never reaches Python
+        (feed or view.handle)(channel, data)
+    # Only what it shows (and the runtime's camera request, which opens a hold): the rest never reaches Python
+    for channel in [*view.handlers, *([channels.CAMERA_REQUEST] if hold else [])]:
         bus.subscribe(re.escape(channel), on_message)
     end = None if duration_s is None else time.monotonic() + duration_s
     while not stop() and (end is None or time.monotonic() < end):
@@ -369,6 +426,10 @@ def follow_bus(view: ViewLogger, url: str, stop, duration_s: float | None = None
             if stop():
                 break
             raise ViewError(f"reading the bus {url}: {exc}") from None
+        if feed is not None:
+            feed.poll()
+    if feed is not None:
+        feed.release()
     view.flush()
     return count
 
@@ -432,6 +493,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--normal-priority", action="store_true",
                         help="live: run at normal priority (default: SCHED_IDLE, so that on a busy host the loop it "
                              "watches keeps the CPU and the view takes what is left)")
+    parser.add_argument("--no-hold", action="store_true",
+                        help="live: show each message at once, also while the runtime plans (default: what arrives "
+                             "between the runtime's camera request and its planner status waits for the status)")
     parser.add_argument("--full-rate", action="store_true",
                         help=f"every raw wrench and robot state (default: at most {RATE_LIMIT_HZ[channels.WRENCH_RAW]:g}"
                              f" and {RATE_LIMIT_HZ[channels.ROBOT_STATE]:g} Hz)")
@@ -478,7 +542,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.log:
             count = replay(view, args.log, args.speed, lambda: stopping)
         else:
-            count = follow_bus(view, config.lcm.url, lambda: stopping, args.duration)
+            count = follow_bus(view, config.lcm.url, lambda: stopping, args.duration, hold=not args.no_hold)
         rec.flush()
     except ViewError as exc:
         print(f"{PROCESS}: {exc}", file=sys.stderr)

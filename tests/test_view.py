@@ -14,6 +14,7 @@ from rerun.chunk import RrdReader
 from conftest import REPO
 from ecs_runtime import channels, ecs_lcm, view
 from ecs_runtime.config import EcsConfig, load_config
+from ecs_runtime.planning.iou import swept_area
 from ecs_runtime.runtime import main as runtime_main
 
 
@@ -61,10 +62,10 @@ def test_a_twin_run_records_every_entity_and_the_log_replays_to_the_same(tmp_pat
     assert entity_rows(out)[0] == rows
 
 
-def measured_message(index: int, line) -> bytes:
+def measured_message(index: int, line, in_contact: bool = True) -> bytes:
     msg = ecs_lcm.contact_state_t()
     msg.utime, msg.source, msg.producer, msg.action_index = 1_000_000 + index, msg.SOURCE_MEASURED, "labeler", index
-    msg.num_steps, msg.contact_probability = 1, [1.0]
+    msg.num_steps, msg.contact_probability = 1, [1.0 if in_contact else 0.0]
     msg.line_world_m, msg.wrench = [list(np.ravel(line))], [[0.0] * 6]
     return msg.encode()
 
@@ -86,6 +87,56 @@ def test_a_message_that_does_not_decode_is_counted_and_skipped(tmp_path):
     iou = [v for rb in batches[view.IOU] for v in rb.column(next(n for n in rb.schema.names
                                                                   if n.endswith(":scalars"))).to_pylist()]
     assert iou[-1] == [pytest.approx(1.0)]  # the measured lines swept exactly the goal's area
+
+
+def test_the_area_swept_so_far_grows_by_pieces_to_the_whole_runs_area(tmp_path):
+    rec = rr.RecordingStream("test", recording_id="area")
+    rec.save(str(tmp_path / "v.rrd"))
+    logger = view.ViewLogger(rr, rec, view.Scene(None, None, []))
+    rng = np.random.default_rng(3)
+    lines = np.array([[[0.5 + 0.01 * i, -0.04, 0.0], [0.5 + 0.01 * i, 0.04, 0.0]] for i in range(12)])
+    lines[:, :, :2] += rng.normal(0.0, 0.004, (12, 2, 2))
+    contact = np.array([1, 1, 1, 0, 1, 1, 0, 0, 1, 1, 1, 1], bool)  # gaps: no piece across a line out of contact
+    for i, (line, c) in enumerate(zip(lines, contact)):
+        logger.handle(channels.CONTACT_MEASURED, measured_message(i, line, c))
+    rec.disconnect()
+    whole = swept_area(lines, contact)
+    assert whole.area > 0.004
+    assert logger.realized_area.symmetric_difference(whole).area < 1e-9 * whole.area
+
+
+def test_a_live_view_holds_what_arrives_while_the_runtime_plans_until_the_bridge_has_the_action():
+    shown, now = [], [0.0]
+    feed = view.HoldWhilePlanning(lambda channel, data: shown.append(channel), max_hold_s=0.5, clock=lambda: now[0])
+    feed(channels.WRENCH_RAW, b"")  # the arm's time: shown at once
+    assert shown == [channels.WRENCH_RAW]
+    feed(channels.CAMERA_REQUEST, b"")  # the runtime's action opens
+    for channel in (channels.CAMERA_CLOUD, channels.WRENCH_RAW, channels.CONTACT_PREDICTED, channels.CONTACT_MEASURED):
+        now[0] += 0.02
+        feed(channel, b"")
+    assert shown == [channels.WRENCH_RAW]
+    feed(channels.PLANNER_STATUS, b"")  # the bridge has the action: everything, in the order it came
+    assert shown == [channels.WRENCH_RAW, channels.CAMERA_CLOUD, channels.WRENCH_RAW, channels.CONTACT_PREDICTED,
+                     channels.CONTACT_MEASURED, channels.PLANNER_STATUS]
+    feed(channels.FAULT, b"")
+    assert shown[-1] == channels.FAULT
+    # A runtime that asks and never sends its status (it refused the goal, it died) holds the view at most 0.5 s
+    shown.clear()
+    feed(channels.CAMERA_REQUEST, b"")
+    feed(channels.CAMERA_CLOUD, b"")
+    now[0] += 0.4
+    feed.poll()
+    assert shown == []
+    now[0] += 0.2
+    feed.poll()
+    assert shown == [channels.CAMERA_CLOUD]
+
+
+def test_the_rate_limited_streams_carry_their_stamp_where_the_view_reads_it_before_decoding():
+    for channel in view.RATE_LIMIT_HZ:
+        msg = channels.MESSAGE_TYPES[channel]()
+        msg.utime = 1_766_500_000_123_456
+        assert view.encoded_utime(msg.encode()) == msg.utime, channel
 
 
 def test_the_rate_limit_thins_a_stream_on_its_own_stamps(tmp_path):
@@ -139,7 +190,7 @@ def test_a_live_view_takes_only_its_channels_and_a_signal_ends_it_cleanly(tmp_pa
     rec.save(str(tmp_path / "v.rrd"))
     logger = view.ViewLogger(rr, rec, view.Scene(None, None, []))
     assert view.follow_bus(logger, "memq://", stop=lambda: bool(stopping)) == 0
-    assert sorted(bus.subscribed) == sorted(map(re.escape, logger.handlers))
+    assert sorted(bus.subscribed) == sorted(map(re.escape, [*logger.handlers, channels.CAMERA_REQUEST]))
     assert re.escape(channels.WRENCH_RAW) in bus.subscribed and ".*" not in bus.subscribed
     stopping.clear()
     monkeypatch.setattr(InterruptedBus, "handle_timeout", lambda self, ms: (_ for _ in ()).throw(OSError("bus gone")))

@@ -7,14 +7,20 @@ from shapely.geometry.base import BaseGeometry
 from shapely.ops import unary_union
 
 
+def swept_piece(a: np.ndarray, b: np.ndarray) -> BaseGeometry:
+    """The area swept from line a to line b ((2, 3) each), xy: the convex hull of the four endpoints, so crossing
+    endpoints cannot bow-tie."""
+    return MultiPoint(np.concatenate([a[:, :2], b[:, :2]]).tolist()).convex_hull
+
+
 def swept_area(lines: np.ndarray, in_contact: np.ndarray | None = None) -> BaseGeometry:
-    """Union of the quadrilaterals between consecutive lines (N, 2, 3), xy; a pair counts only when both lines are
-    in contact. Each quadrilateral is the convex hull of its four endpoints, so crossing endpoints cannot bow-tie."""
+    """Union of the swept pieces between consecutive lines (N, 2, 3), xy; a pair counts only when both lines are
+    in contact."""
     lines = np.asarray(lines, float)
     if in_contact is None:
         in_contact = np.ones(len(lines), bool)
-    pieces = [MultiPoint(np.concatenate([a[:, :2], b[:, :2]]).tolist()).convex_hull
-              for a, b, ca, cb in zip(lines[:-1], lines[1:], in_contact[:-1], in_contact[1:]) if ca and cb]
+    pieces = [swept_piece(a, b) for a, b, ca, cb in zip(lines[:-1], lines[1:], in_contact[:-1], in_contact[1:])
+              if ca and cb]
     return unary_union(pieces) if pieces else MultiPoint([]).convex_hull
 
 

@@ -23,6 +23,7 @@ Not a test: it runs the twin for minutes.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import resource
 import signal
@@ -86,6 +87,29 @@ def change_interval(values: list[float], bases: list[float], statistic=np.median
     draws = [change(statistic(rng.choice(v, len(v))), statistic(rng.choice(b, len(b)))) for _ in range(resamples)]
     low, high = np.percentile(draws, [2.5, 97.5])
     return change(statistic(v), statistic(b)), float(low), float(high)
+
+
+def neighbour_effects(actions: list[tuple[float, bool]]) -> list[float]:
+    """One run's actions in order, (own ms, whether the view worked): for each action whose two neighbours had the
+    other state, the log of its time against its neighbours' (their logs' mean), signed so that a positive value says
+    "slower with the view". A run's own pace (runs apart differ by up to 30 %) and a drift over seconds cancel."""
+    out = []
+    for (before, s0), (own, state), (after, s1) in zip(actions, actions[1:], actions[2:]):
+        if s0 == s1 != state:
+            effect = np.log(own) - 0.5 * (np.log(before) + np.log(after))
+            out.append(float(effect if state else -effect))
+    return out
+
+
+def clustered_median_change(runs: list[list[float]], resamples: int = 4000) -> tuple[float, float, float]:
+    """% change exp(median) - 1 of the pooled per-action effects, and its 95 % interval from a bootstrap over runs
+    (a run's actions resampled together: they share its pace), seeded."""
+    rng = np.random.default_rng(0)
+    pooled = np.concatenate(runs)
+    draws = [np.median(np.concatenate([runs[i] for i in rng.integers(0, len(runs), len(runs))]))
+             for _ in range(resamples)]
+    low, high = np.percentile(draws, [2.5, 97.5])
+    return tuple(100.0 * (np.exp(x) - 1.0) for x in (np.median(pooled), low, high))
 
 
 def part_record(report: Report, work: Path) -> None:
@@ -196,24 +220,27 @@ def part_live(report: Report, work: Path, pairs: int) -> None:
     report.row("live view received the runs' messages", "yes" if got else "no", "yes", got)
 
 
-def part_alternating(report: Report, work: Path, runs: int, aa: bool = False) -> None:
+def part_alternating(report: Report, work: Path, runs: int, aa: bool = False, save: Path | None = None,
+                     hold: bool = True) -> None:
     """One live ecs-view beside each run, stopped (SIGSTOP) and continued (SIGCONT) at every other action, on the
     planner status that says an action was sent: consecutive actions of one run, with and without the view working,
     are the pairs, so the host's drift over seconds and minutes cancels (runs apart, it moved a run's action time by
     up to 20 %). A continued view first works off what waited in its socket, up to an action's worth more: the
     "with" actions carry that too, so the change measured is, if anything, larger than a view's steady cost.
-    aa: the same with no view (a sleeping process stopped and continued): the design's own bias, which should be 0."""
+    aa: the same with no view (a sleeping process stopped and continued): the design's own bias, which should be 0.
+    Judged on each action against its two neighbours (neighbour_effects), so that neither the runs' different paces
+    nor their drift enter the interval; save: every run's actions as JSON."""
     import threading
     from ecs_runtime import channels, ecs_lcm
     from ecs_runtime.bus import open_bus
     url = "udpm://239.255.76.67:17932?ttl=0"
     print(f"live, alternating: {runs} runs of goals/straight.json on {url}, a live ecs-view --save stopped and "
           "continued at every other action")
-    own_on, own_off, cpu_on, cpu_off, changes = [], [], [], [], []
+    own_on, own_off, cpu_on, cpu_off, changes, effects, saved = [], [], [], [], [], [], []
     phase_ms: dict[tuple[str, bool], list[float]] = {}
     for seed in range(1, runs + 1):
-        command = ([str(BIN / "ecs-view"), "--set", f"lcm.url={url}", "--save", str(work / f"alternating-{seed}.rrd")]
-                   if not aa else ["sleep", "3600"])
+        command = ([str(BIN / "ecs-view"), "--set", f"lcm.url={url}", "--save", str(work / f"alternating-{seed}.rrd"),
+                    *([] if hold else ["--no-hold"])] if not aa else ["sleep", "3600"])
         viewer = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         time.sleep(4.0)  # its imports and the bus subscription, before the run starts
         bus, done = open_bus(url + "&recv_buf_size=2097152"), threading.Event()  # the stack's clouds reach it too
@@ -244,16 +271,19 @@ def part_alternating(report: Report, work: Path, runs: int, aa: bool = False) ->
         if not plans:
             print("    run failed:", run["line"])
             return
-        on, off, c_on, c_off = [], [], [], []
+        on, off, c_on, c_off, in_order = [], [], [], [], []
         for k, plan in enumerate(plans[1:], start=1):  # action k's own phases follow action k-1's status
             if "phases_ms" not in plan or k - 1 not in running:
                 continue
             own = own_ms(plan["phases_ms"])
+            in_order.append((own, running[k - 1]))
             for name, v in plan["phases_ms"].items():
                 phase_ms.setdefault((name, running[k - 1]), []).append(v)
             (on if running[k - 1] else off).append(own)
             (c_on if running[k - 1] else c_off).append(plan["cpu_ms"])
         changes.append(change(statistics.median(on), statistics.median(off)))
+        effects.append(neighbour_effects(in_order))
+        saved.append({"seed": seed, "actions": [{"own_ms": o, "view_working": w} for o, w in in_order]})
         own_on += on
         own_off += off
         cpu_on += c_on
@@ -262,15 +292,22 @@ def part_alternating(report: Report, work: Path, runs: int, aa: bool = False) ->
               f"{statistics.median(off):.1f} -> {statistics.median(on):.1f} ms ({changes[-1]:+.1f} %), CPU "
               f"{statistics.median(c_off):.1f} -> {statistics.median(c_on):.1f} ms; "
               f"{seen[-1] if seen else 'no output'}")
+    if save is not None:
+        save.write_text(json.dumps({"view": not aa, "hold": hold, "runs": saved}, indent=1))
     # An action's own time is heavy-tailed on this host (a hiccup of the VM adds 100s of ms to one action: one run's
-    # mean moved +60 % while its median did not), so the target is judged on the median over every action of every
-    # run, with a bootstrap interval, met only when the whole interval is under 5 %; the mean is a figure.
+    # mean moved +60 % while its median did not), and runs apart differ in pace by up to 30 %: the target is judged on
+    # each action against its neighbours (the median of those, its interval by runs), met only when the whole 95 %
+    # interval is under 5 %. The pooled medians and the mean are figures.
+    median_change, low, high = clustered_median_change(effects)
+    report.row("alternating: change of the runtime's own per-action time against its neighbours, median [95 % "
+               "interval by runs]", f"{median_change:+.1f} % [{low:+.1f} .. {high:+.1f}] "
+               f"({sum(map(len, effects))} actions)", "< 5 % (the interval)", high < 5.0)
     median_change, low, high = change_interval(own_on, own_off)
     report.row("alternating: runtime's own per-action time without | with the view (median of actions, ms)",
                f"{statistics.median(own_off):.1f} | {statistics.median(own_on):.1f} ({len(own_off)} | {len(own_on)} "
                "actions)", "figure", None)
-    report.row("alternating: change of the runtime's own per-action time, median [95 % interval]",
-               f"{median_change:+.1f} % [{low:+.1f} .. {high:+.1f}]", "< 5 % (the interval)", high < 5.0)
+    report.row("alternating: the same, pooled medians' change [95 % interval]",
+               f"{median_change:+.1f} % [{low:+.1f} .. {high:+.1f}]", "figure", None)
     mean_change, low, high = change_interval(own_on, own_off, np.mean)
     report.row("alternating: the same, mean [95 % interval]", f"{mean_change:+.1f} % [{low:+.1f} .. {high:+.1f}]",
                "figure", None)
@@ -291,6 +328,9 @@ def main() -> int:
     parser.add_argument("--pairs", type=int, default=6)
     parser.add_argument("--runs", type=int, default=24, help="runs of the alternating part")
     parser.add_argument("--aa", action="store_true", help="the alternating part with no view: its own bias")
+    parser.add_argument("--no-hold", action="store_true",
+                        help="the alternating part with ecs-view --no-hold (no hold while the runtime plans)")
+    parser.add_argument("--save", type=Path, help="the alternating part's actions as JSON")
     parser.add_argument("--skip", default="", help="comma-separated parts to skip")
     args = parser.parse_args()
     skip = set(filter(None, args.skip.split(",")))
@@ -302,7 +342,7 @@ def main() -> int:
         if "live" not in skip:
             part_live(report, work, args.pairs)
         if "alternating" not in skip:
-            part_alternating(report, work, args.runs, args.aa)
+            part_alternating(report, work, args.runs, args.aa, args.save, hold=not args.no_hold)
         if "ray" not in skip or "raystudy" not in skip:
             from ray_acceptance import part_ray, part_ray_study
             if "ray" not in skip:
