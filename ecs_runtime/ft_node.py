@@ -109,25 +109,25 @@ def main(argv=None) -> int:
     stop = []
     signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
     signal.signal(signal.SIGINT, lambda *_: stop.append(1))
-    run(node, clock, bus, lambda: bool(stop))
+    run(node, clock, bus, lambda: bool(stop), 1.0 / config.heartbeat.rate_hz)
     clock.release(bus)
     return 0
 
 
-def run(node: FtNode, clock, bus, stopped) -> None:
-    """Filters until stopped(); one heartbeat per second of the clock. A stalled twin is waited out, not a fault of
-    ours: the twin and the job name who stopped."""
+def run(node: FtNode, clock, bus, stopped, heartbeat_period_s: float = 1.0) -> None:
+    """Filters until stopped(); one heartbeat per heartbeat_period_s of the clock. A stalled twin is waited out, not
+    a fault of ours: the twin and the job name who stopped."""
     seq, next_beat, stalled, last_wall = 0, None, None, time.monotonic()
     while not stopped():
         try:
             if next_beat is None:
                 clock.start(bus)
                 next_beat = clock.now_s()
-            # Each second of the clock, and each second of wall time when twin time runs slower: ">= 1 Hz".
-            if clock.now_s() >= next_beat or time.monotonic() - last_wall >= 1.0:
+            # Each period of the clock, and each period of wall time when twin time runs slower: ">= the rate"
+            if clock.now_s() >= next_beat or time.monotonic() - last_wall >= heartbeat_period_s:
                 seq += 1
                 node.heartbeat(seq)
-                next_beat, last_wall = clock.now_s() + 1.0, time.monotonic()
+                next_beat, last_wall = clock.now_s() + heartbeat_period_s, time.monotonic()
             clock.step(bus)
         except ClockStalled as exc:
             # Held at time 0 until the job starts is no stall worth a word.

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import numpy as np
+from shapely.geometry import MultiPoint
 
 
 def furthest_pair(points: np.ndarray) -> np.ndarray:
@@ -11,16 +12,12 @@ def furthest_pair(points: np.ndarray) -> np.ndarray:
         return np.stack([points[0], points[0]])
     candidates = points
     if len(points) > 3:
-        # Imported here: only the twin (its labeler and ground truth) gets this far, and scipy.spatial costs every
-        # process that imports this module ~0.3 s of start-up and ~28 MB it would not use on the robot PC.
-        from scipy.spatial import ConvexHull, QhullError
-        try:
-            candidates = points[ConvexHull(points[:, :2]).vertices]
-        except QhullError:  # collinear in xy: the extremes along the principal direction
-            d = points[:, :2] - points[:, :2].mean(axis=0)
-            axis = np.linalg.svd(d, full_matrices=False)[2][0]
-            proj = d @ axis
-            candidates = points[[np.argmin(proj), np.argmax(proj)]]
+        # shapely's hull (GEOS), loaded with the swept area anyway: scipy.spatial's cost a job ~0.3 s of start-up at
+        # its first measured contact. The hull's corners are input coordinates, found again exactly; collinear
+        # points (in xy) give a segment, a single point a point.
+        hull = MultiPoint(points[:, :2]).convex_hull
+        corners = np.asarray(hull.exterior.coords if hull.geom_type == "Polygon" else hull.coords)
+        candidates = points[(points[:, None, :2] == corners[None, :, :]).all(axis=2).any(axis=1)]
     diff = candidates[:, None, :] - candidates[None, :, :]
     i, j = np.unravel_index(np.argmax(np.einsum("ijk,ijk->ij", diff, diff)), (len(candidates),) * 2)
     return np.stack([candidates[i], candidates[j]])

@@ -42,7 +42,8 @@ class CellError(RuntimeError):
 
 def live_processes(bus, window_s: float = 1.5, more_s: float = 2.5, enough: tuple[str, ...] = ()) -> dict:
     """The latest heartbeat of each process heard on the bus within window_s (wall time: nothing runs yet), or, once
-    one is heard, within more_s after it: the others beat at 1 Hz of their own (twin) time, slower on a busy host.
+    one is heard, within more_s after it: the others beat at heartbeat.rate_hz of their own (twin) time, slower on a
+    busy host.
     With `enough` (the processes a job attaches to) it stops as soon as each of those is heard."""
     mirror, seen = heartbeats(bus)
     if mirror.wait_for(lambda: bool(seen), window_s):

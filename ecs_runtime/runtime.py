@@ -20,6 +20,7 @@ import os
 import random
 import signal
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -31,7 +32,7 @@ from ecs_runtime.clock import ClockStalled, handle_pending
 from ecs_runtime.calibration.files import CalibrationFileError, load_camera, load_ft
 from ecs_runtime.config import EcsConfig, add_config_args, config_from_args, default_config_path
 from ecs_runtime.geometry import line_distance
-from ecs_runtime.perception import import_open3d_early
+from ecs_runtime.perception import import_early
 from ecs_runtime.perception.cloud import EmptyCloudError, prepare_cloud
 from ecs_runtime.perception.labeler import LabelerConfig, label_scan, scan_region
 from ecs_runtime.files import slug
@@ -574,14 +575,15 @@ class Runtime:
 
 
 def main(argv: list[str] | None = None) -> int:
-    open3d_import = import_open3d_early()
+    imports: list[threading.Thread] = []  # what serve() imports beside its wait for the stack
     try:
-        return serve(argv)
+        return serve(argv, imports)
     finally:
-        open3d_import.join()  # exiting while it loads would abort the process (ecs_runtime.perception)
+        for thread in imports:
+            thread.join()  # exiting while open3d loads would abort the process (ecs_runtime.perception)
 
 
-def serve(argv: list[str] | None) -> int:
+def serve(argv: list[str] | None, imports: list[threading.Thread]) -> int:
     parser = argparse.ArgumentParser(prog=PROCESS, description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--goal", type=Path, required=True, help="goal file (goals/*.json)")
@@ -626,6 +628,9 @@ def serve(argv: list[str] | None) -> int:
         load_ft(Path(config.calibration.ft_file))  # ecs-ft uses it; a missing one is caught here
     except (GoalError, ModelMetadataError, CalibrationFileError, SpatulaError) as exc:
         return refuse(str(exc))
+    # open3d for the cloud and the labeler: imported while the stack is awaited and the arm moves, not beside the
+    # goal's and the model's loading
+    imports.append(import_early("open3d"))
     try:
         run_dir = make_run_dir(Path(rc.out_dir), goal.name, model.name)
     except OSError as exc:

@@ -74,6 +74,7 @@ class SimProcess:
     def __init__(self, config: EcsConfig, bus, netft_port: int | None = None, wall=time.monotonic,
                  fingerprint: str = ""):
         self.cfg = config.sim
+        self.heartbeat_period_s = 1.0 / config.heartbeat.rate_hz
         self.fingerprint = fingerprint  # config_fingerprint of what it was started with, in its heartbeat
         self.bus = bus
         self.wall = wall
@@ -381,7 +382,7 @@ class SimProcess:
         steps_per_tick = max(1, int(round(CONTROL_PERIOD_S / cfg.timestep_s)))
         ft_every = max(1, int(round(1.0 / (cfg.ft.rdt_rate_hz * CONTROL_PERIOD_S))))
         cam_every = max(1, int(round(1.0 / (cfg.camera.rate_hz * CONTROL_PERIOD_S))))
-        hb_every = int(round(1.0 / CONTROL_PERIOD_S))
+        hb_every = max(1, int(round(self.heartbeat_period_s / CONTROL_PERIOD_S)))
         factor = cfg.realtime_factor if paced else 0.0
         start_wall, start_tick = self.wall(), self.tick
         pace_wall, pace_tick = start_wall, self.tick
@@ -399,8 +400,8 @@ class SimProcess:
                 self.camera_requested = False
                 self._publish_camera()
             self._serve_scans()
-            # Each second of twin time, and each second of wall time when twin time runs slower: ">= 1 Hz".
-            if self.tick % hb_every == 0 or self.wall() - self.last_heartbeat_wall >= 1.0:
+            # Each period of twin time, and each period of wall time when twin time runs slower: ">= heartbeat.rate_hz"
+            if self.tick % hb_every == 0 or self.wall() - self.last_heartbeat_wall >= self.heartbeat_period_s:
                 self._publish_heartbeat()
             if self.bridge_coupled:
                 self._wait_for_bridge()

@@ -63,20 +63,23 @@ def test_every_robot_pc_module_imports_without_the_twin_or_training():
 
 
 def test_the_runtime_starts_without_scipy():
-    """scipy.spatial is the labeler's (the twin's scanner): importing it cost ecs-runtime ~0.3 s and ~28 MB."""
-    code = "import sys, ecs_runtime.runtime; print(sorted(m for m in sys.modules if m.split('.')[0] == 'scipy'))"
+    """Nor at its first measured contact: scipy.spatial's hull in the labeler cost ecs-runtime ~0.3 s and ~28 MB."""
+    code = ("import sys, numpy as np, ecs_runtime.runtime\n"
+            "from ecs_runtime.geometry import furthest_pair\n"
+            "furthest_pair(np.random.default_rng(0).normal(size=(50, 3)))\n"
+            "print(sorted(m for m in sys.modules if m.split('.')[0] == 'scipy'))")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=REPO)
     assert proc.returncode == 0 and proc.stdout.strip() == "[]", proc.stdout[-500:] + proc.stderr[-500:]
 
 
 def test_open3d_is_imported_beside_the_start_up_not_before_it():
     """open3d's import (~0.8 s) runs on a thread while the job waits for the stack and the approach: importing the
-    runtime does not import it, import_open3d_early does, and a use while that import runs waits for it."""
+    runtime does not import it, import_early does, and a use while that import runs waits for it."""
     code = ("import sys, ecs_runtime.runtime, numpy as np\n"
             "assert 'open3d' not in sys.modules, 'imported with the runtime'\n"
-            "from ecs_runtime.perception import import_open3d_early\n"
+            "from ecs_runtime.perception import import_early\n"
             "from ecs_runtime.perception.cloud import prepare_cloud\n"
-            "thread = import_open3d_early()\n"
+            "thread = import_early('open3d')\n"
             "from ecs_runtime.config import EcsConfig, load_config\n"
             "cfg = load_config(EcsConfig, None, []).dataset.cloud\n"
             "points = np.random.default_rng(0).uniform(cfg.box_min_m, cfg.box_max_m, (4000, 3))\n"

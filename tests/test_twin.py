@@ -160,6 +160,13 @@ def test_furthest_pair():
     assert {tuple(p) for p in pair} == {(0, 0, 0), (3, 1, 0)}
     line = np.array([[0, 0, 0], [1, 0, 0], [2, 0, 0], [3, 0, 0]], float)
     assert {tuple(p) for p in furthest_pair(line)} == {(0, 0, 0), (3, 0, 0)}
+    stack = np.array([[1, 2, 0], [1, 2, 0.001], [1, 2, 0.003], [1, 2, 0.002]], float)  # one xy: the z extremes
+    assert {tuple(p) for p in furthest_pair(stack)} == {(1, 2, 0), (1, 2, 0.003)}
+    rng = np.random.default_rng(7)
+    for n in (4, 5, 20, 300):  # planar sets: the hull's diameter is every pair's largest distance
+        pts = np.column_stack([rng.normal(size=(n, 2)), np.zeros(n)])
+        a, b = furthest_pair(pts)
+        assert np.linalg.norm(a - b) == pytest.approx(np.linalg.norm(pts[:, None] - pts[None], axis=2).max())
 
 
 # ---------------------------------------------------------------------------------------------------------------
