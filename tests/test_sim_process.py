@@ -311,3 +311,21 @@ def test_the_box_serves_its_configuration_page(sim):
     assert page.findtext("prodname") == process.cfg.ft.product_name
     with pytest.raises(urllib.error.HTTPError, match="404"):
         urllib.request.urlopen(f"{base}/index.html", timeout=5)
+
+
+@pytest.mark.parametrize("rate_hz", [1.0, 5.0])
+def test_the_twin_beats_at_the_configured_heartbeat_rate_of_its_own_time(rate_hz):
+    cfg = load_config(EcsConfig, None, ["lcm.url=memq://", f"heartbeat.rate_hz={rate_hz}"])
+    bus = open_bus("memq://")
+    beats = []
+    bus.subscribe(channels.HEARTBEAT, lambda _c, data: beats.append(ecs_lcm.heartbeat_t.decode(data).utime))
+    process = SimProcess(cfg, bus, netft_port=0)
+    try:
+        process.run(sim_duration_s=2.0, paced=False)
+        while bus.handle_timeout(0):
+            pass
+    finally:
+        process.close()
+    # One a period of 2 s of twin time, tick 0 included (a slow host adds beats on the wall clock's period, never
+    # fewer); at a fixed second it was 3 either way
+    assert len(beats) >= 2 * rate_hz + 1, beats
