@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Every acceptance figure of the live view and the scale-out, each next to its target.
 
-    .venv/bin/python tools/bench/view_acceptance.py [--pairs 6] [--runs 24] [--aa]
+    .venv/bin/python tools/bench/view_acceptance.py [--pairs 6] [--runs 24] [--aa] [--no-hold] [--save FILE]
         [--skip record,live,alternating,ray,raystudy]
 
   record    one twin run of goals/straight.json with --record-view: each entity's rows in view.rrd (read back with
@@ -12,8 +12,9 @@
             (figures: the host's drift between runs moves them by up to 20 %)
   alternating  --runs runs of goals/straight.json, each with a live `ecs-view --save` stopped and continued at every
             other action: the runtime's own per-action time and CPU with and without the view working, consecutive
-            actions of one run compared (which parity has the view alternates by seed), the median change over
-            every action with a bootstrap interval (the target is judged here); --aa: the same with no view
+            actions of one run compared (which parity has the view alternates by seed): each action against its
+            two neighbours, the median with a bootstrap interval over runs (the target is judged here); --aa: the
+            same with no view; --no-hold: ecs-view --no-hold; --save FILE: every action as JSON
   ray       tools/collect.py on the local path and on a two-node Ray cluster started on this host (`ray start`):
             the manifest's schema each way, transitions/s side by side
   raystudy  a 5-seed study of goals/tilt.json, local runner and Ray: per-seed IoUs equal
@@ -271,19 +272,18 @@ def part_alternating(report: Report, work: Path, runs: int, aa: bool = False, sa
         if not plans:
             print("    run failed:", run["line"])
             return
-        on, off, c_on, c_off, in_order = [], [], [], [], []
+        in_order = []  # (own ms, CPU ms, whether the view worked) of each action
         for k, plan in enumerate(plans[1:], start=1):  # action k's own phases follow action k-1's status
             if "phases_ms" not in plan or k - 1 not in running:
                 continue
-            own = own_ms(plan["phases_ms"])
-            in_order.append((own, running[k - 1]))
+            in_order.append((own_ms(plan["phases_ms"]), plan["cpu_ms"], running[k - 1]))
             for name, v in plan["phases_ms"].items():
                 phase_ms.setdefault((name, running[k - 1]), []).append(v)
-            (on if running[k - 1] else off).append(own)
-            (c_on if running[k - 1] else c_off).append(plan["cpu_ms"])
+        on, off = ([o for o, _, w in in_order if w is working] for working in (True, False))
+        c_on, c_off = ([c for _, c, w in in_order if w is working] for working in (True, False))
         changes.append(change(statistics.median(on), statistics.median(off)))
-        effects.append(neighbour_effects(in_order))
-        saved.append({"seed": seed, "actions": [{"own_ms": o, "view_working": w} for o, w in in_order]})
+        effects.append(neighbour_effects([(o, w) for o, _, w in in_order]))
+        saved.append({"seed": seed, "actions": [{"own_ms": o, "view_working": w} for o, _, w in in_order]})
         own_on += on
         own_off += off
         cpu_on += c_on
