@@ -604,9 +604,11 @@ class MppiConfig:
     # keeps turning the same way over its steps; 0 = white noise, the paper's
     noise_correlation: float
     # A stalled goal: when the tracked goal line has not advanced for stall_actions actions (0: never, the paper's),
-    # the next plans sample stall_sigma_scale x noise_sigma from a cold start, until it advances
+    # the next plans sample stall_sigma_scale x noise_sigma (from a cold start when > 1) and weigh their samples at
+    # stall_temperature (0: temperature), until it advances
     stall_actions: int
     stall_sigma_scale: float
+    stall_temperature: float
     # The point the sampled actions turn about and whose motion their translation is: "ee", the EE frame's origin
     # (the paper's, and the model's action); "contact", the contact the model sees now (its line's midpoint), so a
     # sample that turns the blade turns it in place; noise, bounds and control cost apply there
@@ -619,9 +621,9 @@ class MppiConfig:
         _within("runtime.mppi", self, "horizon", 1, MAX_MPPI_HORIZON, "steps")
         if min(self.noise_sigma) <= 0 or min(self.action_max) <= 0:
             raise ConfigError("runtime.mppi: noise_sigma and action_max must be > 0")
-        if self.stall_actions < 0 or self.stall_sigma_scale < 1.0:
-            raise ConfigError(f"runtime.mppi: stall_actions must be >= 0 and stall_sigma_scale >= 1, got "
-                              f"{self.stall_actions}, {self.stall_sigma_scale}")
+        if self.stall_actions < 0 or self.stall_sigma_scale < 1.0 or self.stall_temperature < 0.0:
+            raise ConfigError(f"runtime.mppi: stall_actions must be >= 0, stall_sigma_scale >= 1 and stall_temperature "
+                              f">= 0, got {self.stall_actions}, {self.stall_sigma_scale}, {self.stall_temperature}")
         if not 0.0 <= self.noise_correlation < 1.0:
             raise ConfigError(f"runtime.mppi: noise_correlation must be in [0, 1), got {self.noise_correlation}")
 

@@ -119,6 +119,7 @@ class Planned:
     now_world: np.ndarray
     planning_ms: float
     inputs: tuple  # what the planner saw (RunRecord.add_planner_input)
+    stalled: bool  # planned with the stalled goal's search (runtime.mppi.stall_actions)
 
 
 class Phases:
@@ -484,7 +485,8 @@ class Runtime:
             self.advance_goal(now_world, len(self.track) - 1)
         goals = eq3.goal_window(self.track, self.goal_index, rc.mppi.horizon)
         stalled = 0 < rc.mppi.stall_actions <= self.actions_on_goal
-        self.mppi.explore(rc.mppi.stall_sigma_scale if stalled else 1.0)
+        self.mppi.explore(rc.mppi.stall_sigma_scale if stalled else 1.0,
+                          rc.mppi.stall_temperature if stalled and rc.mppi.stall_temperature > 0 else None)
         pivot = self.move_pivot(now)
         to_ee = lambda A: se3.action_about_point(A, pivot)  # noqa: E731 - MPPI samples about the pivot
         warm_start = to_ee(self.mppi.mean)  # recorded in the model's EE frame, whatever the pivot
@@ -507,7 +509,8 @@ class Runtime:
             action = to_ee(np.clip(se3.action_at_point(action, pivot), -bound, bound))
         return Planned(action, plan, roll, world, now, now_world,
                        1000.0 * (time.perf_counter() - t0),
-                       (cloud_ee, history, T_world_ee, goals, warm_start, pivot, self.line_offset, sequence[0]))
+                       (cloud_ee, history, T_world_ee, goals, warm_start, pivot, self.line_offset, sequence[0]),
+                       stalled)
 
     def anchor_line(self, now, T_world_ee: np.ndarray) -> None:
         """runtime.model.line_anchor = approach: at the first plan, right after the approach pressed the blade flat on
@@ -550,7 +553,7 @@ class Runtime:
                 self.goal_index == last and line_distance(p.now_world, self.track[last]) < self.goal.epsilon_m):
             self.advance_goal(p.world[0, 0], len(self.track))
         self.record.add_plan(index, p.action, p.plan.cost, p.planning_ms, tracked, p.world[0, 0],
-                             float(p.roll.probability[0, 0]))
+                             float(p.roll.probability[0, 0]), p.stalled)
         self.record.add_planner_input(*p.inputs)
         log.info("action %d: goal %d/%d, cost %.4f, p(contact) %.2f, planned in %.0f ms", index, tracked,
                  len(self.goal.lines) - 1, p.plan.cost, p.roll.probability[0, 0], p.planning_ms)

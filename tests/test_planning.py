@@ -15,7 +15,8 @@ from ecs_runtime.planning.iou import iou, swept_area
 from ecs_runtime.planning.mppi import CostNotFinite, Mppi
 
 TOY = MppiConfig(num_samples=512, horizon=5, iterations=3, temperature=0.01, noise_sigma=(0.02,) * 6,
-                 action_max=(0.1,) * 6, control_cost_weight=0.0, noise_correlation=0.0, stall_actions=0, stall_sigma_scale=2.0, pivot="ee", seed=3)
+                 action_max=(0.1,) * 6, control_cost_weight=0.0, noise_correlation=0.0, stall_actions=0,
+                 stall_sigma_scale=2.0, stall_temperature=0.0, pivot="ee", seed=3)
 
 
 def toy_cost(x0, goal):
@@ -296,6 +297,27 @@ def test_explore_widens_the_search_from_a_cold_start_and_keeps_the_control_cost(
     np.testing.assert_array_equal(mppi.mean, 0.01)
     mppi.explore(1.0)
     np.testing.assert_allclose(mppi.sigma, 0.02)
+
+
+def test_explore_at_another_temperature_weighs_the_samples_at_it_until_told_otherwise():
+    # One iteration from the same samples: the update is the softmax(-cost / lambda)-weighted mean of them.
+    one = MppiConfig(**{**TOY.__dict__, "iterations": 1})
+    cost = toy_cost(np.zeros(6), np.full(6, 0.05))
+    seen, plans = [], {}
+    for lam in (None, 1e-6, 0.5):
+        mppi = Mppi(one)
+        mppi.explore(1.0, lam)
+        plans[lam] = mppi.plan(lambda A: seen.append(A.copy()) or cost(A)).sequence
+    samples, costs = seen[0], cost(seen[0])
+    np.testing.assert_array_equal(seen[1], samples)  # the same seed: the same samples each time
+    np.testing.assert_allclose(plans[1e-6], samples[np.argmin(costs)])  # cold: the best sample alone
+    np.testing.assert_allclose(plans[0.5], samples.mean(axis=0), atol=2e-3)  # hot: nearly their plain mean
+    w = np.exp(-(costs - costs.min()) / TOY.temperature)
+    np.testing.assert_allclose(plans[None], np.einsum("k,ktd->td", w / w.sum(), samples))  # None: the configured
+    mppi = Mppi(one)
+    mppi.explore(1.0, 1e-6)
+    mppi.explore(1.0)
+    assert mppi.temperature == TOY.temperature
 
 
 def test_goals_resampled_keep_the_given_lines_and_space_the_rest_evenly():

@@ -456,3 +456,22 @@ def test_no_bridge_is_a_missing_device(runtime):
     stop = rt.run()
     assert (stop.reason, stop.code) == ("bridge fault", FAULT.FAULT_DEVICE_MISSING)
     assert "robot state from firmware_bridge" in stop.message
+
+
+def test_a_stalled_goal_is_planned_at_the_stall_temperature_and_recorded_so(runtime, tmp_path, monkeypatch):
+    """runtime.mppi.stall_actions: once the tracked goal line has not advanced for that many actions, the plans weigh
+    their samples at stall_temperature (and sample stall_sigma_scale x sigma) until it advances; each plan records
+    whether it was planned so."""
+    weighed = []
+    plan = Mppi.plan
+    monkeypatch.setattr(Mppi, "plan", lambda self, cost_fn: weighed.append(self.temperature) or plan(self, cost_fn))
+    # Lines 3 cm apart, a step at most 1 cm: the goal cannot advance on every action.
+    far = [[[0.55 + 0.03 * i, -0.04, 0.0], [0.55 + 0.03 * i, 0.04, 0.0]] for i in range(3)]
+    rt, _ = runtime(far, "runtime.max_steps=6", "runtime.goal_spacing_m=0", "runtime.mppi.stall_actions=2",
+                    "runtime.mppi.stall_sigma_scale=1.0", "runtime.mppi.stall_temperature=0.0005")
+    rt.run()
+    stalled = [p["stalled"] for p in rt.record.plans]
+    assert not stalled[0] and any(stalled)
+    assert weighed == [0.0005 if s else rt.rc.mppi.temperature for s in stalled]
+    summary = json.loads(write_report(rt.record, tmp_path, "max steps", "", 1.0, 0)[0].read_text())
+    assert summary["stalled_steps"] == sum(stalled)

@@ -31,12 +31,13 @@ class Mppi:
         self.cfg = cfg
         self.base_sigma = np.asarray(cfg.noise_sigma, float)[:action_dim]
         self.sigma = self.base_sigma
+        self.temperature = cfg.temperature
         self.bound = np.asarray(cfg.action_max, float)[:action_dim]
         self.rng = np.random.default_rng(cfg.seed)
         self.mean = np.zeros((cfg.horizon, action_dim))
 
     def plan(self, cost_fn: Callable[[np.ndarray], np.ndarray]) -> Plan:
-        K, lam = self.cfg.num_samples, self.cfg.temperature
+        K, lam = self.cfg.num_samples, self.temperature
         history = []
         cost = min_cost = float("nan")
         for _ in range(self.cfg.iterations):
@@ -66,12 +67,13 @@ class Mppi:
         widened search (explore) does not make large actions cheaper."""
         return self.cfg.control_cost_weight * np.square(samples / self.base_sigma).sum(axis=(1, 2))
 
-    def explore(self, scale: float) -> None:
-        """Samples scale x noise_sigma from here on (1: as configured); a scale above 1 also drops the warm start,
-        which is what the search was stuck near."""
+    def explore(self, scale: float, temperature: float | None = None) -> None:
+        """Samples scale x noise_sigma and weighs them at temperature from here on (1 and None: as configured); a
+        scale above 1 also drops the warm start, which is what the search was stuck near."""
         if scale > 1.0 and self.sigma is self.base_sigma:
             self.mean = np.zeros_like(self.mean)
         self.sigma = self.base_sigma if scale <= 1.0 else self.base_sigma * scale
+        self.temperature = self.cfg.temperature if temperature is None else temperature
 
     def shift(self) -> None:
         """After executing mean[0]: warm start the next plan with the rest of the sequence."""
