@@ -23,11 +23,20 @@ class ArmClientError(RuntimeError):
     pass
 
 
+def tare_records(bridge) -> int:
+    """The raw F/T records the bridge publishes while it fills its force tare's window (config.bridge: tare_samples
+    records, one in wrench_decimation published)."""
+    return -(-bridge.tare_samples // bridge.wrench_decimation)
+
+
 class ArmClient:
     def __init__(self, bus, max_step_m: float, max_step_rad: float, max_age_s: float = 0.3, clock=None,
-                 check=None, key: bytes | None = None, mirror: BusMirror | None = None, raw_wrenches: bool = False):
+                 check=None, key: bytes | None = None, mirror: BusMirror | None = None, raw_wrenches: bool = False,
+                 tare_records: int = 1):
         """mirror: the process's view of the bus, shared with what else it reads (a new one if None).
-        raw_wrenches: keep every raw F/T record (F/T calibration); nothing else reads them here."""
+        raw_wrenches: keep every raw F/T record (F/T calibration); nothing else reads them here.
+        tare_records: raw F/T records to hear before arming (tare_records(config.bridge)): the bridge arms on the
+        mean of its last ones, its force tare."""
         self.bus = bus
         self.key = key  # the arm key (auth.py): the bridge drops targets and requests not signed with it
         self.clock = clock or WallClock()
@@ -38,6 +47,8 @@ class ArmClient:
         self.armed_before = False
         self.faults: list[ecs_lcm.fault_t] = []
         self.wrenches: collections.deque = collections.deque(maxlen=5000)  # (arrival s, wrench_t), raw_wrenches
+        self.raw_wrenches, self.tare_records = raw_wrenches, tare_records
+        self.raw_heard = 0  # raw F/T records heard while following them
         self.mirror = mirror or BusMirror(bus, self.clock, channels.MalformedReport(log))
         # Faults come from several processes, so only the present counts, not the order.
         self.mirror.follow(channels.FAULT, keep=lambda r: self.faults.append(r.msg), stamps="present",
@@ -49,6 +60,23 @@ class ArmClient:
 
     def _keep_wrench(self, r: Received) -> None:
         self.wrenches.append((r.arrived_s, r.msg))
+        self.raw_heard += 1
+
+    def _hear_tare_window(self) -> None:
+        """Until the bridge's force tare has its records: tare_records raw records heard from now on. A twin that has
+        just started publishes its first on its first ticks; a sensor streaming at 1 kHz fills 50 in 0.05 s."""
+        following = self.raw_wrenches
+        if not following:
+            self.mirror.follow(channels.WRENCH_RAW, keep=lambda r: setattr(self, "raw_heard", self.raw_heard + 1),
+                               queue_capacity=5000)
+        start = self.raw_heard
+        try:
+            if self.mirror.wait_for(lambda: self.raw_heard - start >= self.tare_records, 5.0, check=self.check) is None:
+                raise ArmClientError(f"no force tare: {self.raw_heard - start} of the {self.tare_records} raw F/T "
+                                     "records it needs came from firmware_bridge in 5 s (is the F/T sensor streaming?)")
+        finally:
+            if not following:
+                self.mirror.unfollow(channels.WRENCH_RAW)
 
     @property
     def state(self) -> ecs_lcm.robot_state_t | None:
@@ -83,7 +111,7 @@ class ArmClient:
         # Held in place on a twin: the bridge's start-up, however long it takes, is not twin time (seeded runs repeat).
         if self.clock.wait_in_place(self.bus, lambda: self.state is not None, 10.0, check=self.check) is None:
             raise ArmClientError("timed out after 10 s waiting for robot state from firmware_bridge")
-        self.spin(0.3)  # fill the bridge's force tare
+        self._hear_tare_window()
         if self.armed_before:
             self.session_id, self.seq = random.randint(1, 2**62), 0  # the bridge arms a session once
         self.armed_before = True

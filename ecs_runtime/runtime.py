@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from ecs_runtime import channels, ecs_lcm, se3, view
-from ecs_runtime.arm_client import ArmClient, ArmClientError
+from ecs_runtime.arm_client import ArmClient, ArmClientError, tare_records
 from ecs_runtime.clock import ClockStalled, handle_pending
 from ecs_runtime.calibration.files import CalibrationFileError, load_camera, load_ft
 from ecs_runtime.config import EcsConfig, add_config_args, config_from_args, default_config_path
@@ -184,7 +184,8 @@ class Runtime:
         self.inputs = Inputs(self.mirror, recorder)
         g = config.bridge.guard
         self.arm = ArmClient(self.bus, g.max_step_translation_m, g.max_step_rotation_rad, clock=self.clock,
-                             check=self.check_faults, key=cell.auth_key, mirror=self.mirror)
+                             check=self.check_faults, key=cell.auth_key, mirror=self.mirror,
+                             tare_records=tare_records(config.bridge))
         self.spatula = load_spatula(spatula_name)
         self.rigid = RigidContactModel(self.spatula, config.cell.flange_to_tool_m, config.cell.table_height_m, 0.01)
         self.geometry = RigidContactModel(self.spatula, config.cell.flange_to_tool_m, config.cell.table_height_m,

@@ -3,8 +3,9 @@ bridge's states and its own targets' answers."""
 import pytest
 
 from ecs_runtime import channels, ecs_lcm
-from ecs_runtime.arm_client import ArmClient, ArmClientError
+from ecs_runtime.arm_client import ArmClient, ArmClientError, tare_records
 from ecs_runtime.bus import now_utime, open_bus
+from ecs_runtime.clock import WallClock
 
 
 def fault(code, latched, message):
@@ -94,3 +95,61 @@ def test_a_target_is_answered_only_by_its_own_acceptance_or_rejection():
     assert not client.answered(4)
     deliver(bus, (channels.ROBOT_STATE, state(guard=armed, session_id=sid, last_accepted_seq=3, last_rejected_seq=4)))
     assert client.answered(4) and not client.answered(5)
+
+
+class _FastClock(WallClock):
+    """The wall clock with its seconds 1000x as fast: a wait of 5 s of it is 5 ms."""
+
+    def now_s(self) -> float:
+        return 1000.0 * super().now_s()
+
+
+def _fake_bridge(bus, records: int):
+    """The bridge at the protocol, driven from the client's check hook (one call per wait): a disarmed state first,
+    then up to `records` raw F/T records, one a call, and an armed state for the session an arm request names.
+    Returns how many records it had published when each arm request came, and the hook."""
+    published, requests, started = [0], [], []
+
+    def on_request(_channel, data):
+        req = ecs_lcm.bridge_request_t.decode(data)
+        if req.request == req.REQUEST_ARM:
+            requests.append(published[0])
+            bus.publish(channels.ROBOT_STATE, state(guard=ecs_lcm.robot_state_t.GUARD_ARMED,
+                                                    session_id=req.session_id))
+
+    def tick():
+        if not started:
+            started.append(bus.publish(channels.ROBOT_STATE, state(guard=ecs_lcm.robot_state_t.GUARD_DISARMED)))
+        elif published[0] < records:
+            msg = ecs_lcm.wrench_t()
+            msg.utime, msg.kind, msg.frame = now_utime(), msg.KIND_RAW, "ft_sensor"
+            bus.publish(channels.WRENCH_RAW, msg.encode())
+            published[0] += 1
+
+    bus.subscribe(channels.BRIDGE_REQUEST, on_request)
+    return requests, tick
+
+
+def test_arming_waits_for_the_records_of_the_bridges_force_tare():
+    bus = open_bus("memq://")
+    requests, tick = _fake_bridge(bus, records=100)
+    client = ArmClient(bus, 0.01, 0.05, clock=_FastClock(), check=tick, key=b"k" * 32, tare_records=7)
+    client.arm()
+    assert len(requests) == 1 and requests[0] >= 7  # asked once the bridge had published the tare's records
+    assert client.state.guard_state == ecs_lcm.robot_state_t.GUARD_ARMED
+    assert channels.WRENCH_RAW not in client.mirror._channels  # not followed (1 kHz) once armed
+
+
+def test_arming_without_the_force_tares_records_says_so_and_asks_nothing():
+    bus = open_bus("memq://")
+    requests, tick = _fake_bridge(bus, records=2)
+    client = ArmClient(bus, 0.01, 0.05, clock=_FastClock(), check=tick, key=b"k" * 32, tare_records=7)
+    with pytest.raises(ArmClientError, match=r"no force tare: 2 of the 7 raw F/T records .* in 5 s"):
+        client.arm()
+    assert requests == []
+
+
+def test_the_tare_records_follow_the_bridges_decimation():
+    from ecs_runtime.config import EcsConfig, load_config
+    bridge = load_config(EcsConfig, overrides=("bridge.tare_samples=50", "bridge.wrench_decimation=4")).bridge
+    assert tare_records(bridge) == 13  # 50 records, one in 4 published: the 13th published completes them

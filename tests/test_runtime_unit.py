@@ -56,8 +56,9 @@ class SimulatedClock(WallClock):
 
 
 class ScriptedCell:
-    """The bridge (arms, takes signed targets, reaches each at once), ecs-ft (a filtered wrench every 10 ms) and the
-    camera (a cloud of the table every 100 ms), on the runtime's bus. The knobs make each way of ending happen."""
+    """The bridge (arms, takes signed targets, reaches each at once, a raw F/T record every step), ecs-ft (a filtered
+    wrench every 10 ms) and the camera (a cloud of the table every 100 ms), on the runtime's bus. The knobs make each
+    way of ending happen."""
 
     def __init__(self, config: EcsConfig, bus, clock: SimulatedClock):
         self.config, self.bus, self.clock = config, bus, clock
@@ -66,7 +67,8 @@ class ScriptedCell:
         self.session, self.accepted, self.rejected, self.guard = 0, 0, 0, STATE.GUARD_DISARMED
         self.T = se3.make_pose(se3.rotvec_to_matrix([np.pi, 0, 0]), [0.5, 0.0, 0.2])
         self.force_n = np.array([0.0, 0.0, 3.0])  # what the tool is pressed with: in contact
-        self.reject_targets = self.silent_wrench = self.latch_fault = False
+        self.reject_targets = self.silent_wrench = self.silent_ft = self.latch_fault = False
+        self.arm_requests = 0
         # After each target the contact force rings: +-ring_n on z, alternating reading by reading, for ring_us.
         self.ring_n, self.ring_us, self.target_utime = 0.0, 0, 0
         self.dead: str | None = None
@@ -86,6 +88,7 @@ class ScriptedCell:
         req = ecs_lcm.bridge_request_t.decode(data)
         if req.request == req.REQUEST_ARM:
             self.session, self.guard = req.session_id, STATE.GUARD_ARMED
+            self.arm_requests += 1
         elif req.request == req.REQUEST_DISARM:
             self.guard = STATE.GUARD_DISARMED
 
@@ -110,6 +113,10 @@ class ScriptedCell:
         s.last_accepted_seq, s.last_rejected_seq, s.setpoint_at_target = self.accepted, self.rejected, True
         self.bus.publish(channels.ROBOT_STATE, s.encode())
         self.states_sent += 1
+        if not self.silent_ft:
+            raw = ecs_lcm.wrench_t()
+            raw.utime, raw.kind, raw.frame, raw.force_n = utime, raw.KIND_RAW, "ft_sensor", list(self.force_n)
+            self.bus.publish(channels.WRENCH_RAW, raw.encode())
         if utime % 10_000 == 0 and not self.silent_wrench:
             w = ecs_lcm.wrench_t()
             w.utime, w.kind = utime, w.KIND_FILTERED
@@ -384,6 +391,17 @@ def test_contact_lost(runtime):
     cell.force_n = np.zeros(3)  # the F/T measures no contact
     stop = rt.run()
     assert (stop.reason, stop.code) == ("contact lost", FAULT.FAULT_CONTACT_LOST), stop.message
+
+
+def test_a_bridge_streaming_no_raw_f_t_is_not_asked_to_arm(runtime):
+    """The bridge arms on the mean of its last bridge.tare_samples raw records (its force tare): without them the run
+    stops before arming, naming the sensor, and nothing is sent."""
+    rt, cell = runtime()
+    cell.silent_ft = True
+    stop = rt.run()
+    assert (stop.reason, stop.code) == ("bridge fault", FAULT.FAULT_DEVICE_MISSING)
+    assert "no force tare: 0 of the 50 raw F/T records" in stop.message
+    assert cell.arm_requests == 0 and cell.accepted == 0
 
 
 def test_no_filtered_wrench_is_stale_input(runtime):

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from ecs_runtime import se3
-from ecs_runtime.arm_client import ArmClient, ArmClientError, rotation_about_base
+from ecs_runtime.arm_client import ArmClient, ArmClientError, rotation_about_base, tare_records
 from ecs_runtime.bus import BusError
 from ecs_runtime.clock import ClockStalled
 from ecs_runtime.calibration.camera import solve_camera
@@ -82,7 +82,8 @@ def run(kind: str, config: EcsConfig, config_path: Path, overrides: list[str], o
     with Cell(config, config_path, overrides, need=("sim", "bridge"), extra_overrides=extra,
               process="ecs-calibrate", attach=attach) as cell:
         client = ArmClient(cell.bus, g.max_step_translation_m, g.max_step_rotation_rad, clock=cell.clock,
-                           check=cell.check, key=cell.auth_key, raw_wrenches=kind == "ft")
+                           check=cell.check, key=cell.auth_key, raw_wrenches=kind == "ft",
+                           tare_records=tare_records(config.bridge))
         client.arm()
         try:
             if kind == "ft":

@@ -20,7 +20,7 @@ sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "tools" / "bench"))
 
 from ecs_runtime import se3  # noqa: E402
-from ecs_runtime.arm_client import ArmClient  # noqa: E402
+from ecs_runtime.arm_client import ArmClient, tare_records  # noqa: E402
 from ecs_runtime.calibration import procedure  # noqa: E402
 from ecs_runtime.calibration.camera import solve_camera, solve_linear  # noqa: E402
 from ecs_runtime.calibration.files import load_camera, load_ft, write_ft  # noqa: E402
@@ -87,7 +87,7 @@ def main() -> int:
         with Cell(config, config_path, [], need=("sim", "bridge"), extra_overrides=["sim.tool=sphere"],
                   process="calibration_acceptance") as cell:
             client = ArmClient(cell.bus, g.max_step_translation_m, g.max_step_rotation_rad, clock=cell.clock,
-                               check=cell.check, key=cell.auth_key)
+                               check=cell.check, key=cell.auth_key, tare_records=tare_records(config.bridge))
             client.arm()
             centers, poses, rejected = procedure.collect_camera(client, config, log=lambda *_: None)
             client.disarm()
