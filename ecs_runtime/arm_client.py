@@ -60,6 +60,9 @@ class ArmClient:
 
     def _keep_wrench(self, r: Received) -> None:
         self.wrenches.append((r.arrived_s, r.msg))
+        self._count_raw(r)
+
+    def _count_raw(self, _r: Received) -> None:
         self.raw_heard += 1
 
     def _hear_tare_window(self) -> None:
@@ -67,8 +70,7 @@ class ArmClient:
         just started publishes its first on its first ticks; a sensor streaming at 1 kHz fills 50 in 0.05 s."""
         following = self.raw_wrenches
         if not following:
-            self.mirror.follow(channels.WRENCH_RAW, keep=lambda r: setattr(self, "raw_heard", self.raw_heard + 1),
-                               queue_capacity=5000)
+            self.mirror.follow(channels.WRENCH_RAW, keep=self._count_raw, queue_capacity=5000)
         start = self.raw_heard
         try:
             if self.mirror.wait_for(lambda: self.raw_heard - start >= self.tare_records, 5.0, check=self.check) is None:

@@ -486,8 +486,7 @@ class Runtime:
             self.advance_goal(now_world, len(self.track) - 1)
         goals = eq3.goal_window(self.track, self.goal_index, rc.mppi.horizon)
         stalled = 0 < rc.mppi.stall_actions <= self.actions_on_goal
-        self.mppi.explore(rc.mppi.stall_sigma_scale if stalled else 1.0,
-                          rc.mppi.stall_temperature if stalled and rc.mppi.stall_temperature > 0 else None)
+        self.mppi.explore(rc.mppi.stall_sigma_scale if stalled else 1.0, rc.mppi.stall_temperature if stalled else 0.0)
         pivot = self.move_pivot(now)
         to_ee = lambda A: se3.action_about_point(A, pivot)  # noqa: E731 - MPPI samples about the pivot
         warm_start = to_ee(self.mppi.mean)  # recorded in the model's EE frame, whatever the pivot

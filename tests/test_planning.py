@@ -304,7 +304,7 @@ def test_explore_at_another_temperature_weighs_the_samples_at_it_until_told_othe
     one = MppiConfig(**{**TOY.__dict__, "iterations": 1})
     cost = toy_cost(np.zeros(6), np.full(6, 0.05))
     seen, plans = [], {}
-    for lam in (None, 1e-6, 0.5):
+    for lam in (0.0, 1e-6, 0.5):
         mppi = Mppi(one)
         mppi.explore(1.0, lam)
         plans[lam] = mppi.plan(lambda A: seen.append(A.copy()) or cost(A)).sequence
@@ -313,7 +313,7 @@ def test_explore_at_another_temperature_weighs_the_samples_at_it_until_told_othe
     np.testing.assert_allclose(plans[1e-6], samples[np.argmin(costs)])  # cold: the best sample alone
     np.testing.assert_allclose(plans[0.5], samples.mean(axis=0), atol=2e-3)  # hot: nearly their plain mean
     w = np.exp(-(costs - costs.min()) / TOY.temperature)
-    np.testing.assert_allclose(plans[None], np.einsum("k,ktd->td", w / w.sum(), samples))  # None: the configured
+    np.testing.assert_allclose(plans[0.0], np.einsum("k,ktd->td", w / w.sum(), samples))  # 0: the configured
     mppi = Mppi(one)
     mppi.explore(1.0, 1e-6)
     mppi.explore(1.0)

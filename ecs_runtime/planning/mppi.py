@@ -67,13 +67,13 @@ class Mppi:
         widened search (explore) does not make large actions cheaper."""
         return self.cfg.control_cost_weight * np.square(samples / self.base_sigma).sum(axis=(1, 2))
 
-    def explore(self, scale: float, temperature: float | None = None) -> None:
-        """Samples scale x noise_sigma and weighs them at temperature from here on (1 and None: as configured); a
-        scale above 1 also drops the warm start, which is what the search was stuck near."""
+    def explore(self, scale: float, temperature: float = 0.0) -> None:
+        """Samples scale x noise_sigma and weighs them at temperature from here on (1 and 0: as configured, as
+        stall_temperature's 0); a scale above 1 also drops the warm start, which is what the search was stuck near."""
         if scale > 1.0 and self.sigma is self.base_sigma:
             self.mean = np.zeros_like(self.mean)
         self.sigma = self.base_sigma if scale <= 1.0 else self.base_sigma * scale
-        self.temperature = self.cfg.temperature if temperature is None else temperature
+        self.temperature = temperature if temperature > 0 else self.cfg.temperature
 
     def shift(self) -> None:
         """After executing mean[0]: warm start the next plan with the rest of the sequence."""

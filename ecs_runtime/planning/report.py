@@ -42,7 +42,7 @@ class RunRecord:
                           "obstacle_peak_force_n": scene.obstacle_peak_force_n, "masks": scene_masks(scene)}
 
     def add_plan(self, index, action, cost, planning_ms, goal_index, predicted_line, probability,
-                 stalled: bool = False) -> None:
+                 stalled: bool) -> None:
         """stalled: planned with the stalled goal's search (runtime.mppi.stall_actions)."""
         self.plans.append({"index": index, "action": np.asarray(action).round(6).tolist(), "cost": float(cost),
                            "planning_ms": round(planning_ms, 2), "goal_index": goal_index,
@@ -197,7 +197,7 @@ def write_report(record: RunRecord, run_dir: Path, reason: str, message: str, wa
         "goal": record.goal.name, "goal_file": record.goal.path, "scene": record.goal.scene, "model": record.model,
         "config": record.config_path, "overrides": record.overrides, "seed": record.seed,
         "exit_reason": reason, "message": message, "steps": len(record.plans),
-        "stalled_steps": sum(p.get("stalled", False) for p in record.plans), "wall_time_s": round(wall_s, 2),
+        "stalled_steps": sum(p["stalled"] for p in record.plans), "wall_time_s": round(wall_s, 2),
         "startup_s": record.startup_s,
         "twin_time_s": None if twin_s is None else round(twin_s, 3),
         "iou": value, "goal_area_m2": goal_area.area, "realized_area_m2": realized.area,
