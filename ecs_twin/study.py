@@ -10,6 +10,7 @@ that ends on anything but "goal reached" is a failed run and is shown as one; it
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import os
 import shutil
@@ -40,6 +41,9 @@ UNFINISHED = ("no run", "disk")
 # A run writes ~50-100 MB (run.lcmlog); below this much free space in the runs folder no run is started, so a
 # filling disk stops the study with what it has instead of recording every remaining run as "no run".
 MIN_FREE_BYTES = 1 << 30
+REPO = Path(__file__).resolve().parents[1]
+# Tracked paths whose edits cannot move a run: the reports the studies write (a resumed study rewrites them).
+REPORT_PATHS = ("docs",)
 
 
 class StudyError(ValueError):
@@ -63,6 +67,72 @@ class Job:
     @property
     def key(self) -> tuple:
         return self.goal, self.tool, self.variant, self.seed
+
+
+@dataclasses.dataclass(frozen=True)
+class Source:
+    """The tree a study's runs import (the editable install: each run imports it as it is when the run starts)."""
+    commit: str  # HEAD, or "unknown" outside a git checkout
+    edits: tuple[str, ...]  # tracked files changed against HEAD (outside REPORT_PATHS)
+    fingerprint: str  # changes with the commit and with any edit of those files
+
+    @property
+    def label(self) -> str:
+        return self.commit[:12] + (f" with {len(self.edits)} uncommitted edits" if self.edits else "")
+
+    def record(self) -> dict:
+        return {"commit": self.commit, "edits": list(self.edits), "fingerprint": self.fingerprint}
+
+
+def source_state(repo: Path = REPO) -> Source:
+    def git(*args: str) -> str:
+        return subprocess.run(["git", "-C", str(repo), *args], capture_output=True, text=True, check=True,
+                              timeout=30).stdout
+    try:
+        commit = git("rev-parse", "HEAD").strip()
+        paths = ["--", ".", *(f":(exclude){p}" for p in REPORT_PATHS)]
+        edits = tuple(git("diff", "HEAD", "--name-only", *paths).split())
+        diff = git("diff", "HEAD", *paths) if edits else ""
+    except (OSError, subprocess.SubprocessError):  # an installed copy with no checkout: nothing to tell apart
+        return Source("unknown", (), "unknown")
+    return Source(commit, edits, hashlib.sha256((commit + "\n" + diff).encode()).hexdigest()[:16])
+
+
+def open_records(runs_dir: Path, source: Source, allow_dirty: bool = False, mixed_sources: bool = False
+                 ) -> list[dict]:
+    """The runs on record in runs_dir, for a study about to run more at `source`. Refused (StudyError): a tree with
+    uncommitted edits (no commit names what its runs measured) unless allow_dirty; records made at another tree
+    (a resumed study would report two trees' runs as one) unless mixed_sources."""
+    if source.edits and not allow_dirty:
+        shown = ", ".join(source.edits[:4]) + (f" and {len(source.edits) - 4} more" if len(source.edits) > 4 else "")
+        raise StudyError(f"the checkout has uncommitted edits ({shown}): its runs would measure a tree no commit "
+                         "names; commit them first, or pass --allow-dirty (each record names the edited files)")
+    records = load_records(Path(runs_dir) / "runs.jsonl")
+    others = sources([r for r in records if (r.get("source") or {}).get("fingerprint") != source.fingerprint])
+    if others and not mixed_sources:
+        made_at = "; ".join(f"{n} at {label}" for label, n in others.items())
+        raise StudyError(f"{Path(runs_dir) / 'runs.jsonl'}: {sum(others.values())} of its {len(records)} runs were "
+                         f"made at another tree ({made_at}), not at {source.label}: resuming would report two "
+                         "trees' runs as one study; use a new --runs-dir, or pass --mixed-sources to keep them")
+    return records
+
+
+def add_source_arguments(parser) -> None:
+    """The study commands' two flags for open_records."""
+    parser.add_argument("--allow-dirty", action="store_true",
+                        help="run with uncommitted edits in the checkout (each record names the edited files)")
+    parser.add_argument("--mixed-sources", action="store_true",
+                        help="resume a runs folder that holds runs another tree made, and report them together")
+
+
+def sources(records: list[dict]) -> dict[str, int]:
+    """How many of the records each tree made (a report says what it measured)."""
+    counts: dict[str, int] = {}
+    for r in records:
+        made = r.get("source")
+        label = Source(made["commit"], tuple(made["edits"]), "").label if made else "a tree not on record"
+        counts[label] = counts.get(label, 0) + 1
+    return counts
 
 
 def parse_variant(text: str) -> tuple[str, tuple[str, ...]]:
@@ -190,15 +260,19 @@ def load_records(path: Path) -> list[dict]:
 
 
 def run_study(jobs: list[Job], goal_paths: dict, runs_dir: Path, variants: dict, parallel: int,
-              extra: tuple[str, ...] = (), log=print, progress=None, ray=None) -> list[dict]:
+              extra: tuple[str, ...] = (), log=print, progress=None, ray=None, source: Source | None = None,
+              repo: Path = REPO) -> list[dict]:
     """Runs the jobs `parallel` at a time (or as tasks on a Ray cluster: ray, from ecs_twin.scale.connect), appending
     each record to runs_dir/runs.jsonl as it ends; progress(record) after each (a progress bar, say), else a line to
-    log. The records and run folders are the same either way."""
+    log. The records and run folders are the same either way. Each record names the tree it ran (source, the
+    repo's state when the study started); once the repo is no longer that tree, no more runs are started."""
     runs_dir = Path(runs_dir)
     runs_dir.mkdir(parents=True, exist_ok=True)
     lock, done, t0 = threading.Lock(), [], time.monotonic()
+    source = source or source_state(repo)
 
     def finish(record: dict) -> dict:
+        record = {**record, "source": source.record()}
         with lock:
             with (runs_dir / "runs.jsonl").open("a") as f:
                 f.write(json.dumps(record) + "\n")
@@ -234,16 +308,26 @@ def run_study(jobs: list[Job], goal_paths: dict, runs_dir: Path, variants: dict,
                 finish(scale.place_study_run(result, goal_paths[job["goal"], job["tool"]], runs_dir))
         return done
 
-    out_of_room = threading.Event()
+    stopped = threading.Event()
+
+    def stop(message: str) -> None:
+        with lock:  # said once, whichever worker finds it first
+            if not stopped.is_set():
+                stopped.set()
+                log(f"study: {message}: no more runs started; run the study again to do the {len(jobs) - len(done)} "
+                    "left")
 
     def one(job: Job) -> dict | None:
+        if stopped.is_set():
+            return None
         free = shutil.disk_usage(runs_dir).free
         if free < MIN_FREE_BYTES:
-            with lock:  # said once, whichever worker finds it first
-                if not out_of_room.is_set():
-                    out_of_room.set()
-                    log(f"study: {free / 1e6:.0f} MB free in {runs_dir} (a run writes up to ~100 MB): no more runs "
-                        f"started; free some space and run the study again to do the {len(jobs) - len(done)} left")
+            stop(f"{free / 1e6:.0f} MB free in {runs_dir} (a run writes up to ~100 MB); free some space")
+            return None
+        now = source_state(repo)
+        if now.fingerprint != source.fingerprint:
+            stop(f"the checkout changed while the study ran ({source.label} -> {now.label}; a run imports the tree "
+                 "as it is when it starts)")
             return None
         return finish(run_job(job, goal_paths[job.goal, job.tool], runs_dir, variants[job.variant], extra))
 

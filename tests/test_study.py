@@ -203,3 +203,81 @@ def test_a_run_is_read_from_its_result_line_and_summary(tmp_path):
     line, summary, run_dir = study.run_result(out)
     assert line.startswith("ecs-runtime: g: done") and summary["iou"] == 0.9 and run_dir == tmp_path / "run"
     assert study.run_result("Traceback ...\nValueError: boom") == ("Traceback ...\nValueError: boom", {}, None)
+
+
+def git_repo(path):
+    import subprocess
+    path.mkdir()
+    run = lambda *a: subprocess.run(["git", "-C", str(path), *a], check=True, capture_output=True)  # noqa: E731
+    run("init", "-q")
+    (path / "ecs_runtime").mkdir()
+    (path / "docs").mkdir()
+    (path / "ecs_runtime" / "cost.py").write_text("weight = 1.0\n")
+    (path / "docs" / "servoing_study.md").write_text("old report\n")
+    run("add", ".")
+    run("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-q", "-m", "one")
+    return path
+
+
+def test_the_source_is_the_commit_and_its_edits_but_not_the_reports(tmp_path):
+    repo = git_repo(tmp_path / "repo")
+    clean = study.source_state(repo)
+    assert len(clean.commit) == 40 and clean.edits == ()
+    (repo / "docs" / "servoing_study.md").write_text("a new report\n")  # what a resumed study rewrites
+    assert study.source_state(repo) == clean
+    (repo / "ecs_runtime" / "cost.py").write_text("weight = 2.0\n")
+    edited = study.source_state(repo)
+    assert edited.commit == clean.commit and edited.edits == ("ecs_runtime/cost.py",)
+    assert edited.fingerprint != clean.fingerprint and "1 uncommitted edits" in edited.label
+    (repo / "ecs_runtime" / "cost.py").write_text("weight = 3.0\n")  # another edit of the same file
+    assert study.source_state(repo).fingerprint not in (clean.fingerprint, edited.fingerprint)
+    assert study.source_state(tmp_path).commit == "unknown"  # no checkout: an installed copy
+
+
+def test_a_study_refuses_uncommitted_edits_and_another_trees_runs(tmp_path):
+    here = study.Source("a" * 40, (), "f1")
+    edited = study.Source("a" * 40, ("ecs_runtime/cost.py",), "f2")
+    with pytest.raises(study.StudyError, match=r"uncommitted edits \(ecs_runtime/cost.py\).*--allow-dirty"):
+        study.open_records(tmp_path, edited)
+    assert study.open_records(tmp_path, edited, allow_dirty=True) == []
+    mine = {**record("straight", "train_a", "full", 1), "source": here.record()}
+    theirs = {**record("straight", "train_a", "full", 2), "source": study.Source("b" * 40, (), "f3").record()}
+    unstamped = record("tilt", "train_a", "full", 1)  # a record from before records named their tree
+    (tmp_path / "runs.jsonl").write_text("".join(json.dumps(r) + "\n" for r in (mine, theirs, unstamped)))
+    with pytest.raises(study.StudyError, match=r"2 of its 3 runs were made at another tree \(1 at bbbbbbbbbbbb; 1 at "
+                                               r"a tree not on record\), not at aaaaaaaaaaaa.*--mixed-sources"):
+        study.open_records(tmp_path, here)
+    assert len(study.open_records(tmp_path, here, mixed_sources=True)) == 3
+    assert study.sources([mine, theirs, unstamped]) == {"aaaaaaaaaaaa": 1, "bbbbbbbbbbbb": 1,
+                                                          "a tree not on record": 1}
+
+
+def test_runs_name_their_tree_and_none_starts_once_the_tree_changed(tmp_path, monkeypatch):
+    start = study.Source("a" * 40, (), "f1")
+    states = iter([start, start, study.Source("a" * 40, ("ecs_twin/study.py",), "f2")])
+    monkeypatch.setattr(study, "source_state", lambda repo=None: next(states))
+    started = []
+    monkeypatch.setattr(study, "run_job", lambda job, *a, **k: started.append(job) or record(*job.key))
+    lines = []
+    jobs = study.plan_jobs(study.goal_specs(["straight"]), ["train_a"], ["full"], [1, 2, 3, 4])
+    done = study.run_study(jobs, {("straight", "train_a"): tmp_path / "g.json"}, tmp_path, {"full": ()}, 1,
+                           log=lines.append, source=start)
+    assert [j.seed for j in started] == [1, 2]  # the third found the tree edited, the fourth was not tried
+    assert [r["source"] for r in done] == [start.record()] * 2
+    assert [r["source"]["fingerprint"] for r in study.load_records(tmp_path / "runs.jsonl")] == ["f1", "f1"]
+    said = [line for line in lines if "no more runs started" in line]
+    assert len(said) == 1 and "the checkout changed while the study ran" in said[0] and "2 left" in said[0]
+
+
+@pytest.mark.parametrize("tool", ["servo_study", "scrape_study"])
+def test_the_study_commands_will_not_resume_another_trees_runs(tmp_path, tool):
+    import subprocess
+    import sys
+    theirs = {**record("straight", "train_a", "full", 1), "source": study.Source("b" * 40, (), "f").record()}
+    (tmp_path / "runs.jsonl").write_text(json.dumps(theirs) + "\n")
+    proc = subprocess.run([sys.executable, str(study.REPO / "tools" / f"{tool}.py"), "--runs-dir", str(tmp_path),
+                           "--out", str(tmp_path / "report"), "--allow-dirty"], capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr
+    assert "1 of its 1 runs were made at another tree (1 at bbbbbbbbbbbb)" in proc.stderr
+    assert (tmp_path / "runs.jsonl").read_text() == json.dumps(theirs) + "\n"  # nothing on record is lost

@@ -172,6 +172,7 @@ def main(argv=None) -> int:
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     parser.add_argument("--ray", metavar="auto|local|ADDRESS")
     parser.add_argument("--report-only", action="store_true")
+    study.add_source_arguments(parser)
     args = parser.parse_args(argv)
     try:
         variants = dict(study.parse_variant(v) for v in [*args.variants.split(","), *args.variant] if v)
@@ -180,12 +181,14 @@ def main(argv=None) -> int:
         config = load_config(EcsConfig, None, tuple(args.overrides))
         goals = {Path(g).stem: goal_path(g) for g in args.goals.split(",") if g}
         seeds = study.seeds_list(args.seeds, args.first_seed)
+        source = study.source_state()
+        records = (study.load_records(args.runs_dir / "runs.jsonl") if args.report_only else
+                   study.open_records(args.runs_dir, source, args.allow_dirty, args.mixed_sources))
     except (study.StudyError, ConfigError) as exc:
         print(f"scrape_study: {exc}", file=sys.stderr)
         return 2
     tool = config.cell.tool
     runs_dir = args.runs_dir
-    records = study.load_records(runs_dir / "runs.jsonl")
     specs = [study.GoalSpec(name, "", {}) for name in goals]
     jobs = study.plan_jobs(specs, [tool], variants, seeds,
                            study.done_keys(records))
@@ -193,12 +196,12 @@ def main(argv=None) -> int:
         print(f"scrape_study: {len(jobs)} runs to do, {args.parallel} at a time")
         ray = scale.connect(args.ray) if args.ray else None
         records += study.run_study(jobs, {(g, tool): p for g, p in goals.items()}, runs_dir, variants,
-                                   args.parallel, tuple(args.overrides), ray=ray)
+                                   args.parallel, tuple(args.overrides), ray=ray, source=source)
     records = [r for r in records if r["goal"] in goals and r["variant"] in variants]
     rows = summarise(records)
     command = "tools/scrape_study.py " + " ".join(shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
     meta = {"tool": tool, "variants": {k: list(v) for k, v in variants.items()}, "overrides": args.overrides,
-            "layout": {k: v for k, v in vars(config.sim.layout).items()}}
+            "layout": {k: v for k, v in vars(config.sim.layout).items()}, "made at": study.sources(records)}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.with_suffix(".json").write_text(json.dumps({"command": command, **meta, "table": rows,
                                                          "runs": records}, indent=1, default=str))

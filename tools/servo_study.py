@@ -48,6 +48,7 @@ def main(argv=None) -> int:
                         "the one `ray start` made on this host, local: a Ray for this job alone); --parallel is then "
                         "the cluster's CPUs")
     parser.add_argument("--report-only", action="store_true", help="only rewrite the report from runs.jsonl")
+    study.add_source_arguments(parser)
     args = parser.parse_args(argv)
     try:
         variants = dict(study.parse_variant(v) for v in [*args.variants.split(","), *args.variant] if v)
@@ -61,11 +62,13 @@ def main(argv=None) -> int:
             except ConfigError as exc:
                 raise study.StudyError(f"variant {name!r}: {exc}") from None
         paths = study.write_goals(specs, tools, args.runs_dir, config.cell.table_height_m)
+        source = study.source_state()
+        records = (study.load_records(args.runs_dir / "runs.jsonl") if args.report_only else
+                   study.open_records(args.runs_dir, source, args.allow_dirty, args.mixed_sources))
         ray = scale.connect(args.ray) if args.ray and not args.report_only else None
     except (study.StudyError, SpatulaError, ConfigError, scale.ScaleError) as exc:
         print(f"servo_study: {exc}", file=sys.stderr)
         return 2
-    records = study.load_records(args.runs_dir / "runs.jsonl")
     if not args.report_only:
         done = study.done_keys(records)
         jobs = study.plan_jobs(specs, tools, variants, seeds, done)
@@ -75,12 +78,14 @@ def main(argv=None) -> int:
         bar, progress = study.progress_bar(len(jobs), "study")
         with bar:
             records += study.run_study(jobs, paths, args.runs_dir, variants, args.parallel, tuple(args.overrides),
-                                       log=lambda m: print(m, flush=True), progress=progress, ray=ray)
+                                       log=lambda m: print(m, flush=True), progress=progress, ray=ray,
+                                       source=source)
     wanted = {(s.name, t, v, seed) for s in specs for t in tools for v in variants for seed in seeds}
     chosen = [r for r in records if (r["goal"], r["tool"], r["variant"], r["seed"]) in wanted]
     command = "tools/servo_study.py " + " ".join(shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))
     meta = {"variants": {k: list(v) for k, v in variants.items()}, "overrides": args.overrides,
-            "goals": {s.name: {"family": s.family, "params": s.params} for s in specs}}
+            "goals": {s.name: {"family": s.family, "params": s.params} for s in specs},
+            "made at": study.sources(chosen)}
     for path in study.write_outputs(chosen, args.out, command, meta):
         print(f"study: wrote {path}")
     failed = sum(r["exit_reason"] != study.SUCCESS for r in chosen)

@@ -57,11 +57,19 @@ def main() -> int:
     parser.add_argument("--heldout-count", type=int, default=4)
     parser.add_argument("--skip", default="", help="comma-separated parts to skip")
     parser.add_argument("--report-only", action="store_true", help="no new runs: figures from the runs on record")
+    study.add_source_arguments(parser)
     args = parser.parse_args()
     skip = set(filter(None, args.skip.split(",")))
     config = load_config(EcsConfig)
     seeds = study.seeds_list(args.seeds)
     runs_dir = args.runs_dir
+    source = study.source_state()
+    try:
+        records = (study.load_records(runs_dir / "runs.jsonl") if args.report_only else
+                   study.open_records(runs_dir, source, args.allow_dirty, args.mixed_sources))
+    except study.StudyError as exc:
+        print(f"servo_acceptance: {exc}", file=sys.stderr)
+        return 2
     variants = {"full": study.VARIANTS["full"], "rigid": study.VARIANTS["rigid"]}
     tool_dir = runs_dir / "heldout_tools"
     if "heldout" not in skip and not tool_dir.exists():
@@ -75,7 +83,6 @@ def main() -> int:
         "families": (study.goal_specs(["families"]), ["train_a"], {"full": variants["full"]}),
         "heldout": (study.goal_specs(["straight", "tilt"]), heldout, variants),
     }
-    records = study.load_records(runs_dir / "runs.jsonl")
     for name, (specs, tools, vs) in parts.items():
         if name in skip or not tools:
             continue
@@ -86,10 +93,11 @@ def main() -> int:
             bar, progress = study.progress_bar(len(jobs), name)
             with bar:
                 records += study.run_study(jobs, paths, runs_dir, vs, args.parallel, progress=progress,
-                                           log=lambda m: print("   ", m, flush=True))
+                                           log=lambda m: print("   ", m, flush=True), source=source)
     wanted = [r for r in records if r["seed"] in seeds]
     meta = {"variants": {k: list(v) for k, v in {**variants, "eq3": PAPER_SETTING}.items()}, "seeds": seeds,
-            "heldout_tools": [study.tool_label(t) for t in heldout], "config": "the shipped config (twin.toml)"}
+            "heldout_tools": [study.tool_label(t) for t in heldout], "config": "the shipped config (twin.toml)",
+            "made at": study.sources(wanted)}
     for path in study.write_outputs(wanted, args.out, "tools/bench/servo_acceptance.py", meta):
         print(f"wrote {path}")
     rows = study.summarise(wanted)

@@ -41,6 +41,7 @@ from ecs_runtime.model.onnx_model import OnnxContactModel  # noqa: E402
 from ecs_runtime.planning import cost as eq3  # noqa: E402
 from ecs_runtime.planning.mppi import Mppi  # noqa: E402
 from ecs_train.planner import interleaved_median_ms as interleaved_ms  # noqa: E402
+from ecs_twin import study  # noqa: E402
 
 MODEL = REPO / "ecs_runtime" / "models" / "full"
 GOALS = ("straight", "v_shape", "tilt", "tilt_back")
@@ -220,6 +221,7 @@ def main() -> int:
     parser.add_argument("--parallel", type=int, default=2, help="ecs-runtime runs at once in the twin part")
     parser.add_argument("--skip", default="", help="comma-separated parts to skip")
     parser.add_argument("--out", type=Path, default=None, help="run folders of the twin part (resumes)")
+    study.add_source_arguments(parser)
     args = parser.parse_args()
     skip = set(filter(None, args.skip.split(",")))
     config = load_config(EcsConfig)
@@ -323,17 +325,22 @@ def main() -> int:
                        f"{float(rate):.1f} transitions/s", ">= 60 /s", float(rate) >= 60.0 and failed == "0")
 
     if "twin" not in skip:
-        from ecs_twin import study
         out = args.out or Path(tempfile.mkdtemp(prefix="ecs-speed-"))
         variants = {"planner graph": study.VARIANTS["full"], "fp32 rollout graph": study.VARIANTS["fp32-rollout"]}
         specs = study.goal_specs(["paper"])
         tool = config.cell.tool
         paths = study.write_goals(specs, [tool], out, config.cell.table_height_m)
-        records = study.load_records(out / "runs.jsonl")
+        source = study.source_state()
+        try:
+            records = study.open_records(out, source, args.allow_dirty, args.mixed_sources)
+        except study.StudyError as exc:
+            print(f"speed_acceptance: {exc}", file=sys.stderr)
+            return 2
         seeds = study.seeds_list(args.runs)
         jobs = study.plan_jobs(specs, [tool], variants, seeds, study.done_keys(records))
         print(f"twin: {len(records)} runs on record in {out}, {len(jobs)} to go", flush=True)
-        records += study.run_study(jobs, paths, out, variants, args.parallel, log=lambda m: print("   ", m, flush=True))
+        records += study.run_study(jobs, paths, out, variants, args.parallel, log=lambda m: print("   ", m, flush=True),
+                                   source=source)
         rows = {(r["goal"], r["variant"]): r for r in study.summarise(records)}
         for g in GOALS:
             a, b = rows[g, "planner graph"], rows[g, "fp32 rollout graph"]
