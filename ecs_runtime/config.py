@@ -661,7 +661,11 @@ class ModelConfig:
 class RuntimeConfig:
     out_dir: str  # each run writes runs/<stamp>-<goal>/ here (relative to the working directory)
     max_steps: int  # actions before giving up on a goal
-    max_steps_without_contact: int  # N: stop when the measured contact is lost this many actions in a row
+    max_steps_without_contact: int  # N: the measured contact lost this many actions in a row ...
+    # ... presses the blade back onto the table (as the approach does: the unbent blade's lowest point
+    # approach_depth_m below the plane, straight down) up to this many times in a run, then stops the run; 0: stops
+    contact_recoveries: int
+    contact_recovery_max_m: float  # a press that needs to move the arm further down than this stops the run instead
     max_cloud_age_s: float  # inputs older than this at planning time stop the run
     max_wrench_age_s: float
     max_state_age_s: float
@@ -703,11 +707,13 @@ class RuntimeConfig:
         if not self.goal_corner_max_tilt_deg < 90.0:
             raise ConfigError(f"runtime.goal_corner_max_tilt_deg: must be < 90, got {self.goal_corner_max_tilt_deg}")
         for name in ("settle_s", "settle_force_band_n", "goal_edge_tolerance_m", "goal_obstacle_clearance_m",
-                     "goal_spacing_m"):
+                     "goal_spacing_m", "contact_recoveries"):
             if not getattr(self, name) >= 0:
                 raise ConfigError(f"runtime.{name}: must be >= 0, got {getattr(self, name)}")
         _within("runtime", self, "approach_depth_m", -MAX_APPROACH_HEIGHT_M, MAX_APPROACH_DEPTH_M,
                 "m below the table; negative: above it")
+        _within("runtime", self, "contact_recovery_max_m", 0.0, MAX_APPROACH_DEPTH_M + MAX_APPROACH_HEIGHT_M,
+                "a press is at most an approach's press from its height")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -439,9 +439,8 @@ class Runtime:
                                      index, [1.0 if in_contact else 0.0],
                                      [line if line is not None else np.zeros((2, 3))], [history[-1]])
                 self.without_contact = 0 if in_contact else self.without_contact + 1
-                if self.without_contact >= rc.max_steps_without_contact:
-                    raise Stop(FAULT.FAULT_CONTACT_LOST, f"no measured contact for {self.without_contact} actions "
-                               f"(max_steps_without_contact = {rc.max_steps_without_contact})", "contact lost")
+                press_m = self.recovery_press(T_world_ee) if self.without_contact >= rc.max_steps_without_contact \
+                    else None
                 if self.goal_index >= len(self.track):
                     return Stop(FAULT.FAULT_CLEARED, f"all {len(self.goal.lines)} goal lines reached", "goal reached")
                 if index == rc.max_steps:
@@ -449,6 +448,9 @@ class Runtime:
                                f"goal line (at {self.goal_line_index()}/{len(self.goal.lines)})", "max steps")
                 if refused is not None:
                     raise refused
+                if press_m is not None:  # what was planned without contact is not sent: the press is, then a new plan
+                    move_end = self.recover_contact(index, T_world_ee, press_m, phases)
+                    continue
                 action, planning_ms, plan_cost = self.commit(index, planned)
                 self.mppi.shift()
                 T_target = T_world_ee @ se3.exp6(action)
@@ -464,6 +466,36 @@ class Runtime:
             return Stop(FAULT.FAULT_COMMAND_REJECTED, str(exc), "bridge fault")
         except (ClockStalled, CellError) as exc:  # a process of the stack is gone; the arm holds its last setpoint
             return Stop(FAULT.FAULT_PROCESS_DIED, str(exc), "process died")
+
+    def recovery_press(self, T_world_ee: np.ndarray) -> float:
+        """How far to press the blade straight down to get the contact back: as far as the approach presses it (the
+        unbent blade's lowest point approach_depth_m below the plane). A Stop ("contact lost") when the run has no
+        press left (contact_recoveries) or this one would move further than contact_recovery_max_m."""
+        rc = self.rc
+        lost = (f"no measured contact for {self.without_contact} actions (max_steps_without_contact = "
+                f"{rc.max_steps_without_contact})")
+        if len(self.record.recoveries) >= rc.contact_recoveries:
+            raise Stop(FAULT.FAULT_CONTACT_LOST, lost + (f"; the run's {rc.contact_recoveries} contact recoveries "
+                       "are spent" if rc.contact_recoveries else ""), "contact lost")
+        lowest_m = float(se3.transform_points(T_world_ee, self.geometry.points_ee)[:, 2].min())
+        press_m = max(lowest_m - self.cfg.cell.table_height_m + rc.approach_depth_m, 0.0)
+        if press_m > rc.contact_recovery_max_m:
+            raise Stop(FAULT.FAULT_CONTACT_LOST, f"{lost}; the blade is {1e3 * (press_m - rc.approach_depth_m):.1f} mm "
+                       f"above the table, further than a recovery presses (contact_recovery_max_m = "
+                       f"{rc.contact_recovery_max_m})", "contact lost")
+        return press_m
+
+    def recover_contact(self, index: int, T_world_ee: np.ndarray, press_m: float, phases: Phases) -> float:
+        """Presses the blade press_m straight down; returns the move-end utime. A press that finds no contact counts
+        as one more action without it."""
+        log.warning("no measured contact for %d actions: pressing the blade %.1f mm down (contact recovery %d of %d)",
+                    self.without_contact, 1e3 * press_m, len(self.record.recoveries) + 1, self.rc.contact_recoveries)
+        T_target = T_world_ee.copy()
+        T_target[2, 3] -= press_m
+        move_end = self.execute(T_target, f"contact recovery before action {index}", phases)
+        self.record.recoveries.append({"index": index, "press_mm": round(1e3 * press_m, 2)})
+        self.without_contact = self.rc.max_steps_without_contact - 1
+        return move_end
 
     def plan(self, cloud_camera: np.ndarray, history: np.ndarray, T_world_ee: np.ndarray) -> Planned:
         """The next action from this state; nothing is published or recorded until commit()."""

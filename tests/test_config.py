@@ -133,6 +133,8 @@ OUT_OF_BOUNDS = [
     ("bridge.netft.port=-1", True),
     ("sim.ft.rdt_port=-1", False),
     ("runtime.approach_depth_m=0.5", False),
+    ("runtime.contact_recovery_max_m=0.5", False),
+    ("runtime.contact_recoveries=-1", False),
     ("runtime.mppi.num_samples=100000000", False),
     ("runtime.mppi.horizon=1000", False),
 ]

@@ -69,6 +69,9 @@ class ScriptedCell:
         self.force_n = np.array([0.0, 0.0, 3.0])  # what the tool is pressed with: in contact
         self.reject_targets = self.silent_wrench = self.silent_ft = self.latch_fault = False
         self.arm_requests = 0
+        # Each target is reached lift_m higher than commanded (a tool that does not go as low as asked); every
+        # target reached is kept, and on_target(T_before, T_after), when set, is called with it.
+        self.lift_m, self.targets, self.on_target = 0.0, [], None
         # After each target the contact force rings: +-ring_n on z, alternating reading by reading, for ring_us.
         self.ring_n, self.ring_us, self.target_utime = 0.0, 0, 0
         self.dead: str | None = None
@@ -98,8 +101,12 @@ class ScriptedCell:
             self.rejected = msg.seq
             return
         self.accepted = msg.seq
-        self.T = se3.pose_from_pq(msg.position_m, msg.quaternion_wxyz)
+        before, self.T = self.T, se3.pose_from_pq(msg.position_m, msg.quaternion_wxyz)
+        self.T[2, 3] += self.lift_m
         self.target_utime = self.clock.utime
+        self.targets.append(self.T.copy())
+        if self.on_target is not None:
+            self.on_target(before, self.T)
 
     def tick(self, utime: int) -> None:
         if self.latch_fault and self.guard != STATE.GUARD_FAULT:
@@ -386,11 +393,74 @@ def test_max_steps(runtime):
     assert len(rt.record.plans) == 1
 
 
-def test_contact_lost(runtime):
-    rt, cell = runtime(STRAIGHT, "runtime.max_steps_without_contact=2")
+def test_contact_lost_without_recoveries_stops_the_run(runtime):
+    rt, cell = runtime(STRAIGHT, "runtime.max_steps_without_contact=2", "runtime.contact_recoveries=0")
     cell.force_n = np.zeros(3)  # the F/T measures no contact
     stop = rt.run()
     assert (stop.reason, stop.code) == ("contact lost", FAULT.FAULT_CONTACT_LOST), stop.message
+    assert stop.message == "no measured contact for 2 actions (max_steps_without_contact = 2)"
+    assert rt.record.recoveries == [] and len(rt.record.plans) == 1  # the plan made without contact was not sent
+
+
+def pressed_down(before, after, press_m):
+    """after is before moved press_m straight down, nothing else."""
+    expected = before.copy()
+    expected[2, 3] -= press_m
+    return np.allclose(after, expected, atol=1e-9)
+
+
+def test_a_run_that_lost_contact_presses_the_blade_back_down_then_stops_when_its_presses_are_spent(runtime):
+    """runtime.contact_recoveries: contact lost for max_steps_without_contact actions -> the blade is pressed straight
+    down until the unbent blade's lowest point is approach_depth_m below the table, as the approach left it; a press
+    that finds no contact counts as one more action without it; once the run's presses are spent it stops."""
+    rt, cell = runtime(STRAIGHT + [[[0.59 + 0.01 * i, -0.04, 0.0], [0.59 + 0.01 * i, 0.04, 0.0]] for i in range(4)],
+                       "runtime.max_steps_without_contact=2", "runtime.contact_recoveries=2", "runtime.max_steps=20")
+    cell.force_n, cell.lift_m = np.zeros(3), 0.003  # no contact, and the arm stops 3 mm above every target
+    stop = rt.run()
+    assert (stop.reason, stop.code) == ("contact lost", FAULT.FAULT_CONTACT_LOST), stop.message
+    assert "no measured contact for 2 actions" in stop.message and "2 contact recoveries are spent" in stop.message
+    assert [r["index"] for r in rt.record.recoveries] == [1, 2]  # the second press found no contact either
+    geometry = rt.geometry.points_ee
+    for recovery in rt.record.recoveries:
+        k = recovery["index"]
+        before = rt.record.measurements[k]["ee_position_m"]
+        T_before = next(T for T in cell.targets if np.allclose(T[:3, 3], before, atol=1e-5))
+        lowest = se3.transform_points(T_before, geometry)[:, 2].min() - rt.cfg.cell.table_height_m
+        press_m = lowest + rt.rc.approach_depth_m
+        assert recovery["press_mm"] == pytest.approx(1e3 * press_m, abs=0.01) and press_m > 0.002
+        reached = cell.targets[next(i for i, T in enumerate(cell.targets) if T is T_before) + 1]
+        assert pressed_down(T_before, reached, press_m - cell.lift_m)  # commanded press_m down, reached 3 mm higher
+    assert len(rt.record.plans) == 1  # nothing planned without contact was sent
+
+
+def test_a_press_that_finds_the_contact_again_lets_the_run_go_on(runtime):
+    rt, cell = runtime(STRAIGHT, "runtime.max_steps_without_contact=2", "runtime.contact_recoveries=1",
+                       "runtime.max_steps=6")
+    cell.force_n = np.zeros(3)
+    presses = []
+
+    def contact_when_pressed(before, after):  # only a straight-down move after the approach brings it back
+        if rt.record.plans and np.allclose(before[:3, :3], after[:3, :3]) and \
+                np.allclose(before[:2, 3], after[:2, 3]) and after[2, 3] < before[2, 3]:
+            presses.append(after)
+            cell.force_n = np.array([0.0, 0.0, 3.0])
+    cell.on_target = contact_when_pressed
+    stop = rt.run()
+    assert stop.reason in ("goal reached", "max steps"), stop.message
+    assert len(presses) == 1 and [r["index"] for r in rt.record.recoveries] == [1]
+    assert [m["in_contact"] for m in rt.record.measurements][:3] == [False, False, True]
+    assert len(rt.record.plans) == len(rt.record.measurements) - 2 - (stop.reason == "goal reached")
+
+
+def test_a_blade_too_far_above_the_table_is_not_pressed(runtime):
+    rt, cell = runtime(STRAIGHT, "runtime.max_steps_without_contact=1", "runtime.contact_recovery_max_m=0.004")
+    cell.force_n, cell.lift_m = np.zeros(3), 0.008  # the approach left the blade 8 - 6 mm above the table
+    stop = rt.run()
+    assert (stop.reason, stop.code) == ("contact lost", FAULT.FAULT_CONTACT_LOST), stop.message
+    assert stop.message.startswith("no measured contact for 1 actions (max_steps_without_contact = 1); the blade is ")
+    assert stop.message.endswith(" mm above the table, further than a recovery presses (contact_recovery_max_m = "
+                                 "0.004)")
+    assert rt.record.recoveries == [] and rt.record.plans == []
 
 
 def test_a_bridge_streaming_no_raw_f_t_is_not_asked_to_arm(runtime):

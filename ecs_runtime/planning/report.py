@@ -29,6 +29,8 @@ class RunRecord:
     planner_inputs: list[tuple] = dataclasses.field(default_factory=list)
     # Seconds on the stack's clock: arming the bridge, and the approach's moves (the arm's motion before any plan)
     startup_s: dict = dataclasses.field(default_factory=dict)
+    # Where the run pressed its blade back onto the table after losing contact (runtime.contact_recoveries)
+    recoveries: list[dict] = dataclasses.field(default_factory=list)
 
     def add_measurement(self, index, T_world_ee, in_contact, line, force_n, scene) -> None:
         self.measurements.append({"index": index, "ee_position_m": np.asarray(T_world_ee)[:3, 3].round(5).tolist(),
@@ -197,7 +199,8 @@ def write_report(record: RunRecord, run_dir: Path, reason: str, message: str, wa
         "goal": record.goal.name, "goal_file": record.goal.path, "scene": record.goal.scene, "model": record.model,
         "config": record.config_path, "overrides": record.overrides, "seed": record.seed,
         "exit_reason": reason, "message": message, "steps": len(record.plans),
-        "stalled_steps": sum(p["stalled"] for p in record.plans), "wall_time_s": round(wall_s, 2),
+        "stalled_steps": sum(p["stalled"] for p in record.plans), "contact_recoveries": record.recoveries,
+        "wall_time_s": round(wall_s, 2),
         "startup_s": record.startup_s,
         "twin_time_s": None if twin_s is None else round(twin_s, 3),
         "iou": value, "goal_area_m2": goal_area.area, "realized_area_m2": realized.area,
