@@ -63,3 +63,20 @@ def test_committed_family_matches_the_config(family_cfg):
 def test_a_reversed_range_is_a_config_error():
     with pytest.raises(ConfigError, match="collect.family.width_m"):
         load_config(EcsConfig, overrides=["collect.family.width_m=[0.1, 0.05]"])
+
+
+def test_make_tool_family_writes_a_family_that_loads(tmp_path, monkeypatch, family_cfg):
+    """The command that writes ecs_train/family/, run into a scratch folder: every tool of the config, each file one
+    load_spatula reads (the command once looked each new tool up by name among the shipped spatulas and failed)."""
+    import importlib.util
+    spec = importlib.util.spec_from_file_location("make_tool_family", FAMILY_DIR.parents[1] / "tools" /
+                                                  "make_tool_family.py")
+    tool = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tool)
+    (tmp_path / "family_99.json").write_text("{}")  # a tool of an earlier family: replaced, not kept
+    monkeypatch.setattr(tool, "FAMILY_DIR", tmp_path)
+    assert tool.main(["--set", "collect.family.count=3"]) == 0
+    expected = draw_family(dataclasses.replace(family_cfg, count=3), load_spatula("unseen"))
+    assert sorted(p.stem for p in tmp_path.glob("*.json")) == [t["name"] for t in expected]
+    for t in expected:
+        assert load_spatula(tmp_path / f"{t['name']}.json").width_m == t["width_m"]

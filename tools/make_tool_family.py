@@ -53,7 +53,7 @@ def main(argv=None) -> int:
     for tool in tools:
         path = folder / f"{tool['name']}.json"
         path.write_text(json.dumps(tool, indent=2) + "\n")
-        load_spatula(path if args.out is not None else tool["name"])  # every file written must load
+        load_spatula(path)  # every file written must load
     nearest = min(tools, key=lambda t: shape_distance(t, heldout, family.exclude_scale))
     print(f"make_tool_family: {len(tools)} tools in {folder}; nearest to {heldout.name}: {nearest['name']} "
           f"(distance {shape_distance(nearest, heldout, family.exclude_scale):.2f}, "
