@@ -67,13 +67,18 @@ def imap_unordered(ray, fn, items, on_error):
     worker or node died, after Ray's retries) yields on_error(item, message) instead: one lost item, not the job."""
     remote = ray.remote(num_cpus=1, max_retries=2)(fn)
     pending = {remote.remote(*item): item for item in items}
-    while pending:
-        done, _ = ray.wait(list(pending), num_returns=1)
-        item = pending.pop(done[0])
-        try:
-            yield ray.get(done[0])
-        except ray.exceptions.RayError as exc:
-            yield on_error(item, f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}")
+    try:
+        while pending:
+            done, _ = ray.wait(list(pending), num_returns=1)
+            item = pending.pop(done[0])
+            try:
+                value = ray.get(done[0])
+            except ray.exceptions.RayError as exc:
+                value = on_error(item, f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}")
+            yield value
+    finally:  # closed early (the caller stopped taking results): what has not run yet does not
+        for ref in pending:
+            ray.cancel(ref)
 
 
 def pack_dir(path: Path) -> bytes:

@@ -288,6 +288,26 @@ def run_study(jobs: list[Job], goal_paths: dict, runs_dir: Path, variants: dict,
                 f"{elapsed / 60:.1f} min, eta {eta / 60:.1f} min")
         return record
 
+    stopped = threading.Event()
+
+    def stopping(what: str) -> bool:
+        """Whether no more runs may be recorded (said once, whichever worker finds it first): a filling disk, or a
+        checkout that is no longer the tree the records name."""
+        if stopped.is_set():
+            return True
+        free = shutil.disk_usage(runs_dir).free
+        now = source_state(repo) if free >= MIN_FREE_BYTES else source
+        if free >= MIN_FREE_BYTES and now.fingerprint == source.fingerprint:
+            return False
+        why = (f"{free / 1e6:.0f} MB free in {runs_dir} (a run writes up to ~100 MB); free some space"
+               if free < MIN_FREE_BYTES else f"the checkout changed while the study ran ({source.label} -> "
+               f"{now.label}; a run imports the tree as it is when it starts)")
+        with lock:
+            if not stopped.is_set():
+                stopped.set()
+                log(f"study: {why}: no more runs {what}; run the study again to do the {len(jobs) - len(done)} left")
+        return True
+
     if ray is not None:
         from ecs_twin import scale
 
@@ -302,32 +322,19 @@ def run_study(jobs: list[Job], goal_paths: dict, runs_dir: Path, variants: dict,
             log(f"study: {job.goal} {job.tool} {job.variant} seed {job.seed}: lost on Ray ({message}); "
                 "run the study again to redo it")
 
-        for result in scale.imap_unordered(ray, scale.study_task, items, on_error=lost):
+        # The tasks are all submitted at once: what is checked is each result's place here (the rest are cancelled)
+        results = scale.imap_unordered(ray, scale.study_task, items, on_error=lost)
+        for result in results:
+            if stopping("recorded"):
+                results.close()
+                break
             if result is not None:
                 job = result["record"]
                 finish(scale.place_study_run(result, goal_paths[job["goal"], job["tool"]], runs_dir))
         return done
 
-    stopped = threading.Event()
-
-    def stop(message: str) -> None:
-        with lock:  # said once, whichever worker finds it first
-            if not stopped.is_set():
-                stopped.set()
-                log(f"study: {message}: no more runs started; run the study again to do the {len(jobs) - len(done)} "
-                    "left")
-
     def one(job: Job) -> dict | None:
-        if stopped.is_set():
-            return None
-        free = shutil.disk_usage(runs_dir).free
-        if free < MIN_FREE_BYTES:
-            stop(f"{free / 1e6:.0f} MB free in {runs_dir} (a run writes up to ~100 MB); free some space")
-            return None
-        now = source_state(repo)
-        if now.fingerprint != source.fingerprint:
-            stop(f"the checkout changed while the study ran ({source.label} -> {now.label}; a run imports the tree "
-                 "as it is when it starts)")
+        if stopping("started"):
             return None
         return finish(run_job(job, goal_paths[job.goal, job.tool], runs_dir, variants[job.variant], extra))
 

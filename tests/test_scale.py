@@ -5,6 +5,7 @@ import json
 import subprocess
 import sys
 import tarfile
+import types
 
 import pytest
 
@@ -90,3 +91,53 @@ def test_a_study_run_from_a_ray_node_names_only_paths_here(tmp_path):
     assert written == {"goal_file": str(goal), "log": str(here / "run.lcmlog"),
                        "overrides": [f'runtime.out_dir="{runs_dir / "runs"}"', 'cell.tool="/here/tools/t1.json"']}
     assert str(tmp_path / "node") not in json.dumps(placed) + json.dumps(written)
+
+
+class FakeRay:
+    """ray's remote / wait / get / cancel, run in process: each task runs when it is waited for."""
+
+    class exceptions:
+        RayError = RuntimeError
+
+    def __init__(self):
+        self.cancelled, self.ran = [], []
+
+    class Ref:  # an object ref: hashable, by identity
+        def __init__(self, fn, item):
+            self.fn, self.item = fn, item
+
+    def remote(self, **_options):
+        def wrap(fn):
+            return types.SimpleNamespace(remote=lambda *item: FakeRay.Ref(fn, item))
+        return wrap
+
+    def wait(self, refs, num_returns):
+        return refs[:num_returns], refs[num_returns:]
+
+    def get(self, ref):
+        self.ran.append(ref.item[0])
+        return ref.fn(*ref.item)
+
+    def cancel(self, ref):
+        self.cancelled.append(ref.item[0])
+
+
+def test_a_ray_study_records_nothing_once_the_disk_is_full_and_cancels_the_rest(tmp_path, monkeypatch):
+    from ecs_twin import study
+    ray = FakeRay()
+    placed = []
+    monkeypatch.setattr(scale, "study_task", lambda job, *a: {"record": {**study.dataclasses.asdict(job), "iou": 0.9,
+                                                                        "exit_reason": "goal reached", "wall_s": 1.0}})
+    monkeypatch.setattr(scale, "place_study_run", lambda result, *a: placed.append(result) or result["record"])
+    free = iter([1 << 40, 0])  # room for the first result, none for the second
+    monkeypatch.setattr(study.shutil, "disk_usage", lambda path: types.SimpleNamespace(free=next(free)))
+    monkeypatch.setattr(study, "source_state", lambda repo=None: study.Source("a" * 40, (), "f"))
+    (tmp_path / "g.json").write_text("{}")
+    jobs = study.plan_jobs(study.goal_specs(["straight"]), ["train_a"], ["full"], [1, 2, 3, 4])
+    lines = []
+    done = study.run_study(jobs, {("straight", "train_a"): tmp_path / "g.json"}, tmp_path, {"full": ()}, 1,
+                           log=lines.append, ray=ray)
+    assert [r["seed"] for r in done] == [1] and len(placed) == 1
+    assert [j.seed for j in ray.ran] == [1, 2] and [j.seed for j in ray.cancelled] == [3, 4]
+    said = [line for line in lines if "no more runs recorded" in line]
+    assert len(said) == 1 and "0 MB free in" in said[0] and "3 left" in said[0]
