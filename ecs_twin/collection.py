@@ -130,12 +130,13 @@ def collect_trajectory(twin, config: EcsConfig, calib: FtCalibration, spatula: s
     cfg = config.collect
     rng = np.random.default_rng(seed)
     twin.reset(seed, spatula, "empty")
-    spatula = twin.spatula.name
+    tool = twin.spatula  # loaded once: a generated tool is a file, not a shipped name
+    spatula = tool.name
     start = twin.start_pose()
     offset = rng.uniform(-1, 1, 3) * cfg.start_offset_m
     rot = np.radians(rng.uniform(-1, 1, 3) * cfg.start_rotation_deg)
     start = se3.make_pose(se3.rotvec_to_matrix(rot) @ start[:3, :3], start[:3, 3] + offset)
-    twin.reset(seed, spatula, "empty", start)
+    twin.reset(seed, tool, "empty", start)
     pipeline = make_pipeline(config.ft_node, calib, config.cell.sensor_in_ee_m())
     # The scan region the runtime asks for: around the unbent blade's low edge
     rigid = RigidContactModel(twin.spatula, config.cell.flange_to_tool_m, config.cell.table_height_m, 0.01)

@@ -160,3 +160,17 @@ def test_bad_logs_are_skipped_with_a_reason(collected, tmp_path):
     T_bc = load_camera(Path(cfg.calibration.camera_file))
     with pytest.raises(builder.TrajectoryError, match="never touched"):
         builder.process_trajectory(steps, T_bc, cfg.dataset)
+
+
+def test_a_generated_tool_is_collected_from_its_file(tmp_path):
+    """collect.py hands a generated tool to its worker as a file (ecs_train/family/), not a shipped name; the
+    trajectory is that tool's (collection once looked the tool up by name for its second reset, and every trajectory
+    of the family failed with "spatula 'family_00' not found")."""
+    pytest.importorskip("mujoco")
+    from ecs_train.tool_family import family_spatulas
+    from ecs_twin.collection import collect_in_worker
+    config = load_config(EcsConfig, None, ["collect.actions_per_trajectory=2"])
+    tool = family_spatulas()[0]
+    side = collect_in_worker(config, tool.stem, str(tool), 7, tmp_path / "traj_7.lcmlog")
+    assert side["status"] == "complete" and side["spatula"] == tool.stem, side
+    assert (tmp_path / "traj_7.lcmlog").stat().st_size > 0
