@@ -13,7 +13,7 @@ from conftest import REPO
 from ecs_runtime import channels, se3
 from ecs_runtime.config import EcsConfig, load_config
 from ecs_train import builder
-from ecs_train.augment import occlude
+from ecs_train.augment import hidden_by_ellipsoids, occlude
 from ecs_runtime.perception.cloud import EmptyCloudError, prepare_cloud
 from ecs_runtime.perception.labeler import endpoint_error, label_scan
 
@@ -74,6 +74,22 @@ def test_prepare_cloud_gives_p_points_in_the_ee_frame():
     assert few.shape == (cfg.num_points, 3) and len(np.unique(few, axis=0)) == 10
     with pytest.raises(EmptyCloudError):
         prepare_cloud(cam + 100.0, T_bc, T_be, cfg)
+
+
+def test_an_ellipsoid_hides_what_lies_behind_it_from_the_camera_and_its_own_far_side():
+    camera, sphere, r = np.zeros(3), np.array([[0.0, 0.0, 0.5]]), np.array([[0.01, 0.01, 0.01]])
+    points = np.array([[0.0, 0.0, 0.6],     # straight behind it
+                       [0.05, 0.0, 0.6],    # behind it, beside the shadow
+                       [0.0, 0.0, 0.45],    # in front of it
+                       [0.0, 0.0, 0.49],    # its near pole, facing the camera
+                       [0.0, 0.0, 0.51],    # its far pole
+                       [0.0, 0.0, 0.5],     # inside it
+                       [0.03, 0.0, 1.0]])   # its ray passes 15 mm beside the centre
+    np.testing.assert_array_equal(hidden_by_ellipsoids(points, camera, sphere, r),
+                                  [True, False, False, False, True, True, False])
+    wide = np.array([[0.04, 0.01, 0.01]])  # 4 cm across x: now that ray passes through it
+    assert hidden_by_ellipsoids(points[-1:], camera, sphere, wide)[0]
+    assert not hidden_by_ellipsoids(points, sphere[0], sphere, r).any()  # a camera inside it: nothing hidden
 
 
 def test_occlusion_hides_what_is_behind_an_ellipsoid():
