@@ -41,11 +41,16 @@ def test_a_run_without_figures_counts_as_nothing_removed(scrape_study):
 
 
 def test_every_acceptance_figure_is_printed_next_to_its_target(scrape_study, capsys):
-    rows = scrape_study.summarise([record("scrape_obstacles", "full", 1, 96.0, 50.0, touched=True)])
+    rows = scrape_study.summarise([record("scrape_obstacles", "full", 1, 96.0, 50.0, touched=True),
+                                   record("scrape_obstacles", "aug", 1, 60.0, 20.0, touched=True)])
     misses = scrape_study.report(rows)
     out = capsys.readouterr().out
-    assert misses == 2  # footprint under 70 %, an obstacle touched
+    assert misses == 2  # Full's footprint under 70 %, an obstacle touched; the variant is not judged
     assert "mass_removed_pct mean" in out and "PASS" in out and out.count("FAIL") == 2
+    aug = [line for line in out.splitlines() if " aug " in line]
+    assert any("footprint_removed_pct mean" in line and line.endswith("Full 50.0") for line in aug)
+    assert any("obstacle touched" in line and line.endswith("Full 1/1") for line in aug)
+    assert not any("PASS" in line or "FAIL" in line for line in aug)
     assert "twin real-time factor 2.0" in out
 
 

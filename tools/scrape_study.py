@@ -140,19 +140,27 @@ def masks_figure(rows, path: Path) -> Path | None:
 
 
 def report(rows) -> int:
-    """Each acceptance figure next to its target; the number that miss."""
+    """Each acceptance figure of Full next to its target, every other variant's next to Full's on the same goal; the
+    number of Full's that miss (the acceptance is Full's)."""
     misses = 0
+    full = {r["goal"]: r for r in rows if r["variant"] == "full"}
     for r in rows:
-        checks = [(f"{k} mean", r[k]["mean"], f">= {t:.0f}", r[k]["mean"] >= t) for k, t in TARGETS.items()]
+        checks = [(f"{k} mean", r[k]["mean"], t, r[k]["mean"] >= t, full.get(r["goal"], {}).get(k, {}).get("mean"))
+                  for k, t in TARGETS.items()]
         checks += [("obstacle touched", f"{r['obstacle_touched']}/{r['runs']}", "0",
-                    r["obstacle_touched"] == 0 or r["goal"] == "scrape_target"),
-                   ("runs ended on a fault", f"{r['faults']}/{r['runs']}", "0", r["faults"] == 0)]
+                    r["obstacle_touched"] == 0 or r["goal"] == "scrape_target",
+                    f"{full[r['goal']]['obstacle_touched']}/{full[r['goal']]['runs']}" if r["goal"] in full else None),
+                   ("runs ended on a fault", f"{r['faults']}/{r['runs']}", "0", r["faults"] == 0,
+                    f"{full[r['goal']]['faults']}/{full[r['goal']]['runs']}" if r["goal"] in full else None)]
         print(f"  {r['goal']:<18} {r['variant']:<14} {'obstacle peak force N':<26} "
               f"{r['obstacle_peak_force_n']!s:>10}  (figure)")
-        for name, value, target, ok in checks:
-            misses += not ok
-            print(f"  {r['goal']:<18} {r['variant']:<14} {name:<26} {value!s:>10}  target {target:<6} "
-                  f"{'PASS' if ok else 'FAIL'}")
+        for name, value, target, ok, full_value in checks:
+            if r["variant"] == "full":
+                misses += not ok
+                judged = f"target {'>= ' if isinstance(target, float) else ''}{target!s:<6} {'PASS' if ok else 'FAIL'}"
+            else:
+                judged = f"Full {full_value}" if full_value is not None else "Full: no runs"
+            print(f"  {r['goal']:<18} {r['variant']:<14} {name:<26} {value!s:>10}  {judged}")
         print(f"  {r['goal']:<18} {r['variant']:<14} {'wall s per action':<26} "
               f"{r['wall_s_per_action_median']!s:>10}  twin real-time factor {r['realtime_factor_median']}")
     return misses
@@ -211,7 +219,7 @@ def main(argv=None) -> int:
         figure(rows, args.out.with_suffix(".png"))
     print(f"scrape_study: wrote {args.out}.{{md,json,png}}")
     misses = report(rows)
-    print(f"scrape_study: {misses} acceptance figure(s) miss their target")
+    print(f"scrape_study: {misses} acceptance figure(s) of Full miss their target")
     return 0
 
 
