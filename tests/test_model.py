@@ -261,3 +261,16 @@ def test_occlusion_augmentation_keeps_shapes_and_hides_points():
     assert not np.array_equal(out, cloud)
     untouched = OcclusionAugment(T_base_camera, 0.0, 2, (0.02, 0.04))(cloud, np.tile(np.eye(4), (2, 2, 1, 1)), rng)
     assert np.array_equal(untouched, cloud)
+
+
+def test_the_evaluation_finds_the_shipped_model_then_the_kept_variants_then_training_runs(repo, tmp_path):
+    """tools/evaluate_models.py evaluates (and writes its figures into) the model the runtime ships, not a training
+    run's export of the same name (it looked for the shipped one in a models/ folder the layout had removed)."""
+    from conftest import load_tool
+    evaluate_models = load_tool("evaluate_models")
+    for variant in ("full", "no_offset"):
+        (tmp_path / variant / "model").mkdir(parents=True)
+        (tmp_path / variant / "model" / "metadata.json").write_text("{}")
+    found = evaluate_models.model_dirs(tmp_path)
+    assert found["full"] == repo / "ecs_runtime" / "models" / "full"
+    assert found["no_offset"] == tmp_path / "no_offset" / "model"

@@ -31,12 +31,15 @@ LABELS = {"binary_accuracy": "binary accuracy (%)", "line_error_mm": "contact li
           "force_error_n": "force error (N)", "torque_error_nm": "torque error (N m)"}
 
 
+# Where a variant's exported model is looked for, first found wins: shipped with the runtime, kept for the studies
+# (ecs_train/models/), then a training run's export.
+MODEL_HOMES = (ROOT / "ecs_runtime" / "models", ROOT / "ecs_train" / "models")
+
+
 def model_dirs(training_dir: Path) -> dict[str, Path]:
     found = {}
     for variant in VARIANTS:
-        shipped = ROOT / "models" / variant
-        trained = training_dir / variant / "model"
-        for d in (shipped, trained):
+        for d in (*(home / variant for home in MODEL_HOMES), training_dir / variant / "model"):
             if (d / "metadata.json").exists():
                 found[variant] = d
                 break
