@@ -117,6 +117,15 @@ def open_records(runs_dir: Path, source: Source, allow_dirty: bool = False, mixe
     return records
 
 
+def open_study(runs_dir: Path, args) -> tuple[list[dict], Source]:
+    """For a study command's parsed arguments (add_source_arguments' flags, and report_only where it has one): the
+    runs on record and the tree its new runs will name; open_records' refusals, except for a report alone."""
+    source = source_state()
+    if getattr(args, "report_only", False):
+        return load_records(Path(runs_dir) / "runs.jsonl"), source
+    return open_records(runs_dir, source, args.allow_dirty, args.mixed_sources), source
+
+
 def add_source_arguments(parser) -> None:
     """The study commands' two flags for open_records."""
     parser.add_argument("--allow-dirty", action="store_true",
@@ -296,12 +305,14 @@ def run_study(jobs: list[Job], goal_paths: dict, runs_dir: Path, variants: dict,
         if stopped.is_set():
             return True
         free = shutil.disk_usage(runs_dir).free
-        now = source_state(repo) if free >= MIN_FREE_BYTES else source
-        if free >= MIN_FREE_BYTES and now.fingerprint == source.fingerprint:
-            return False
-        why = (f"{free / 1e6:.0f} MB free in {runs_dir} (a run writes up to ~100 MB); free some space"
-               if free < MIN_FREE_BYTES else f"the checkout changed while the study ran ({source.label} -> "
-               f"{now.label}; a run imports the tree as it is when it starts)")
+        if free < MIN_FREE_BYTES:
+            why = f"{free / 1e6:.0f} MB free in {runs_dir} (a run writes up to ~100 MB); free some space"
+        else:
+            now = source_state(repo)
+            if now.fingerprint == source.fingerprint:
+                return False
+            why = (f"the checkout changed while the study ran ({source.label} -> {now.label}; a run imports the tree "
+                   "as it is when it starts)")
         with lock:
             if not stopped.is_set():
                 stopped.set()

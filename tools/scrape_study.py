@@ -145,13 +145,14 @@ def report(rows) -> int:
     misses = 0
     full = {r["goal"]: r for r in rows if r["variant"] == "full"}
     for r in rows:
-        checks = [(f"{k} mean", r[k]["mean"], t, r[k]["mean"] >= t, full.get(r["goal"], {}).get(k, {}).get("mean"))
+        base = full.get(r["goal"])
+        checks = [(f"{k} mean", r[k]["mean"], t, r[k]["mean"] >= t, base and base[k]["mean"])
                   for k, t in TARGETS.items()]
         checks += [("obstacle touched", f"{r['obstacle_touched']}/{r['runs']}", "0",
                     r["obstacle_touched"] == 0 or r["goal"] == "scrape_target",
-                    f"{full[r['goal']]['obstacle_touched']}/{full[r['goal']]['runs']}" if r["goal"] in full else None),
+                    base and f"{base['obstacle_touched']}/{base['runs']}"),
                    ("runs ended on a fault", f"{r['faults']}/{r['runs']}", "0", r["faults"] == 0,
-                    f"{full[r['goal']]['faults']}/{full[r['goal']]['runs']}" if r["goal"] in full else None)]
+                    base and f"{base['faults']}/{base['runs']}")]
         print(f"  {r['goal']:<18} {r['variant']:<14} {'obstacle peak force N':<26} "
               f"{r['obstacle_peak_force_n']!s:>10}  (figure)")
         for name, value, target, ok, full_value in checks:
@@ -189,9 +190,7 @@ def main(argv=None) -> int:
         config = load_config(EcsConfig, None, tuple(args.overrides))
         goals = {Path(g).stem: goal_path(g) for g in args.goals.split(",") if g}
         seeds = study.seeds_list(args.seeds, args.first_seed)
-        source = study.source_state()
-        records = (study.load_records(args.runs_dir / "runs.jsonl") if args.report_only else
-                   study.open_records(args.runs_dir, source, args.allow_dirty, args.mixed_sources))
+        records, source = study.open_study(args.runs_dir, args)
     except (study.StudyError, ConfigError) as exc:
         print(f"scrape_study: {exc}", file=sys.stderr)
         return 2

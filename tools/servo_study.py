@@ -62,9 +62,7 @@ def main(argv=None) -> int:
             except ConfigError as exc:
                 raise study.StudyError(f"variant {name!r}: {exc}") from None
         paths = study.write_goals(specs, tools, args.runs_dir, config.cell.table_height_m)
-        source = study.source_state()
-        records = (study.load_records(args.runs_dir / "runs.jsonl") if args.report_only else
-                   study.open_records(args.runs_dir, source, args.allow_dirty, args.mixed_sources))
+        records, source = study.open_study(args.runs_dir, args)
         ray = scale.connect(args.ray) if args.ray and not args.report_only else None
     except (study.StudyError, SpatulaError, ConfigError, scale.ScaleError) as exc:
         print(f"servo_study: {exc}", file=sys.stderr)

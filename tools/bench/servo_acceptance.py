@@ -63,10 +63,8 @@ def main() -> int:
     config = load_config(EcsConfig)
     seeds = study.seeds_list(args.seeds)
     runs_dir = args.runs_dir
-    source = study.source_state()
     try:
-        records = (study.load_records(runs_dir / "runs.jsonl") if args.report_only else
-                   study.open_records(runs_dir, source, args.allow_dirty, args.mixed_sources))
+        records, source = study.open_study(runs_dir, args)
     except study.StudyError as exc:
         print(f"servo_acceptance: {exc}", file=sys.stderr)
         return 2

@@ -330,9 +330,8 @@ def main() -> int:
         specs = study.goal_specs(["paper"])
         tool = config.cell.tool
         paths = study.write_goals(specs, [tool], out, config.cell.table_height_m)
-        source = study.source_state()
         try:
-            records = study.open_records(out, source, args.allow_dirty, args.mixed_sources)
+            records, source = study.open_study(out, args)
         except study.StudyError as exc:
             print(f"speed_acceptance: {exc}", file=sys.stderr)
             return 2
