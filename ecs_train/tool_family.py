@@ -18,8 +18,11 @@ FAMILY_DIR = Path(__file__).resolve().parent / "family"  # tools/make_tool_famil
 
 
 def family_spatulas() -> list[Path]:
-    """The generated tools' files, in name order; load_spatula takes each path."""
-    return sorted(FAMILY_DIR.glob(f"{FAMILY_PREFIX}*.json"))
+    """The generated tools' files in draw order (family_99 before family_100); load_spatula takes each path."""
+    def draw_index(path: Path):
+        suffix = path.stem[len(FAMILY_PREFIX):]
+        return (0, int(suffix), "") if suffix.isdigit() else (1, 0, suffix)
+    return sorted(FAMILY_DIR.glob(f"{FAMILY_PREFIX}*.json"), key=draw_index)
 _MAX_DRAWS_PER_TOOL = 1000
 
 

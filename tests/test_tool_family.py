@@ -80,3 +80,14 @@ def test_make_tool_family_writes_a_family_that_loads(tmp_path, monkeypatch, fami
     assert sorted(p.stem for p in tmp_path.glob("*.json")) == [t["name"] for t in expected]
     for t in expected:
         assert load_spatula(tmp_path / f"{t['name']}.json").width_m == t["width_m"]
+
+
+def test_the_family_is_listed_in_draw_order_past_a_hundred_tools(tmp_path, monkeypatch):
+    """A family of more than 100 tools names family_100 after family_99; sorted by name it came after family_10,
+    and the committed family no longer matched the config's draws."""
+    import ecs_train.tool_family as tool_family
+    for k in (0, 9, 10, 99, 100, 101):
+        (tmp_path / f"family_{k:02d}.json").write_text("{}")
+    monkeypatch.setattr(tool_family, "FAMILY_DIR", tmp_path)
+    assert [p.stem for p in tool_family.family_spatulas()] == \
+        ["family_00", "family_09", "family_10", "family_99", "family_100", "family_101"]
