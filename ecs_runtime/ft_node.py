@@ -20,9 +20,10 @@ from ecs_runtime import channels, ecs_lcm, se3
 from ecs_runtime.bus import BusError, open_bus
 from ecs_runtime.clock import ClockStalled, WallClock, clock_for
 from ecs_runtime.mirror import BusMirror
-from ecs_runtime.calibration.files import CalibrationFileError, load_ft
+from ecs_runtime.calibration.files import CalibrationFileError, check_ft_tool, load_ft
 from ecs_runtime.config import EcsConfig, FtNodeConfig, add_config_args, config_fingerprint, config_from_args
 from ecs_runtime.ft_filter import FtCalibration, FtPipeline, WrenchFilter
+from ecs_runtime.spatula import SpatulaError, load_spatula
 
 
 def make_pipeline(cfg: FtNodeConfig, calib: FtCalibration, sensor_in_ee_m) -> FtPipeline:
@@ -98,8 +99,9 @@ def main(argv=None) -> int:
     config = config_from_args(args, EcsConfig, "ecs-ft")
     try:
         calib = load_ft(Path(config.calibration.ft_file))
+        check_ft_tool(Path(config.calibration.ft_file), load_spatula(config.cell.tool).name)
         bus = open_bus(config.lcm.url)
-    except (CalibrationFileError, BusError) as exc:
+    except (CalibrationFileError, SpatulaError, BusError) as exc:
         print(f"ecs-ft: {exc}", file=sys.stderr)
         return 2
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from ecs_runtime import channels, ecs_lcm, se3
-from ecs_runtime.calibration.ft import solve_ft
+from ecs_runtime.calibration.ft import FtSolution, solve_ft
 from ecs_runtime.config import CollectConfig, EcsConfig
 from ecs_runtime.ft_filter import FtCalibration
 from ecs_runtime.ft_node import make_pipeline
@@ -62,8 +62,8 @@ def keep_in_workspace(T_world_ee: np.ndarray, action: np.ndarray, box_min, box_m
     return se3.log6(se3.inverse(T_world_ee) @ T)
 
 
-def calibrate_ft_in_process(twin, center_m, poses_deg) -> FtCalibration:
-    """What `ecs-calibrate ft` does, on the in-process twin with the trajectory's tool (its mass differs per tool)."""
+def calibrate_ft_in_process(twin, center_m, poses_deg) -> FtSolution:
+    """What `ecs-calibrate ft` does, on the in-process twin with its tool (the mass differs per tool)."""
     start = twin.start_pose()
     rotations, means = [], []
     for rv in poses_deg:
@@ -75,7 +75,7 @@ def calibrate_ft_in_process(twin, center_m, poses_deg) -> FtCalibration:
         samples = np.array([twin.ft_reading() for _ in range(200)])
         rotations.append(twin.ee_pose()[:3, :3])
         means.append(samples.mean(axis=0))
-    return solve_ft(np.array(rotations), np.array(means)).calibration
+    return solve_ft(np.array(rotations), np.array(means))
 
 
 def git_commit() -> str:
@@ -214,7 +214,8 @@ def collect_in_worker(config: EcsConfig, spatula: str, source: str | Path, seed:
     try:
         if spatula not in calib:
             twin.reset(0, source, "empty")
-            calib[spatula] = calibrate_ft_in_process(twin, config.calibrate.ft_center_m, config.calibrate.ft_poses_deg)
+            calib[spatula] = calibrate_ft_in_process(twin, config.calibrate.ft_center_m,
+                                                     config.calibrate.ft_poses_deg).calibration
         return collect_trajectory(twin, config, calib[spatula], source, seed, Path(out))
     except Exception as exc:  # noqa: BLE001 - reported with the trajectory
         return {"spatula": spatula, "seed": seed, "status": f"failed: {exc}"}

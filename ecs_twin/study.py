@@ -23,6 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ecs_runtime.calibration.files import ft_tool, write_ft
+from ecs_runtime.config import EcsConfig, load_config
 from ecs_runtime.spatula import load_spatula
 from ecs_twin import goal_families as gf
 
@@ -221,6 +223,32 @@ def runtime_command() -> list[str]:
     return [found]
 
 
+_calibrating = threading.Lock()
+
+
+def tool_ft_calibration(tool: str, runs_dir: Path, overrides: tuple[str, ...] = ()) -> tuple[str, ...]:
+    """The override pointing a run with this tool at an F/T calibration made with it: none where the configured one
+    was (or the overrides name one), else one made on the in-process twin as collect.py calibrates each tool, kept
+    in runs_dir/calib/ for the tool's later runs. The runtime refuses a calibration made with another tool."""
+    if any(o.split("=", 1)[0].strip() == "calibration.ft_file" for o in overrides):
+        return ()
+    config = load_config(EcsConfig, overrides=[f'cell.tool="{tool}"'])
+    name = load_spatula(tool).name
+    if ft_tool(Path(config.calibration.ft_file)) in (None, name):
+        return ()
+    path = Path(runs_dir).resolve() / "calib" / f"ft_{name}.toml"
+    with _calibrating:
+        if not path.exists():
+            from ecs_twin.collection import calibrate_ft_in_process
+            from ecs_twin.twin import Twin
+
+            twin = Twin(config)
+            twin.reset(0, tool, "empty")
+            sol = calibrate_ft_in_process(twin, config.calibrate.ft_center_m, config.calibrate.ft_poses_deg)
+            write_ft(path, sol, made_with=f"the in-process twin (ecs_twin.study), {sol.poses} poses", tool=name)
+    return (f'calibration.ft_file="{path}"',)
+
+
 def run_job(job: Job, goal_path: Path, runs_dir: Path, overrides: tuple[str, ...], extra: tuple[str, ...] = (),
             timeout_s: float = 3600.0) -> dict:
     """One seeded run; its record (exit reason, IoU, steps, times, run folder)."""
@@ -228,6 +256,7 @@ def run_job(job: Job, goal_path: Path, runs_dir: Path, overrides: tuple[str, ...
     args = runtime_command() + ["--goal", str(goal_path), "--seed", str(job.seed),
                                 "--set", f'runtime.out_dir="{out}"', "--set", "sim.realtime_factor=0",
                                 "--set", f'cell.tool="{job.tool}"']
+    extra = (*extra, *tool_ft_calibration(job.tool, runs_dir, (*overrides, *extra)))
     for o in (*overrides, *extra):
         args += ["--set", o]
     t0 = time.monotonic()

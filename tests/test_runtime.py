@@ -184,6 +184,17 @@ def test_hardware_config_refuses_to_start_without_calibration(tmp_path):
     assert not (tmp_path / "runs").exists()
 
 
+def test_a_tool_the_ft_calibration_was_not_made_with_is_refused(tmp_path):
+    """The twin's F/T calibration is train_a's: held with another tool, every wrench would carry the difference in
+    mass and centre of mass, so the run is refused in one line before anything starts."""
+    proc = subprocess.run([sys.executable, "-m", "ecs_runtime.runtime", "--goal", str(REPO / "goals/straight.json"),
+                           "--set", 'cell.tool="train_c"', "--set", f'runtime.out_dir="{tmp_path / "runs"}"'],
+                          capture_output=True, text=True, timeout=60, cwd=tmp_path)
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
+    assert "made with the tool 'train_a', the cell holds 'train_c'" in proc.stderr
+    assert not (tmp_path / "runs").exists()
+
+
 def test_on_hardware_the_runtime_reads_nothing_of_the_twin(tmp_path):
     """hardware.toml has no [sim]: a seeded run with calibration in place gets as far as asking for the hardware's
     processes (none on this bus) and says so, without touching a twin key on the way."""

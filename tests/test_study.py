@@ -281,3 +281,21 @@ def test_the_study_commands_will_not_resume_another_trees_runs(tmp_path, tool):
     assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr
     assert "1 of its 1 runs were made at another tree (1 at bbbbbbbbbbbb)" in proc.stderr
     assert (tmp_path / "runs.jsonl").read_text() == json.dumps(theirs) + "\n"  # nothing on record is lost
+
+
+def test_a_tool_other_than_the_calibrations_gets_its_own_ft_calibration(tmp_path):
+    """collect.py calibrated F/T for each tool, the study ran every tool on train_a's calibration: the unseen tool's
+    wrenches carried 30 g and 3 cm of centre of mass that were not there, and the learned contact sat 2 cm along the
+    blade from the measured one. Each tool now runs on a calibration made with it, once per runs folder."""
+    from ecs_runtime.calibration.files import ft_tool, load_ft
+    assert study.tool_ft_calibration("train_a", tmp_path) == ()  # the configured calibration is train_a's
+    (override,) = study.tool_ft_calibration("unseen", tmp_path)
+    path = tmp_path.resolve() / "calib" / "ft_unseen.toml"
+    assert override == f'calibration.ft_file="{path}"'
+    assert ft_tool(path) == "unseen"
+    calib = load_ft(path)
+    assert calib.tool_mass_kg == pytest.approx(0.17, abs=0.002)  # ecs_runtime/spatulas/unseen.json: 0.17 kg
+    assert calib.tool_com_m[2] > 0.1  # train_a's is 0.088 m: the longer tool's centre is further out
+    made = path.stat().st_mtime_ns
+    assert study.tool_ft_calibration("unseen", tmp_path) == (override,) and path.stat().st_mtime_ns == made
+    assert study.tool_ft_calibration("unseen", tmp_path, ('calibration.ft_file="/x/ft.toml"',)) == ()

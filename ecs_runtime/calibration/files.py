@@ -40,12 +40,14 @@ def _now() -> str:
     return datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
 
 
-def write_ft(path: Path, sol: FtSolution, made_with: str) -> None:
+def write_ft(path: Path, sol: FtSolution, made_with: str, tool: str) -> None:
+    """tool: the held spatula's name; the mass and centre of mass are that tool's (check_ft_tool)."""
     c = sol.calibration
     _atomic_write(Path(path), f"""# F/T calibration: bias, tool mass and centre of mass, sensor frame.
 kind = "ft"
 made_utc = "{_now()}"
 made_with = "{made_with}"
+tool = "{tool}"
 poses = {sol.poses}
 force_bias_n = {_vec(c.force_bias_n)}
 torque_bias_nm = {_vec(c.torque_bias_nm)}
@@ -108,6 +110,25 @@ def load_ft(path: Path) -> FtCalibration:
     if mass <= 0:
         raise CalibrationFileError(f"{path}: tool_mass_kg must be > 0")
     return FtCalibration(force_bias, torque_bias, float(mass), _array(data, "tool_com_m", 3, path))
+
+
+def ft_tool(path: Path) -> str | None:
+    """The spatula an F/T calibration was made with (None: a file from before calibrations named their tool)."""
+    tool = _read(Path(path), "ft", "ecs-calibrate ft").get("tool")
+    if tool is not None and not isinstance(tool, str):
+        raise CalibrationFileError(f"{path}: 'tool' must be a spatula name")
+    return tool
+
+
+def check_ft_tool(path: Path, tool: str) -> None:
+    """Refuses an F/T calibration made with another tool: its mass and centre of mass would be compensated in every
+    wrench, off by the difference (a 30 g lighter tool with its centre 3 cm further out moved the learned contact 2 cm
+    along the blade)."""
+    made_with = ft_tool(path)
+    if made_with is not None and made_with != tool:
+        raise CalibrationFileError(f"{path}: the F/T calibration was made with the tool {made_with!r}, the cell "
+                                   f"holds {tool!r} (cell.tool): calibrate F/T with this tool (`ecs-calibrate ft`) "
+                                   "and point calibration.ft_file at that file")
 
 
 def load_camera(path: Path) -> np.ndarray:

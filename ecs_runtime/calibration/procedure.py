@@ -25,6 +25,7 @@ from ecs_runtime.calibration.ft import CalibrationError, check_samples, solve_ft
 from ecs_runtime.calibration.sphere import find_sphere
 from ecs_runtime.config import EcsConfig, add_config_args, config_from_args, default_config_path
 from ecs_runtime.launcher import Cell, CellError
+from ecs_runtime.spatula import load_spatula
 
 FROZEN_STD = 1e-9  # a live sensor never repeats one value exactly for hundreds of samples
 
@@ -89,7 +90,8 @@ def run(kind: str, config: EcsConfig, config_path: Path, overrides: list[str], o
             if kind == "ft":
                 rotations, means = collect_ft(client, config, log)
                 sol = solve_ft(rotations, means, config.calibrate.ft_max_condition)
-                write_ft(out, sol, made_with=f"ecs-calibrate ft on the {config.target}, {sol.poses} poses")
+                write_ft(out, sol, made_with=f"ecs-calibrate ft on the {config.target}, {sol.poses} poses",
+                         tool=load_spatula(config.cell.tool).name)
                 log(f"mass {sol.calibration.tool_mass_kg:.4f} kg, COM {np.round(sol.calibration.tool_com_m, 4)} m, "
                     f"bias {np.round(sol.calibration.force_bias_n, 3)} N; residual "
                     f"{sol.residual_force_rms_n:.4f} N / {sol.residual_torque_rms_nm:.5f} N*m rms")

@@ -120,7 +120,7 @@ def main() -> int:
         }
         for name, fn in cases.items():
             try:
-                write_ft(keep, fn(), "should not happen")
+                write_ft(keep, fn(), "should not happen", "train_a")
                 row(name, "no error", "clear error", False)
             except CalibrationError as exc:
                 row(name, str(exc)[:20] + "...", "clear error", keep.read_text() == before)
