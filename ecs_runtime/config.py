@@ -652,6 +652,7 @@ class ModelConfig:
     # (ecs_runtime/model/anchor.py); "none": the model's line as it is (the paper's)
     line_anchor: Literal["none", "approach"]
     line_anchor_max_m: float  # a larger disagreement there refuses the run: wrong spatula file or model
+    line_within_blade: bool  # every endpoint the model gives held within the blade's width (anchor.py)
 
     def __post_init__(self):
         _positive("runtime.model", self, "rigid_point_spacing_m", "line_anchor_max_m")

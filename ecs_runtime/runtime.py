@@ -191,6 +191,11 @@ class Runtime:
         self.geometry = RigidContactModel(self.spatula, config.cell.flange_to_tool_m, config.cell.table_height_m,
                                           self.rc.model.rigid_point_spacing_m)
         self.line_offset: np.ndarray | None = None  # the model's line anchor (anchor_line), set at the first plan
+        # The model as loaded; self.model is it held to the blade (runtime.model.line_within_blade, anchor_line).
+        self.learned = model
+        self.half_width_m = 0.5 * self.spatula.width_m if self.rc.model.line_within_blade else None
+        if self.half_width_m is not None:
+            self.model = AnchoredModel(model, np.zeros(3), self.half_width_m)
         self.labeler = LabelerConfig(table_z_m=config.cell.table_height_m)
         self.mppi = Mppi(self.rc.mppi)
         self.workspace = eq3.planner_workspace(g)
@@ -511,7 +516,7 @@ class Runtime:
             raise Stop(FAULT.FAULT_MODEL_NOT_FINITE, f"{self.model.name} encoded a non-finite contact state",
                        "model not finite")
         if self.line_offset is None:
-            self.anchor_line(now, T_world_ee)
+            self.anchor_line(self.learned.current(state), T_world_ee)
             now = self.model.current(state)
         now_world = eq3.lines_to_world(T_world_ee, now.line_ee)
         if rc.goal_advance == "current":
@@ -560,7 +565,7 @@ class Runtime:
             self.line_offset = line_offset(now.line_ee, geometry.line_ee, self.rc.model.line_anchor_max_m)
         except AnchorRefused as exc:
             raise Stop(FAULT.FAULT_MODEL_NOT_FINITE, f"line anchor: {exc}", "model refused") from None
-        self.model = AnchoredModel(self.model, self.line_offset)
+        self.model = AnchoredModel(self.learned, self.line_offset, self.half_width_m)
         log.info("line anchor: the model's lines move by %s mm (EE frame)", np.round(1e3 * self.line_offset, 1))
 
     def move_pivot(self, now) -> np.ndarray:

@@ -41,3 +41,19 @@ def test_every_line_the_anchored_model_gives_moves_and_nothing_else():
         np.testing.assert_allclose(got.line_ee, want.line_ee + offset)
         np.testing.assert_array_equal(got.probability, want.probability)
         np.testing.assert_array_equal(got.offset, want.offset)
+
+
+def test_given_the_blades_half_width_every_endpoint_is_clipped_across_it_and_only_across_it():
+    config = load_config(EcsConfig, None, [])
+    base = RigidContactModel(load_spatula("train_a"), config.cell.flange_to_tool_m, 0.0, 0.004)
+    offset = np.array([0.002, 0.03, 0.001])  # across: one endpoint 3 cm past the 4 cm half-width, the other inside
+    model = AnchoredModel(base, offset, half_width_m=0.04)
+    T = se3.make_pose(se3.rotvec_to_matrix([np.pi, 0.0, 0.0]), [0.5, 0.0, 0.25])
+    state = model.encode(ModelInput(None, None, T))
+    want = base.current(state).line_ee + offset
+    got = model.current(state).line_ee
+    assert want[:, 1].max() > 0.06
+    np.testing.assert_allclose(got[:, [0, 2]], want[:, [0, 2]])
+    np.testing.assert_allclose(got[:, 1], np.clip(want[:, 1], -0.04, 0.04))
+    roll = model.rollout(state, np.zeros((2, 3, 6)))
+    assert np.abs(roll.line_ee[..., 1]).max() == pytest.approx(0.04)

@@ -216,8 +216,9 @@ def config_tool():
 
 def test_the_line_anchor_moves_a_misplaced_models_lines_back_onto_the_geometry(runtime, config_tool):
     """line_anchor = approach: at the first plan the offset between the model's contact and the geometry's is taken
-    and every line after it is moved by it; the record keeps it, so a recorded decision replays."""
-    shift = np.array([0.015, 0.0, -0.004])
+    and every line after it is moved by it; the record keeps it, so a recorded decision replays. The offset is the
+    model's own: taken before its lines are held within the blade (the shift across puts one endpoint past an edge)."""
+    shift = np.array([0.015, 0.006, -0.004])
     rt, _ = runtime(STRAIGHT, "runtime.model.line_anchor=approach", model=misplaced(config_tool, shift))
     stop = rt.run()
     assert stop.reason in ("goal reached", "max steps"), stop.message
@@ -230,9 +231,29 @@ def test_the_line_anchor_moves_a_misplaced_models_lines_back_onto_the_geometry(r
 
 
 def test_without_the_line_anchor_the_models_lines_stay_as_they_are(runtime, config_tool):
-    rt, _ = runtime(STRAIGHT, "runtime.model.line_anchor=none", model=misplaced(config_tool, [0.015, 0.0, 0.0]))
+    rt, _ = runtime(STRAIGHT, "runtime.model.line_anchor=none", "runtime.model.line_within_blade=false",
+                    model=misplaced(config_tool, [0.015, 0.0, 0.0]))
     rt.run()
     assert not rt.line_offset.any() and rt.model.name == "misplaced" and not hasattr(rt.model, "offset")
+
+
+def test_the_models_endpoints_are_held_within_the_blades_width(runtime, config_tool):
+    """line_within_blade: an endpoint the model puts past the blade's edge (EE y beyond +-width/2) is planned with
+    at the edge; the other endpoint, inside, stays where the model put it."""
+    config, tool = config_tool
+    shift = np.array([0.0, 0.01, 0.0])
+    rt, _ = runtime(STRAIGHT, "runtime.model.line_anchor=none", "runtime.model.line_within_blade=true",
+                    model=misplaced(config_tool, shift))
+    stop = rt.run()
+    assert stop.reason in ("goal reached", "max steps"), stop.message
+    pose = rt.arm.pose()  # the blade on the table, as the run left it
+    state = rt.model.encode(ModelInput(None, None, pose))
+    unbounded = rt.learned.current(state).line_ee
+    assert unbounded[:, 1].max() > 0.5 * tool.width_m + 0.005  # the shift does reach past the edge
+    held = rt.model.current(state).line_ee
+    np.testing.assert_allclose(np.sort(held[:, 1]), [unbounded[:, 1].min(), 0.5 * tool.width_m], atol=1e-12)
+    rolled = rt.model.plan_rollout(state, np.zeros((4, 3, 6)))
+    assert np.abs(rolled.line_ee[..., 1]).max() <= 0.5 * tool.width_m + 1e-12
 
 
 def test_a_model_far_from_the_tools_geometry_is_refused_before_any_action(runtime, config_tool):

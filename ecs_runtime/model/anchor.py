@@ -6,7 +6,12 @@ every state of a servoing run, while the unbent geometry was within 1-3 mm). Wit
 goal line after the approach, the geometry is at its most trustworthy (the blade barely bends), so the difference
 between its contact and the encoder's there is taken as the encoder's error on this tool: a fixed offset in the
 tool's (EE) frame, added to every line the model gives for the rest of the run. What the model learned about how the
-line moves and bends stays its own."""
+line moves and bends stays its own.
+
+And every endpoint stays on the blade: across it (the tool's y axis, which is the EE's) no further out than half its
+width, since a contact cannot reach past the tool's edge. On the unseen spatula tilted onto one corner, the encoder put
+that corner 3-6 mm past the edge in every state of a tilt run (train_a: 1-2 mm), and MPPI, matching the corner it was
+shown to the goal's, held the real one that far inside it; the geometry's corner was within 0.5 mm."""
 from __future__ import annotations
 
 import dataclasses
@@ -33,15 +38,20 @@ def line_offset(learned_line_ee: np.ndarray, geometry_line_ee: np.ndarray, max_o
 
 
 class AnchoredModel:
-    """Any ContactModel with every contact line moved by a fixed EE-frame offset."""
+    """Any ContactModel with every contact line moved by a fixed EE-frame offset, and, given half_width_m, each
+    endpoint's EE y clipped to +-half_width_m (the blade's edges)."""
 
-    def __init__(self, model, offset_ee: np.ndarray):
+    def __init__(self, model, offset_ee: np.ndarray, half_width_m: float | None = None):
         self.model = model
         self.name = model.name
         self.offset = np.asarray(offset_ee, float).reshape(3)
+        self.half_width_m = half_width_m
 
     def _moved(self, features):
-        return dataclasses.replace(features, line_ee=np.asarray(features.line_ee, float) + self.offset)
+        line = np.asarray(features.line_ee, float) + self.offset
+        if self.half_width_m is not None:
+            line[..., 1] = np.clip(line[..., 1], -self.half_width_m, self.half_width_m)
+        return dataclasses.replace(features, line_ee=line)
 
     def encode(self, obs):
         return self.model.encode(obs)

@@ -36,7 +36,7 @@ from ecs_twin import study  # noqa: E402
 PAPER_TARGETS = {"straight": 0.92, "v_shape": 0.90, "tilt": 0.80, "tilt_back": 0.80}
 PAPER_SETTING = ("runtime.cost.length_weight=0.0", "runtime.mppi.noise_correlation=0.0", "runtime.mppi.stall_actions=0",
                  "runtime.mppi.pivot=ee", "runtime.goal_advance=predicted", "runtime.goal_spacing_m=0",
-                 "runtime.model.line_anchor=none")
+                 "runtime.model.line_anchor=none", "runtime.model.line_within_blade=false")
 
 
 def cell(rows, goal, tool, variant):
