@@ -20,7 +20,7 @@ from ecs_runtime import channels, ecs_lcm, se3
 from ecs_runtime.bus import BusError, open_bus
 from ecs_runtime.clock import ClockStalled, WallClock, clock_for
 from ecs_runtime.mirror import BusMirror
-from ecs_runtime.calibration.files import CalibrationFileError, check_ft_tool, load_ft
+from ecs_runtime.calibration.files import CalibrationFileError, load_ft
 from ecs_runtime.config import EcsConfig, FtNodeConfig, add_config_args, config_fingerprint, config_from_args
 from ecs_runtime.ft_filter import FtCalibration, FtPipeline, WrenchFilter
 from ecs_runtime.spatula import SpatulaError, load_spatula
@@ -98,8 +98,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     config = config_from_args(args, EcsConfig, "ecs-ft")
     try:
-        calib = load_ft(Path(config.calibration.ft_file))
-        check_ft_tool(Path(config.calibration.ft_file), load_spatula(config.cell.tool).name)
+        calib = load_ft(Path(config.calibration.ft_file), load_spatula(config.cell.tool).name)
         bus = open_bus(config.lcm.url)
     except (CalibrationFileError, SpatulaError, BusError) as exc:
         print(f"ecs-ft: {exc}", file=sys.stderr)

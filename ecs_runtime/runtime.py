@@ -29,7 +29,7 @@ import numpy as np
 from ecs_runtime import channels, ecs_lcm, se3, view
 from ecs_runtime.arm_client import ArmClient, ArmClientError, tare_records
 from ecs_runtime.clock import ClockStalled, handle_pending
-from ecs_runtime.calibration.files import CalibrationFileError, check_ft_tool, load_camera, load_ft
+from ecs_runtime.calibration.files import CalibrationFileError, load_camera, load_ft
 from ecs_runtime.config import EcsConfig, add_config_args, config_from_args, default_config_path
 from ecs_runtime.geometry import line_distance
 from ecs_runtime.perception import import_early
@@ -662,11 +662,11 @@ def serve(argv: list[str] | None, imports: list[threading.Thread]) -> int:
     try:
         goal = load_goal(args.goal, GoalLimits.of(config))
         spatula_name = config.cell.tool
-        check_goal_reachable(goal, load_spatula(spatula_name).width_m, config)
+        spatula = load_spatula(spatula_name)
+        check_goal_reachable(goal, spatula.width_m, config)
         model = build_model(config, config_path, spatula_name)
         camera_T = load_camera(Path(config.calibration.camera_file))
-        load_ft(Path(config.calibration.ft_file))  # ecs-ft uses it; a missing one is caught here
-        check_ft_tool(Path(config.calibration.ft_file), load_spatula(spatula_name).name)
+        load_ft(Path(config.calibration.ft_file), spatula.name)  # ecs-ft uses it; a wrong or missing one is caught here
     except (GoalError, ModelMetadataError, CalibrationFileError, SpatulaError) as exc:
         return refuse(str(exc))
     # open3d for the cloud and the labeler: imported while the stack is awaited and the arm moves, not beside the

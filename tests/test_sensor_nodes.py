@@ -11,7 +11,7 @@ import pytest
 from ecs_runtime import channels, ecs_lcm, se3
 from ecs_runtime.bus import open_bus
 from ecs_runtime.calibration.camera import CameraSolution
-from ecs_runtime.calibration.files import (CalibrationFileError, check_ft_tool, ft_tool, load_camera, load_ft,
+from ecs_runtime.calibration.files import (CalibrationFileError, ft_tool, load_camera, load_ft,
                                           write_camera, write_ft)
 from ecs_runtime.calibration.ft import FtSolution
 from ecs_runtime.camera_node import depth_to_points, stream
@@ -189,16 +189,17 @@ def test_an_ft_calibration_names_its_tool_and_another_tool_is_refused(tmp_path):
     """The mass and centre of mass compensated are the tool's: a run holding another tool must not use them."""
     write_ft(tmp_path / "ft.toml", FtSolution(CALIB, 0.01, 0.001, 20.0, 12), "test", "train_b")
     assert ft_tool(tmp_path / "ft.toml") == "train_b"
-    check_ft_tool(tmp_path / "ft.toml", "train_b")
+    assert load_ft(tmp_path / "ft.toml", "train_b").tool_mass_kg > 0  # its own tool: accepted
     with pytest.raises(CalibrationFileError, match="made with the tool 'train_b', the cell holds 'unseen'"):
-        check_ft_tool(tmp_path / "ft.toml", "unseen")
+        load_ft(tmp_path / "ft.toml", "unseen")
     old = "\n".join(l for l in (tmp_path / "ft.toml").read_text().splitlines() if not l.startswith("tool ="))
     (tmp_path / "old.toml").write_text(old)  # made before calibrations named their tool: nothing to check against
     assert ft_tool(tmp_path / "old.toml") is None
-    check_ft_tool(tmp_path / "old.toml", "unseen")
+    load_ft(tmp_path / "old.toml", "unseen")
     (tmp_path / "bad.toml").write_text(old + "\ntool = 3\n")
-    with pytest.raises(CalibrationFileError, match="'tool' must be a spatula name"):
-        ft_tool(tmp_path / "bad.toml")
+    for read in (ft_tool, load_ft):
+        with pytest.raises(CalibrationFileError, match="'tool' must be a spatula name"):
+            read(tmp_path / "bad.toml")
 
 
 def test_calibration_files_round_trip_and_name_the_command(tmp_path):

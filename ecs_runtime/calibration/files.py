@@ -41,7 +41,7 @@ def _now() -> str:
 
 
 def write_ft(path: Path, sol: FtSolution, made_with: str, tool: str) -> None:
-    """tool: the held spatula's name; the mass and centre of mass are that tool's (check_ft_tool)."""
+    """tool: the held spatula's name; the mass and centre of mass are that tool's (load_ft refuses another)."""
     c = sol.calibration
     _atomic_write(Path(path), f"""# F/T calibration: bias, tool mass and centre of mass, sensor frame.
 kind = "ft"
@@ -102,9 +102,18 @@ def _array(data: dict, key: str, n: int, path: Path) -> np.ndarray:
     return a
 
 
-def load_ft(path: Path) -> FtCalibration:
+def load_ft(path: Path, tool: str | None = None) -> FtCalibration:
+    """The F/T calibration; given tool (the held spatula's name), one made with another tool is refused: its mass and
+    centre of mass would be compensated in every wrench, off by the difference (a 30 g lighter tool with its centre
+    3 cm further out moved the learned contact 2 cm along the blade). A file from before calibrations named their
+    tool is not checked."""
     path = Path(path)
     data = _read(path, "ft", "ecs-calibrate ft")
+    made_with = _made_with(data, path)
+    if tool is not None and made_with is not None and made_with != tool:
+        raise CalibrationFileError(f"{path}: the F/T calibration was made with the tool {made_with!r}, the cell "
+                                   f"holds {tool!r} (cell.tool): calibrate F/T with this tool (`ecs-calibrate ft`) "
+                                   "and point calibration.ft_file at that file")
     force_bias, torque_bias = _array(data, "force_bias_n", 3, path), _array(data, "torque_bias_nm", 3, path)
     mass = _array({"tool_mass_kg": [data.get("tool_mass_kg")]}, "tool_mass_kg", 1, path)[0]
     if mass <= 0:
@@ -114,21 +123,14 @@ def load_ft(path: Path) -> FtCalibration:
 
 def ft_tool(path: Path) -> str | None:
     """The spatula an F/T calibration was made with (None: a file from before calibrations named their tool)."""
-    tool = _read(Path(path), "ft", "ecs-calibrate ft").get("tool")
+    return _made_with(_read(Path(path), "ft", "ecs-calibrate ft"), path)
+
+
+def _made_with(data: dict, path: Path) -> str | None:
+    tool = data.get("tool")
     if tool is not None and not isinstance(tool, str):
         raise CalibrationFileError(f"{path}: 'tool' must be a spatula name")
     return tool
-
-
-def check_ft_tool(path: Path, tool: str) -> None:
-    """Refuses an F/T calibration made with another tool: its mass and centre of mass would be compensated in every
-    wrench, off by the difference (a 30 g lighter tool with its centre 3 cm further out moved the learned contact 2 cm
-    along the blade)."""
-    made_with = ft_tool(path)
-    if made_with is not None and made_with != tool:
-        raise CalibrationFileError(f"{path}: the F/T calibration was made with the tool {made_with!r}, the cell "
-                                   f"holds {tool!r} (cell.tool): calibrate F/T with this tool (`ecs-calibrate ft`) "
-                                   "and point calibration.ft_file at that file")
 
 
 def load_camera(path: Path) -> np.ndarray:
