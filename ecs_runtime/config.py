@@ -576,6 +576,36 @@ class CloudConfig:
 
 
 @dataclasses.dataclass(frozen=True)
+class LabelerConfig:
+    """Self-supervised contact labels from a scan (ecs_runtime/perception/labeler.py, paper Sec. 3.3): the data
+    set's labels and the runtime's measured contact are the same labeler, so a run is scored by the contact the model
+    was trained to predict. Heights are above the table (cell.table_height_m)."""
+    min_height_m: float  # scan points kept from just above the table (not the table itself) ...
+    max_height_m: float  # ... up to this height: the part of the tool at the table
+    radius_m: float  # and within this distance of the EE in the table plane
+    cluster_eps_m: float  # DBSCAN neighbourhood; the largest cluster is the tool, the rest speckle
+    cluster_min_points: int  # DBSCAN core points
+    min_cluster_points: int  # a smaller tool cluster is no contact
+    min_force_n: float  # binary contact also needs |F| above this (~3 sigma of the filtered, compensated |F|)
+    edge_band_m: float  # "touching": the cluster's lowest layer this thick is the contact edge
+    # The scan region: around the unbent blade's lowest roi_band_m, widened by roi_margin_m for the blade's bending,
+    # from just above the table up to roi_height_m. Scanner time grows with the rays cast.
+    roi_band_m: float
+    roi_margin_m: float
+    roi_height_m: float
+
+    def __post_init__(self):
+        _positive("dataset.labeler", self, "min_height_m", "max_height_m", "radius_m", "cluster_eps_m",
+                  "cluster_min_points", "min_cluster_points", "edge_band_m", "roi_band_m", "roi_margin_m",
+                  "roi_height_m")
+        if not self.min_height_m < self.max_height_m:
+            raise ConfigError(f"dataset.labeler: min_height_m ({self.min_height_m}) must be below max_height_m "
+                              f"({self.max_height_m})")
+        if self.min_force_n < 0:
+            raise ConfigError(f"dataset.labeler: min_force_n must be >= 0, got {self.min_force_n}")
+
+
+@dataclasses.dataclass(frozen=True)
 class DatasetConfig:
     raw_dir: str  # logs from tools/collect.py (relative to the repository root, or absolute)
     out_dir: str
@@ -583,6 +613,7 @@ class DatasetConfig:
     split: tuple[float, float, float]  # train / val / test, by trajectory
     workers: int
     cloud: CloudConfig
+    labeler: LabelerConfig
 
     def __post_init__(self):
         _positive("dataset", self, "horizon", "workers")

@@ -34,7 +34,7 @@ from ecs_runtime.config import EcsConfig, add_config_args, config_from_args, def
 from ecs_runtime.geometry import line_distance
 from ecs_runtime.perception import import_early
 from ecs_runtime.perception.cloud import EmptyCloudError, prepare_cloud
-from ecs_runtime.perception.labeler import LabelerConfig, label_scan, scan_region
+from ecs_runtime.perception.labeler import label_scan, scan_region
 from ecs_runtime.files import slug
 from ecs_runtime.ft_filter import MODEL_WRENCH_HISTORY, WrenchHistory
 from ecs_runtime.launcher import Cell, CellError
@@ -196,7 +196,7 @@ class Runtime:
         self.half_width_m = 0.5 * self.spatula.width_m if self.rc.model.line_within_blade else None
         if self.half_width_m is not None:
             self.model = AnchoredModel(model, np.zeros(3), self.half_width_m)
-        self.labeler = LabelerConfig(table_z_m=config.cell.table_height_m)
+        self.labeler, self.table_z_m = config.dataset.labeler, config.cell.table_height_m
         self.mppi = Mppi(self.rc.mppi)
         self.workspace = eq3.planner_workspace(g)
         self.max_step_m = eq3.planner_step_limit(g)
@@ -331,7 +331,7 @@ class Runtime:
         if not self.rc.measure_with_scanner:
             return None
         # Scan only around the blade's low edge, where contact can be (the twin's scanner shares a loop with its arm).
-        lo, hi = scan_region(se3.transform_points(T_world_ee, self.rigid.points_ee), self.labeler)
+        lo, hi = scan_region(se3.transform_points(T_world_ee, self.rigid.points_ee), self.labeler, self.table_z_m)
         self.scan_id += 1
         req = ecs_lcm.scan_request_t()
         req.utime, req.request_id, req.use_roi = self.clock.now_utime(), self.scan_id, True
@@ -353,7 +353,7 @@ class Runtime:
             raise Stop(FAULT.FAULT_STALE_INPUT, f"no scan within {self.rc.scanner_timeout_s} s", "stale input")
         scan = self.inputs.scans.pop(sid)
         points = cloud_points(scan)
-        label = label_scan(points, T_world_ee[:3, 3], force_n, self.labeler)
+        label = label_scan(points, T_world_ee[:3, 3], force_n, self.labeler, self.table_z_m)
         return label.in_contact, label.line_world_m
 
     def publish_contact(self, channel, source, producer, index, prob, lines_world, wrenches) -> None:

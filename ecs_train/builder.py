@@ -93,7 +93,8 @@ def pose_of(state) -> np.ndarray:
     return se3.pose_from_pq(state.ee_position_m, state.ee_quaternion_wxyz)
 
 
-def process_trajectory(steps: list[RawStep], T_base_camera: np.ndarray, cfg: DatasetConfig) -> dict[str, np.ndarray]:
+def process_trajectory(steps: list[RawStep], T_base_camera: np.ndarray, cfg: DatasetConfig,
+                       table_z_m: float) -> dict[str, np.ndarray]:
     n = len(steps)
     out = {k: [] for k in ("cloud", "wrench", "action", "offset", "contact", "line", "label_wrench", "T_world_ee",
                            "truth_contact", "truth_line_world")}
@@ -112,7 +113,7 @@ def process_trajectory(steps: list[RawStep], T_base_camera: np.ndarray, cfg: Dat
             cloud = prepare_cloud(step.camera, T_base_camera, T, cfg.cloud)
         except EmptyCloudError as exc:
             raise TrajectoryError(f"step {len(out['cloud'])}: {exc}") from None
-        label = label_scan(step.scan, T[:3, 3], float(np.linalg.norm(wrench[-1, :3])))
+        label = label_scan(step.scan, T[:3, 3], float(np.linalg.norm(wrench[-1, :3])), cfg.labeler, table_z_m)
         line_ee = (se3.transform_points(se3.inverse(T), label.line_world_m) if label.line_world_m is not None
                    else np.zeros((2, 3)))
         offset = np.zeros(6) if T_prev is None else se3.log6(se3.inverse(T_prev @ se3.exp6(step.action)) @ T)

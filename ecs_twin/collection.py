@@ -24,7 +24,7 @@ from ecs_runtime.ft_filter import FtCalibration
 from ecs_runtime.ft_node import make_pipeline
 from ecs_runtime.messages import cloud_message
 from ecs_runtime.model.rigid import RigidContactModel
-from ecs_runtime.perception.labeler import LabelerConfig, scan_region
+from ecs_runtime.perception.labeler import scan_region
 from ecs_runtime.recorder import Recorder
 
 BASE_UTIME = 1_700_000_000_000_000  # logs are stamped with simulated time from this epoch
@@ -140,7 +140,6 @@ def collect_trajectory(twin, config: EcsConfig, calib: FtCalibration, spatula: s
     pipeline = make_pipeline(config.ft_node, calib, config.cell.sensor_in_ee_m())
     # The scan region the runtime asks for: around the unbent blade's low edge
     rigid = RigidContactModel(twin.spatula, config.cell.flange_to_tool_m, config.cell.table_height_m, 0.01)
-    labeler = LabelerConfig(table_z_m=config.cell.table_height_m)
     part = out.with_suffix(".lcmlog.part")
     rec = Recorder(part)
     t0 = time.monotonic()
@@ -177,7 +176,8 @@ def collect_trajectory(twin, config: EcsConfig, calib: FtCalibration, spatula: s
             _log(rec, utime_end, channels.CAMERA_CLOUD, cloud_message(twin.camera_cloud(), index + 1,
                                                                    ecs_lcm.point_cloud_t.SOURCE_CAMERA, "camera",
                                                                    utime_end))
-            box = scan_region(se3.transform_points(obs.T_world_ee, rigid.points_ee), labeler)
+            box = scan_region(se3.transform_points(obs.T_world_ee, rigid.points_ee), config.dataset.labeler,
+                              config.cell.table_height_m)
             _log(rec, utime_end, channels.SCANNER_CLOUD, cloud_message(twin.scan(box), index + 1,
                                                                     ecs_lcm.point_cloud_t.SOURCE_SCANNER, "base",
                                                                     utime_end))

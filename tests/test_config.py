@@ -41,6 +41,9 @@ def test_set_overrides_value():
     ("sim.clock_rate_hz=300", "sim.clock_rate_hz: must divide the 1 kHz control tick"),
     ("sim.liveness_timeout_s=0", "sim.liveness_timeout_s: must be > 0"),
     ("bridge.twin_link_timeout_s=0", "bridge.twin_link_timeout_s: must be > 0"),
+    ("dataset.labeler.edge_band_m=0", "dataset.labeler.edge_band_m: must be > 0"),
+    ("dataset.labeler.min_height_m=0.01", r"dataset.labeler: min_height_m \(0.01\) must be below max_height_m"),
+    ("dataset.labeler.edge_bandd_m=0.01", "unknown key 'dataset.labeler.edge_bandd_m'"),
 ])
 def test_bad_overrides_name_the_key(override, message):
     with pytest.raises(ConfigError, match=message.replace("?", r"\?")):

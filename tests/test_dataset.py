@@ -1,4 +1,5 @@
 """Labeler, collection logs, data set builder and augmentation."""
+import dataclasses
 import json
 import subprocess
 import sys
@@ -18,6 +19,7 @@ from ecs_runtime.perception.cloud import EmptyCloudError, prepare_cloud
 from ecs_runtime.perception.labeler import endpoint_error, label_scan
 
 rng = np.random.default_rng(0)
+LABELER = load_config(EcsConfig).dataset.labeler
 
 
 def blade_scan(x0=0.5, width=0.08, tilt_deg=0.0, lift_m=0.0):
@@ -32,7 +34,7 @@ def blade_scan(x0=0.5, width=0.08, tilt_deg=0.0, lift_m=0.0):
 
 
 def test_labeler_finds_the_edge_line_on_the_table():
-    label = label_scan(blade_scan(), np.array([0.45, 0.0, 0.2]), force_n=3.0)
+    label = label_scan(blade_scan(), np.array([0.45, 0.0, 0.2]), 3.0, LABELER, 0.0)
     assert label.in_contact
     truth = np.array([[0.5, -0.04, 0.0], [0.5, 0.04, 0.0]])
     assert endpoint_error(label.line_world_m, truth) < 1e-3
@@ -41,17 +43,38 @@ def test_labeler_finds_the_edge_line_on_the_table():
 
 def test_labeler_binary_needs_both_the_scan_and_the_force():
     ee = np.array([0.45, 0.0, 0.2])
-    assert not label_scan(blade_scan(), ee, force_n=0.02).in_contact  # touching the scan, no force
-    assert not label_scan(blade_scan(lift_m=0.01), ee, force_n=3.0).in_contact  # force from elsewhere, no scan
-    far = label_scan(blade_scan(x0=0.5), np.array([0.0, 0.0, 0.2]), force_n=3.0)
+    assert not label_scan(blade_scan(), ee, 0.02, LABELER, 0.0).in_contact  # touching the scan, no force
+    assert not label_scan(blade_scan(lift_m=0.01), ee, 3.0, LABELER, 0.0).in_contact  # force from elsewhere, no scan
+    far = label_scan(blade_scan(x0=0.5), np.array([0.0, 0.0, 0.2]), 3.0, LABELER, 0.0)
     assert not far.in_contact  # outside the region around the EE
 
 
 def test_labeler_tilted_blade_gives_a_shorter_line():
-    flat = label_scan(blade_scan(), np.array([0.45, 0, 0.2]), 3.0)
-    tilted = label_scan(blade_scan(tilt_deg=4.0), np.array([0.45, 0, 0.2]), 3.0)
-    length = lambda l: np.linalg.norm(l.line_world_m[1] - l.line_world_m[0])  # noqa: E731
+    flat = label_scan(blade_scan(), np.array([0.45, 0, 0.2]), 3.0, LABELER, 0.0)
+    tilted = label_scan(blade_scan(tilt_deg=4.0), np.array([0.45, 0, 0.2]), 3.0, LABELER, 0.0)
     assert length(tilted) < 0.5 * length(flat)
+
+
+def length(label):
+    return float(np.linalg.norm(label.line_world_m[1] - label.line_world_m[0]))
+
+
+def test_labeler_measures_heights_from_the_table_it_is_given():
+    """cell.table_height_m, not a default: the same blade on a table 5 cm higher gives the same line, 5 cm up."""
+    ee = np.array([0.45, 0.0, 0.25])
+    raised = blade_scan() + [0.0, 0.0, 0.05]
+    on_it = label_scan(raised, ee, 3.0, LABELER, 0.05)
+    level = label_scan(blade_scan(), ee - [0.0, 0.0, 0.05], 3.0, LABELER, 0.0)
+    assert on_it.in_contact and np.all(on_it.line_world_m[:, 2] == 0.05)
+    np.testing.assert_allclose(on_it.line_world_m[:, :2], level.line_world_m[:, :2])
+    assert not label_scan(raised, ee, 3.0, LABELER, 0.0).in_contact  # 5 cm above a table at 0: no contact
+
+
+def test_the_contact_edge_is_as_thick_as_the_configs_edge_band():
+    ee, tilted = np.array([0.45, 0, 0.2]), blade_scan(tilt_deg=4.0)
+    thin = label_scan(tilted, ee, 3.0, LABELER, 0.0)
+    thick = label_scan(tilted, ee, 3.0, dataclasses.replace(LABELER, edge_band_m=3 * LABELER.edge_band_m), 0.0)
+    assert length(thick) > 2 * length(thin)
 
 
 def test_endpoint_error_matches_endpoints_either_way():
@@ -144,7 +167,7 @@ def test_builder_turns_a_log_into_steps(collected):
     from ecs_runtime.calibration.files import load_camera
     T_bc = load_camera(Path(cfg.calibration.camera_file))
     log = sorted(collected.glob("train_a/traj_*.lcmlog"))[0]
-    arrays = builder.process_trajectory(builder.read_trajectory(log), T_bc, cfg.dataset)
+    arrays = builder.process_trajectory(builder.read_trajectory(log), T_bc, cfg.dataset, cfg.cell.table_height_m)
     n = int(arrays["num_steps"])
     assert n == 8
     assert arrays["cloud"].shape == (n, cfg.dataset.cloud.num_points, 3)
@@ -175,7 +198,7 @@ def test_bad_logs_are_skipped_with_a_reason(collected, tmp_path):
     from ecs_runtime.calibration.files import load_camera
     T_bc = load_camera(Path(cfg.calibration.camera_file))
     with pytest.raises(builder.TrajectoryError, match="never touched"):
-        builder.process_trajectory(steps, T_bc, cfg.dataset)
+        builder.process_trajectory(steps, T_bc, cfg.dataset, cfg.cell.table_height_m)
 
 
 def test_a_generated_tool_is_collected_from_its_file(tmp_path):

@@ -34,10 +34,10 @@ def _rooted(path: str) -> Path:
 
 
 def _one(task):
-    log_path, out_path, T_base_camera, cfg = task
+    log_path, out_path, T_base_camera, cfg, table_z_m = task
     try:
         steps = builder.read_trajectory(Path(log_path))
-        arrays = builder.process_trajectory(steps, T_base_camera, cfg)
+        arrays = builder.process_trajectory(steps, T_base_camera, cfg, table_z_m)
         digest = builder.write_shard(Path(out_path), arrays)
         return {"log": log_path, "shard": out_path, "sha256": digest, "steps": int(arrays["num_steps"]),
                 "contact_steps": int(arrays["contact"].sum())}
@@ -60,7 +60,8 @@ def main(argv=None) -> int:
     for log in sorted(raw.glob("*/traj_*.lcmlog")):
         spatula = log.parent.name
         split = "unseen" if spatula == config.collect.heldout_spatula else builder.split_of(log.stem, cfg.split)
-        tasks.append((str(log), str(out / split / f"{spatula}_{log.stem}.npz"), T_base_camera, cfg))
+        tasks.append((str(log), str(out / split / f"{spatula}_{log.stem}.npz"), T_base_camera, cfg,
+                      config.cell.table_height_m))
     print(f"build_dataset: {len(tasks)} logs from {raw}", flush=True)
     t0, results = time.monotonic(), []
     bar = tqdm(total=len(tasks), unit="log", desc="build_dataset", disable=None, dynamic_ncols=True)

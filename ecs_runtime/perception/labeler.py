@@ -15,25 +15,8 @@ import dataclasses
 
 import numpy as np
 
+from ecs_runtime.config import LabelerConfig
 from ecs_runtime.geometry import furthest_pair, line_distance
-
-
-@dataclasses.dataclass(frozen=True)
-class LabelerConfig:
-    table_z_m: float = 0.0
-    min_height_m: float = 0.0002
-    max_height_m: float = 0.006
-    radius_m: float = 0.3
-    cluster_eps_m: float = 0.002
-    cluster_min_points: int = 5
-    min_cluster_points: int = 15
-    min_force_n: float = 0.1  # ~3 sigma of the filtered, compensated |F|
-    edge_band_m: float = 0.001  # "touching": within 1 mm of the table, the twin's contact tolerance too
-    # The scan region (scan_region): around the unbent blade's lowest roi_band_m, widened by roi_margin_m for the
-    # blade's bending, from just above the table up to roi_height_m. Scanner time grows with the rays cast.
-    roi_band_m: float = 0.015
-    roi_margin_m: float = 0.015
-    roi_height_m: float = 0.02
 
 
 @dataclasses.dataclass(frozen=True)
@@ -44,11 +27,11 @@ class Label:
     force_n: float
 
 
-def label_scan(scan_world: np.ndarray, ee_position_m: np.ndarray, force_n: float,
-               cfg: LabelerConfig = LabelerConfig()) -> Label:
+def label_scan(scan_world: np.ndarray, ee_position_m: np.ndarray, force_n: float, cfg: LabelerConfig,
+               table_z_m: float) -> Label:
     pts = np.asarray(scan_world, float)
     pts = pts[np.all(np.isfinite(pts), axis=1)]
-    h = pts[:, 2] - cfg.table_z_m
+    h = pts[:, 2] - table_z_m
     pts = pts[(h > cfg.min_height_m) & (h < cfg.max_height_m)]
     pts = pts[np.linalg.norm(pts[:, :2] - np.asarray(ee_position_m)[:2], axis=1) < cfg.radius_m]
     if len(pts) < cfg.min_cluster_points:
@@ -64,17 +47,17 @@ def label_scan(scan_world: np.ndarray, ee_position_m: np.ndarray, force_n: float
         return Label(False, None, len(main), force_n)
     edge = main[main[:, 2] <= main[:, 2].min() + cfg.edge_band_m]
     line = furthest_pair(edge)
-    line[:, 2] = cfg.table_z_m
+    line[:, 2] = table_z_m
     return Label(bool(force_n > cfg.min_force_n), line, len(main), force_n)
 
 
-def scan_region(blade_world: np.ndarray, cfg: LabelerConfig = LabelerConfig()) -> tuple[np.ndarray, np.ndarray]:
+def scan_region(blade_world: np.ndarray, cfg: LabelerConfig, table_z_m: float) -> tuple[np.ndarray, np.ndarray]:
     """(min, max) corners of the world box a scan needs for label_scan, from the unbent blade's points (world)."""
     blade = np.asarray(blade_world, float)
     low = blade[blade[:, 2] < blade[:, 2].min() + cfg.roi_band_m]
-    lo = np.array([low[:, 0].min() - cfg.roi_margin_m, low[:, 1].min() - cfg.roi_margin_m, cfg.table_z_m + 1e-4])
+    lo = np.array([low[:, 0].min() - cfg.roi_margin_m, low[:, 1].min() - cfg.roi_margin_m, table_z_m + 1e-4])
     hi = np.array([low[:, 0].max() + cfg.roi_margin_m, low[:, 1].max() + cfg.roi_margin_m,
-                   cfg.table_z_m + cfg.roi_height_m])
+                   table_z_m + cfg.roi_height_m])
     return lo, hi
 
 

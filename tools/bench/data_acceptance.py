@@ -72,7 +72,8 @@ def main(argv=None) -> int:
                 history.append(u, w)
             wrench = history.after(s.states[0].utime, MODEL_WRENCH_HISTORY)
             ee = np.asarray(s.states[1].ee_position_m)
-            label = label_scan(s.scan, ee, float(np.linalg.norm(wrench[-1, :3])))
+            label = label_scan(s.scan, ee, float(np.linalg.norm(wrench[-1, :3])), config.dataset.labeler,
+                               config.cell.table_height_m)
             truth = s.truth.contact_probability[0] > 0.5
             frames += 1
             agree += label.in_contact == truth
