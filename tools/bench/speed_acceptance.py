@@ -340,12 +340,8 @@ def main() -> int:
         print(f"twin: {len(records)} runs on record in {out}, {len(jobs)} to go", flush=True)
         records += study.run_study(jobs, paths, out, variants, args.parallel, log=lambda m: print("   ", m, flush=True),
                                    source=source)
-        rows = {(r["goal"], r["variant"]): r for r in study.summarise(records)}
-        for g in GOALS:
-            a, b = rows[g, "planner graph"], rows[g, "fp32 rollout graph"]
-            report.row(f"{g}: mean IoU planner graph / fp32 ({a['runs']} / {b['runs']} seeds)",
-                       f"{a['iou_mean']:.3f} / {b['iou_mean']:.3f}", "within 0.01",
-                       abs(a["iou_mean"] - b["iou_mean"]) <= 0.01)
+        for row in graph_iou_rows(study.summarise(records), GOALS):
+            report.row(*row)
         failed = [r for r in records if r["exit_reason"] != study.SUCCESS]
         report.row("twin runs that did not reach the goal", f"{len(failed)} of {len(records)}", "0", not failed)
         summaries = [json.loads((Path(r["run_dir"]) / "summary.json").read_text()) for r in records
@@ -361,6 +357,24 @@ def main() -> int:
             print("    phases (ms, median over runs): " + ", ".join(
                 f"{k} {np.median([p.get(k, 0.0) for p in phases]):.0f}" for k in phases[0]))
     return report.summary()
+
+
+def graph_iou_rows(summary: list[dict], goals) -> list[tuple]:
+    """(name, value, target, ok) per goal: the planner graph's mean IoU beside the fp32 rollout graph's. A goal
+    without runs of both (a study stopped early: disk, a killed run) is a failed row that says so."""
+    cells = {(r["goal"], r["variant"]): r for r in summary}
+    out = []
+    for g in goals:
+        a, b = cells.get((g, "planner graph")), cells.get((g, "fp32 rollout graph"))
+        if a is None or b is None:
+            missing = " and ".join(name for name, r in (("planner graph", a), ("fp32 rollout graph", b)) if r is None)
+            out.append((f"{g}: mean IoU planner graph / fp32", f"no runs of the {missing} (run again to resume)",
+                        "within 0.01", False))
+            continue
+        out.append((f"{g}: mean IoU planner graph / fp32 ({a['runs']} / {b['runs']} seeds)",
+                    f"{a['iou_mean']:.3f} / {b['iou_mean']:.3f}", "within 0.01",
+                    abs(a["iou_mean"] - b["iou_mean"]) <= 0.01))
+    return out
 
 
 if __name__ == "__main__":
