@@ -240,7 +240,7 @@ def test_without_the_line_anchor_the_models_lines_stay_as_they_are(runtime, conf
 def test_the_models_endpoints_are_held_within_the_blades_width(runtime, config_tool):
     """line_within_blade: an endpoint the model puts past the blade's edge (EE y beyond +-width/2) is planned with
     at the edge; the other endpoint, inside, stays where the model put it."""
-    config, tool = config_tool
+    _, tool = config_tool
     shift = np.array([0.0, 0.01, 0.0])
     rt, _ = runtime(STRAIGHT, "runtime.model.line_anchor=none", "runtime.model.line_within_blade=true",
                     model=misplaced(config_tool, shift))

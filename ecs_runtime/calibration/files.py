@@ -109,9 +109,9 @@ def load_ft(path: Path, tool: str | None = None) -> FtCalibration:
     tool is not checked."""
     path = Path(path)
     data = _read(path, "ft", "ecs-calibrate ft")
-    made_with = _made_with(data, path)
-    if tool is not None and made_with is not None and made_with != tool:
-        raise CalibrationFileError(f"{path}: the F/T calibration was made with the tool {made_with!r}, the cell "
+    calibrated_tool = _tool_of(data, path)
+    if tool is not None and calibrated_tool is not None and calibrated_tool != tool:
+        raise CalibrationFileError(f"{path}: the F/T calibration was made with the tool {calibrated_tool!r}, the cell "
                                    f"holds {tool!r} (cell.tool): calibrate F/T with this tool (`ecs-calibrate ft`) "
                                    "and point calibration.ft_file at that file")
     force_bias, torque_bias = _array(data, "force_bias_n", 3, path), _array(data, "torque_bias_nm", 3, path)
@@ -123,10 +123,11 @@ def load_ft(path: Path, tool: str | None = None) -> FtCalibration:
 
 def ft_tool(path: Path) -> str | None:
     """The spatula an F/T calibration was made with (None: a file from before calibrations named their tool)."""
-    return _made_with(_read(Path(path), "ft", "ecs-calibrate ft"), path)
+    return _tool_of(_read(Path(path), "ft", "ecs-calibrate ft"), path)
 
 
-def _made_with(data: dict, path: Path) -> str | None:
+def _tool_of(data: dict, path: Path) -> str | None:
+    """The file's `tool` (its `made_with` is how it was made, not with what)."""
     tool = data.get("tool")
     if tool is not None and not isinstance(tool, str):
         raise CalibrationFileError(f"{path}: 'tool' must be a spatula name")
