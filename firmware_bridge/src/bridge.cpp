@@ -301,10 +301,15 @@ void Bridge::Tick(double now_steady_s, int64_t now_wall_utime) {
   const bool send = interpolator_ready_ && !link_lost_reported_;
   Pose setpoint;
   if (send) setpoint = interpolator_.Step(std::max(0.0, std::min(dt, 0.01)));
-  // On a fixed schedule, not "period since the last one": ticks come a little late, and that must not lower the rate.
-  if (now_steady_s >= next_state_publish_s_) {
+  // One state in each period of the clock, counted from its zero, not "a period since the last one": ticks come a
+  // little late, and that must not lower the rate. On the twin the periods are the instants ecs-sim publishes its
+  // clock on, so a job holding the clock reads the state of that very instant; a sum of periods in floating point
+  // drifted a tick off them, and the job read a state a period old or the paused tick's repeat, as wall time decided.
+  // (The 1e-6 of a period: tick * 1 ms * rate lands a rounding error below a whole period.)
+  const auto state_period = static_cast<int64_t>(std::floor(now_steady_s * config_.state_rate_hz + 1e-6));
+  if (state_period != last_state_period_) {
     PublishState(now_wall_utime);
-    next_state_publish_s_ = std::max(next_state_publish_s_ + 1.0 / config_.state_rate_hz, now_steady_s - 0.5 / config_.state_rate_hz);
+    last_state_period_ = state_period;
   }
   if (now_steady_s - last_heartbeat_s_ >= 1.0 / config_.heartbeat_rate_hz) {
     PublishHeartbeat(now_wall_utime);

@@ -41,6 +41,24 @@ struct StateCounter {
   }
 };
 
+// A bridge on the twin link as RunTwin wires it, on an in-process bus.
+struct BridgeOnTwinLink {
+  BridgeConfig config = [] {
+    auto c = InProcessTwinConfig();
+    c.netft.counts_per_force = c.netft.counts_per_torque = 1e6;
+    return c;
+  }();
+  lcm::LCM bus{"memq://"};
+  TwinArm arm{bus, channels::kTwinArmState, channels::kTwinArmSetpoint, channels::kHeartbeat};
+  netft::Client netft{config.netft};
+  Bridge bridge{config, bus, arm, netft, std::vector<uint8_t>(32, 7)};
+
+  BridgeOnTwinLink() {
+    arm.set_on_tick([this] { bridge.Tick(arm.sim_time_s(), arm.utime()); });
+    arm.set_on_repeat([this] { bridge.RepeatState(); });
+  }
+};
+
 TEST(TwinArm, ARepeatedTickRunsOnRepeatNotTheControlStep) {
   lcm::LCM bus("memq://");
   ASSERT_TRUE(bus.good());
@@ -61,15 +79,9 @@ TEST(TwinArm, ARepeatedTickRunsOnRepeatNotTheControlStep) {
 }
 
 TEST(TwinArm, TheBridgeRepeatsItsStateOfThePausedTick) {
-  auto config = InProcessTwinConfig();
-  config.netft.counts_per_force = config.netft.counts_per_torque = 1e6;
-  lcm::LCM bus("memq://");
+  BridgeOnTwinLink link;
+  auto& bus = link.bus;
   ASSERT_TRUE(bus.good());
-  TwinArm arm(bus, channels::kTwinArmState, channels::kTwinArmSetpoint, channels::kHeartbeat);
-  netft::Client netft(config.netft);
-  Bridge bridge(config, bus, arm, netft, std::vector<uint8_t>(32, 7));
-  arm.set_on_tick([&] { bridge.Tick(arm.sim_time_s(), arm.utime()); });
-  arm.set_on_repeat([&] { bridge.RepeatState(); });
   StateCounter counter;
   bus.subscribe(channels::kRobotState, &StateCounter::On, &counter);
   PublishTick(bus, 0);
@@ -82,6 +94,29 @@ TEST(TwinArm, TheBridgeRepeatsItsStateOfThePausedTick) {
   }
   EXPECT_EQ(counter.states, after_first + 1);  // ... and again while the twin repeats tick 0
   EXPECT_EQ(counter.last_utime, kEpochUtime);  // stamped with the paused tick's time
+}
+
+TEST(TwinArm, TheBridgesStatesFallOnTheTwinsClockPeriods) {
+  // ecs-sim publishes its clock every 1/clock_rate_hz from tick 0, after the bridge's answer; a job that holds the
+  // clock reads the arm's state at those instants. A state schedule that drifts off them (a sum of 1/state_rate_hz
+  // in floating point) sometimes publishes the period's state one tick late, after the clock: the job then acts on
+  // a state a period old, or on the paused tick's repeat, as wall time decides.
+  BridgeOnTwinLink link;
+  auto& bus = link.bus;
+  ASSERT_TRUE(bus.good());
+  ASSERT_EQ(link.config.state_rate_hz, 200.0);  // states every 5 ticks
+  std::vector<int64_t> ticks;
+  struct Ticks {
+    std::vector<int64_t>* ticks;
+    void On(const lcm::ReceiveBuffer*, const std::string&, const ecs_lcm::robot_state_t* msg) {
+      ticks->push_back((msg->utime - kEpochUtime) / 1000);
+    }
+  } sink{&ticks};
+  bus.subscribe(channels::kRobotState, &Ticks::On, &sink);
+  constexpr int64_t kLastTick = 60'000;  // a minute of twin time
+  for (int64_t tick = 0; tick <= kLastTick; ++tick) PublishTick(bus, tick);
+  ASSERT_EQ(ticks.size(), static_cast<size_t>(kLastTick / 5 + 1));
+  for (size_t i = 0; i < ticks.size(); ++i) ASSERT_EQ(ticks[i], static_cast<int64_t>(5 * i)) << "state " << i;
 }
 
 }  // namespace

@@ -5,6 +5,7 @@
 
 #include <cstdint>
 #include <deque>
+#include <limits>
 #include <map>
 #include <string>
 
@@ -99,7 +100,7 @@ class Bridge {
   int8_t last_reported_rejection_ = 0;
   double now_steady_s_ = 0;
   int64_t now_wall_utime_ = 0;
-  double next_state_publish_s_ = 0;
+  int64_t last_state_period_ = std::numeric_limits<int64_t>::min();
   double last_heartbeat_s_ = -1e9;
   int64_t heartbeat_seq_ = 0;
   int64_t records_seen_ = 0;
