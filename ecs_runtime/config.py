@@ -662,14 +662,17 @@ class MppiConfig:
 @dataclasses.dataclass(frozen=True)
 class CostConfig:
     """Eq. 3: sum over the horizon of d(predicted line, goal) + phi * (psi - p) where p < psi; plus, when
-    length_weight > 0, length_weight * |length(predicted line) - length(goal)| per step (0: Eq. 3, the paper's)."""
+    length_weight > 0, length_weight * |length(predicted line) - length(goal)| per step (0: Eq. 3, the paper's); plus,
+    for a goal with a normal force, force_weight_m_per_n * |predicted normal force - the goal's| per step."""
     psi: float  # paper: 0.45
     phi: float  # paper: 0.05
     length_weight: float
+    force_weight_m_per_n: float
 
     def __post_init__(self):
-        if self.length_weight < 0:
-            raise ConfigError(f"runtime.cost: length_weight must be >= 0, got {self.length_weight}")
+        for key in ("length_weight", "force_weight_m_per_n"):
+            if getattr(self, key) < 0:
+                raise ConfigError(f"runtime.cost: {key} must be >= 0, got {getattr(self, key)}")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -528,14 +528,17 @@ class Runtime:
         to_ee = lambda A: se3.action_about_point(A, pivot)  # noqa: E731 - MPPI samples about the pivot
         warm_start = to_ee(self.mppi.mean)  # recorded in the model's EE frame, whatever the pivot
         try:
+            # A goal's force is scored on the predicted wrench: the full rollout (the planner graph has no wrench head)
+            force_n = self.goal.normal_force_n
             plan = self.mppi.plan(lambda A: eq3.rollout_cost(self.model, state, T_world_ee, to_ee(A), goals, rc.cost,
-                                                             self.workspace, full=False,
-                                                             max_step_m=self.max_step_m)[0])
+                                                             self.workspace, full=force_n is not None,
+                                                             max_step_m=self.max_step_m, goal_force_n=force_n)[0])
         except CostNotFinite:
             raise Stop(FAULT.FAULT_MODEL_NOT_FINITE, f"{self.model.name}: no usable action sequence (every sample's "
                        "predictions are non-finite or its targets leave the workspace)", "model not finite") from None
         sequence = to_ee(plan.sequence)
-        costs, roll, world = eq3.rollout_cost(self.model, state, T_world_ee, sequence[None], goals, rc.cost)
+        costs, roll, world = eq3.rollout_cost(self.model, state, T_world_ee, sequence[None], goals, rc.cost,
+                                              goal_force_n=force_n)
         if not np.isfinite(costs[0]):
             raise Stop(FAULT.FAULT_MODEL_NOT_FINITE, f"{self.model.name} predicted non-finite features for the "
                        "chosen actions", "model not finite")
@@ -664,6 +667,9 @@ def serve(argv: list[str] | None, imports: list[threading.Thread]) -> int:
         spatula_name = config.cell.tool
         spatula = load_spatula(spatula_name)
         check_goal_reachable(goal, spatula.width_m, config)
+        if goal.normal_force_n is not None and rc.model.kind == "rigid":
+            raise GoalError(f"goal {goal.path}: normal_force_n needs a model that predicts the wrench; the rigid "
+                            "baseline (runtime.model.kind = \"rigid\") predicts none")
         model = build_model(config, config_path, spatula_name)
         camera_T = load_camera(Path(config.calibration.camera_file))
         load_ft(Path(config.calibration.ft_file), spatula.name)  # ecs-ft uses it; a wrong or missing one is caught here

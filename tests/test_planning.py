@@ -80,7 +80,7 @@ def test_sequences_leaving_the_workspace_cost_infinity():
     actions = np.zeros((2, 3, 6))
     actions[1, :, 0] = 0.02  # 6 cm along x: past the box's edge at 0.55
     goals = np.zeros((3, 2, 3))
-    costs, _, _ = eq3.rollout_cost(model, T0, T0, actions, goals, CostConfig(0.45, 0.05, 0.0),
+    costs, _, _ = eq3.rollout_cost(model, T0, T0, actions, goals, CostConfig(0.45, 0.05, 0.0, 0.0),
                                    (np.array([0.2, -0.4, 0.03]), np.array([0.55, 0.4, 0.6])))
     assert np.isfinite(costs[0]) and costs[1] == np.inf
 
@@ -153,9 +153,10 @@ def test_the_workspace_check_judges_where_the_arm_is_sent_after_the_predicted_of
     T0 = se3.make_pose(np.eye(3), [0.5, 0.0, 0.3])
     box = (np.array([0.2, -0.4, 0.03]), np.array([0.55, 0.4, 0.6]))
     actions = np.zeros((1, 3, 6))
-    costs, _, _ = eq3.rollout_cost(Drifting(), None, T0, actions, np.zeros((3, 2, 3)), CostConfig(0.45, 0.05, 0.0), box)
+    cfg = CostConfig(0.45, 0.05, 0.0, 0.0)
+    costs, _, _ = eq3.rollout_cost(Drifting(), None, T0, actions, np.zeros((3, 2, 3)), cfg, box)
     assert costs[0] == np.inf  # step 2's target: 0.5 + 0.03 + 0.03 > 0.55
-    costs, _, _ = eq3.rollout_cost(Drifting(), None, T0, actions[:, :2], np.zeros((2, 2, 3)), CostConfig(0.45, 0.05, 0.0),
+    costs, _, _ = eq3.rollout_cost(Drifting(), None, T0, actions[:, :2], np.zeros((2, 2, 3)), cfg,
                                    box)
     assert np.isfinite(costs[0])  # two steps: the last target sent is at 0.53
 
@@ -170,7 +171,7 @@ def test_a_sequence_with_a_step_longer_than_the_bridge_allows_costs_infinity():
     actions = np.zeros((3, 2, 6))
     actions[1, 1, :3] = [0.02, 0.0, 0.0]  # within 0.025 m
     actions[2, 1, :3] = [0.02, 0.02, 0.0]  # 0.028 m: over
-    costs, _, _ = eq3.rollout_cost(Still(), None, T0, actions, np.zeros((2, 2, 3)), CostConfig(0.45, 0.05, 0.0),
+    costs, _, _ = eq3.rollout_cost(Still(), None, T0, actions, np.zeros((2, 2, 3)), CostConfig(0.45, 0.05, 0.0, 0.0),
                                    max_step_m=0.025)
     assert np.isfinite(costs[:2]).all() and costs[2] == np.inf
 
@@ -178,7 +179,7 @@ def test_a_sequence_with_a_step_longer_than_the_bridge_allows_costs_infinity():
 def test_tracking_cost_known_numbers():
     goals = np.array([[[0.0, -0.04, 0], [0.0, 0.04, 0]], [[0.01, -0.04, 0], [0.01, 0.04, 0]]])
     lines = goals[None] + np.array([0.0, 0.0, 0.003])  # 3 mm above both goals
-    cfg = CostConfig(psi=0.45, phi=0.05, length_weight=0.0)
+    cfg = CostConfig(psi=0.45, phi=0.05, length_weight=0.0, force_weight_m_per_n=0.0)
     prob = np.array([[0.9, 0.35]])
     # 3 mm + 3 mm of distance, and 0.05 * (0.45 - 0.35) for the second step's low contact probability.
     assert eq3.tracking_cost(lines, prob, goals, cfg)[0] == pytest.approx(0.006 + 0.005)
@@ -190,8 +191,49 @@ def test_length_term_known_numbers():
     goals = np.array([[[0.0, -0.04, 0], [0.0, 0.02, 0]]])  # a 6 cm goal
     line = np.array([[[[0.0, -0.04, 0], [0.0, 0.04, 0]]]])  # the full 8 cm edge: endpoints 0 and 2 cm off
     prob = np.array([[1.0]])
-    assert eq3.tracking_cost(line, prob, goals, CostConfig(0.45, 0.05, 0.0))[0] == pytest.approx(0.01)
-    assert eq3.tracking_cost(line, prob, goals, CostConfig(0.45, 0.05, 0.5))[0] == pytest.approx(0.01 + 0.5 * 0.02)
+    assert eq3.tracking_cost(line, prob, goals, CostConfig(0.45, 0.05, 0.0, 0.0))[0] == pytest.approx(0.01)
+    assert eq3.tracking_cost(line, prob, goals, CostConfig(0.45, 0.05, 0.5, 0.0))[0] == pytest.approx(0.01 + 0.5 * 0.02)
+
+
+def test_normal_force_is_the_predicted_force_along_base_z():
+    """The wrench is predicted in each step's EE frame; the goal's force is along the base's z: a frame rolled 90
+    degrees about x turns the EE's y into base z."""
+    R = np.repeat(np.repeat(np.eye(3)[None, :, :, None], 2, axis=0), 1, axis=3)  # (T=2, 3, 3, K=1)
+    R[1, :, :, 0] = se3.rotvec_to_matrix([np.pi / 2, 0.0, 0.0])
+    wrench = np.zeros((1, 2, 6))
+    wrench[0, 0, :3] = [0.5, 0.2, 3.0]  # step 0: EE = base
+    wrench[0, 1, :3] = [0.0, 2.0, 0.1]  # step 1: EE y is base z
+    np.testing.assert_allclose(eq3.normal_force(R, wrench), [[3.0, 2.0]], atol=1e-12)
+
+
+def test_force_cost_known_numbers():
+    cfg = CostConfig(0.45, 0.05, 0.0, force_weight_m_per_n=0.002)
+    forces = np.array([[3.0, 2.0, 2.5], [2.5, 2.5, 2.5]])
+    np.testing.assert_allclose(eq3.force_cost(forces, 2.5, cfg), [0.002 * 1.0, 0.0])
+
+
+def test_a_goals_force_is_scored_on_the_rollouts_wrench_and_a_missing_wrench_costs_infinity():
+    class Pressing:  # predicts the same line at every step, and a normal force that rises with the pressing action
+        wrench_head = True
+
+        def rollout(self, state, actions):
+            from ecs_runtime.model.base import Rollout
+            K, T = actions.shape[:2]
+            wrench = np.zeros((K, T, 6))
+            wrench[..., 2] = 2.0 - 500.0 * actions[..., 2] if self.wrench_head else np.nan
+            return Rollout(np.ones((K, T)), np.zeros((K, T, 2, 3)), wrench, np.zeros((K, T, 6)))
+    T0 = se3.make_pose(np.eye(3), [0.5, 0.0, 0.3])
+    actions = np.zeros((2, 1, 6))
+    actions[1, 0, 2] = -0.002  # presses 2 mm: 3 N predicted
+    cfg = CostConfig(0.45, 0.05, 0.0, force_weight_m_per_n=0.01)
+    goals = np.zeros((1, 2, 3))
+    without, _, _ = eq3.rollout_cost(Pressing(), None, T0, actions, goals, cfg)  # the paper's goals: no force term
+    with_force, _, _ = eq3.rollout_cost(Pressing(), None, T0, actions, goals, cfg, goal_force_n=3.0)
+    assert with_force - without == pytest.approx([0.01 * 1.0, 0.0])
+    blind = Pressing()
+    blind.wrench_head = False
+    costs, _, _ = eq3.rollout_cost(blind, None, T0, actions, goals, cfg, goal_force_n=3.0)
+    assert np.all(costs == np.inf)
 
 
 def test_correlated_noise_keeps_its_std_and_correlates_steps():
@@ -238,7 +280,7 @@ def test_iou_of_known_areas():
     assert iou(area, box(0, 0, 0.01, 0.01)) == 0.0
 
 
-LIMITS = GoalLimits((0.35, -0.3, -0.01), (0.8, 0.3, 0.01), 0.0, 0.005, 0.005)
+LIMITS = GoalLimits((0.35, -0.3, -0.01), (0.8, 0.3, 0.01), 0.0, 0.005, 0.005, 20.0)
 
 
 def write_goal(tmp_path, **changes):
@@ -262,10 +304,20 @@ def write_goal(tmp_path, **changes):
     ({"epsilon_m": -1}, "epsilon_m must be a number > 0"),
     ({"scene": "kitchen"}, "scene 'kitchen'"),
     ({"speed": 3}, "unknown key 'speed'"),
+    ({"normal_force_n": 0}, "normal_force_n must be a number > 0"),
+    ({"normal_force_n": "3"}, "normal_force_n must be a number > 0"),
+    ({"normal_force_n": float("inf")}, "normal_force_n must be a number > 0"),
+    ({"normal_force_n": True}, "normal_force_n must be a number > 0"),
+    ({"normal_force_n": 25.0}, "normal_force_n 25.0 N is not below the bridge's max_force_n 20.0 N"),
 ])
 def test_malformed_goals_are_named(tmp_path, changes, message):
     with pytest.raises(GoalError, match=message):
         load_goal(write_goal(tmp_path, **changes), LIMITS)
+
+
+def test_a_goals_normal_force_is_read_and_the_papers_goals_have_none(tmp_path):
+    assert load_goal(write_goal(tmp_path, normal_force_n=3), LIMITS).normal_force_n == 3.0
+    assert load_goal(write_goal(tmp_path), LIMITS).normal_force_n is None
 
 
 def test_goal_file_that_is_not_json(tmp_path):

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from ecs_runtime.config import EcsConfig, Obstacle, load_config
-from ecs_runtime.planning.goals import GoalError, GoalLimits, check_goal_reachable, load_goal
+from ecs_runtime.planning.goals import GoalError, GoalLimits, check_goal_reachable, load_goal, scene_obstacles
 from ecs_runtime.planning.reachability import ReachLimits, UnreachableGoal, check_reachable
 from ecs_runtime.spatula import load_spatula
 
@@ -82,3 +82,17 @@ def test_the_old_centred_obstacle_goal_is_refused_naming_the_file_and_line(tmp_p
     with pytest.raises(GoalError, match=rf"goal {path}: line 3: the contact runs over obstacle_0"):
         check_goal_reachable(goal, W, config)
     check_goal_reachable(dataclasses.replace(goal, scene="empty"), W, config)  # no obstacles: a corner will do
+
+
+def test_no_full_edge_pass_over_the_twins_target_clears_its_obstacles():
+    """The obstacle scene asks for a corner contact (the paper's Fig. 1): every placement of the full edge across the
+    target, at each station along it, runs over or raises onto an obstacle, and the shipped goal does not."""
+    config = load_config(EcsConfig)
+    layout, width = config.sim.layout, load_spatula(config.cell.tool).width_m
+    obstacles = scene_obstacles(config, "target_obstacles")
+    (cx, cy), (sx, sy) = layout.target_center_m, layout.target_size_m
+    for x in np.linspace(cx - sx / 2, cx + sx / 2, 5):
+        for y0 in np.arange(cy + sy / 2 - width, cy - sy / 2 + 1e-9, 0.001):  # every full edge that covers it
+            with pytest.raises(UnreachableGoal, match="obstacle"):
+                check_reachable(np.array([line(x, y0, y0 + width)]), width, obstacles, ReachLimits.of(config),
+                                config.cell.table_height_m)

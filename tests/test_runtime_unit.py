@@ -584,3 +584,14 @@ def test_a_stalled_goal_is_planned_at_the_stall_temperature_and_recorded_so(runt
     assert weighed == [0.0005 if s else rt.rc.mppi.temperature for s in stalled]
     summary = json.loads(write_report(rt.record, tmp_path, "max steps", "", 1.0, 0)[0].read_text())
     assert summary["stalled_steps"] == sum(stalled)
+
+
+def test_a_goal_with_a_normal_force_and_the_rigid_model_is_refused_before_anything_starts(repo, tmp_path, capsys):
+    from ecs_runtime.runtime import main as runtime_main
+    goal = json.loads((repo / "goals/scrape_target.json").read_text())
+    goal["normal_force_n"] = 3.0
+    path = tmp_path / "pressed.json"
+    path.write_text(json.dumps(goal))
+    assert runtime_main(["--goal", str(path), "--set", 'runtime.model.kind="rigid"']) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "normal_force_n needs a model that predicts the wrench" in err[0], err

@@ -69,13 +69,26 @@ def tracking_cost(line_world: np.ndarray, probability: np.ndarray, goals: np.nda
     return distance + (cfg.phi * np.clip(cfg.psi - probability, 0.0, None)).sum(axis=1)
 
 
+def normal_force(R: np.ndarray, wrench_ee: np.ndarray) -> np.ndarray:
+    """The surface's push on the tool along base z, (K, T): the predicted EE-frame wrench (K, T, 6) (what the
+    environment exerts on the tool) turned by the rollout's frames R (T, 3, 3, K), se3.Frames' layout."""
+    force = np.asarray(wrench_ee, float)[..., :3].transpose(1, 2, 0)  # (T, 3, K)
+    return (np.asarray(R, float)[:, 2] * force).sum(axis=1).T
+
+
+def force_cost(normal_force_n: np.ndarray, goal_force_n: float, cfg: CostConfig) -> np.ndarray:
+    """(K, T) predicted normal forces -> (K,): force_weight_m_per_n * sum over steps of |F - the goal's force|."""
+    return cfg.force_weight_m_per_n * np.abs(np.asarray(normal_force_n, float) - goal_force_n).sum(axis=1)
+
+
 def rollout_cost(model, state, T_world_ee: np.ndarray, actions: np.ndarray, goals: np.ndarray,
                  cfg: CostConfig, workspace: tuple[np.ndarray, np.ndarray] | None = None, *, full: bool = True,
-                 max_step_m: float | None = None):
+                 max_step_m: float | None = None, goal_force_n: float | None = None):
     """Scores sampled sequences with a ContactModel: frames T_t = T_{t-1} exp(a_t) exp(delta a_t).
     Returns (costs (K,), rollout, world lines (K, T, 2, 3)). Non-finite predictions, and sequences whose commanded
     EE positions T_{t-1} exp(a_t) leave the bridge's workspace box, or whose steps move the EE further than max_step_m
-    (the bridge would reject either), cost infinity.
+    (the bridge would reject either), cost infinity. A goal's normal force (goal_force_n) adds force_cost on the
+    predicted wrench, which needs full=True.
     full=False asks the model only for what the cost uses (its planner graph, if it has one: no wrench)."""
     roll = model.rollout(state, actions) if full else model.plan_rollout(state, actions)
     path = se3.propagate(T_world_ee, actions, roll.offset)
@@ -83,7 +96,9 @@ def rollout_cost(model, state, T_world_ee: np.ndarray, actions: np.ndarray, goal
     world = (path.R[:, None] * line[:, :, None]).sum(axis=3) + path.p[:, None]  # (T, 2, 3, K)
     world = world.transpose(3, 0, 1, 2)  # (K, T, 2, 3), a view
     costs = tracking_cost(world, roll.probability, goals, cfg)
-    bad = ~(np.isfinite(world).all(axis=(1, 2, 3)) & np.isfinite(roll.probability).all(axis=1))
+    if goal_force_n is not None:
+        costs = costs + force_cost(normal_force(path.R, roll.wrench), goal_force_n, cfg)
+    bad = ~(np.isfinite(world).all(axis=(1, 2, 3)) & np.isfinite(roll.probability).all(axis=1) & np.isfinite(costs))
     if workspace is not None:
         lo, hi = (np.asarray(b, float)[None, :, None] for b in workspace)
         bad |= ((path.commanded < lo) | (path.commanded > hi)).any(axis=(0, 1))

@@ -2,6 +2,10 @@
 
   {"name": "straight", "frame": "world", "epsilon_m": 0.01, "scene": "empty",
    "lines": [[[x, y, z], [x, y, z]], ...]}
+
+Optional, "normal_force_n": the force the surface pushes back on the tool with (base z, N) all along the goal: the
+contact feature's wrench part. Scraping needs it: which contact line a compliant blade makes says little about how
+hard it presses, and a blade that touches lightly cuts paste above the table and leaves it there.
 """
 from __future__ import annotations
 
@@ -16,7 +20,7 @@ from ecs_runtime.config import SCENES
 from ecs_runtime.files import InputFileError, read_text
 from ecs_runtime.planning.reachability import ReachLimits, UnreachableGoal, check_reachable
 
-KEYS = {"name", "frame", "epsilon_m", "lines", "scene", "description"}
+KEYS = {"name", "frame", "epsilon_m", "lines", "scene", "description", "normal_force_n"}
 
 
 class GoalError(ValueError):
@@ -30,6 +34,7 @@ class Goal:
     lines: np.ndarray  # (N, 2, 3), world frame
     scene: str  # the twin scene to load; ignored on hardware
     path: str
+    normal_force_n: float | None = None  # held all along the goal; None: any (the paper's goals)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -39,13 +44,14 @@ class GoalLimits:
     table_height_m: float
     table_tolerance_m: float  # how far off the table plane an endpoint may be
     min_line_length_m: float
+    max_normal_force_n: float = math.inf  # the bridge's force limit: a goal may not ask for what trips it
 
     @classmethod
     def of(cls, config) -> "GoalLimits":
         """The limits an EcsConfig sets: [runtime] goal_* and the cell's table height."""
         rc = config.runtime
         return cls(rc.goal_workspace_min_m, rc.goal_workspace_max_m, config.cell.table_height_m,
-                   rc.goal_table_tolerance_m, rc.goal_min_line_length_m)
+                   rc.goal_table_tolerance_m, rc.goal_min_line_length_m, config.bridge.guard.max_force_n)
 
 
 def load_goal(path: Path, limits: GoalLimits) -> Goal:
@@ -74,6 +80,14 @@ def load_goal(path: Path, limits: GoalLimits) -> Goal:
     eps = data["epsilon_m"]
     if not isinstance(eps, (int, float)) or isinstance(eps, bool) or not math.isfinite(eps) or eps <= 0:
         raise GoalError(f"{where}: epsilon_m must be a number > 0, got {eps!r}")
+    force = data.get("normal_force_n")
+    if force is not None:
+        if not isinstance(force, (int, float)) or isinstance(force, bool) or not math.isfinite(force) or force <= 0:
+            raise GoalError(f"{where}: normal_force_n must be a number > 0 (N), got {force!r}")
+        if force >= limits.max_normal_force_n:
+            raise GoalError(f"{where}: normal_force_n {force} N is not below the bridge's max_force_n "
+                            f"{limits.max_normal_force_n} N, which stops the arm")
+        force = float(force)
     scene = data.get("scene", "empty")
     if scene not in SCENES:
         raise GoalError(f"{where}: scene {scene!r} is not one of {', '.join(SCENES)}")
@@ -103,7 +117,7 @@ def load_goal(path: Path, limits: GoalLimits) -> Goal:
         if outside.any():
             raise GoalError(f"{name}: endpoint {line[np.nonzero(outside)[0][0]].round(4).tolist()} is outside the "
                             f"workspace x {lo[0]}..{hi[0]} m, y {lo[1]}..{hi[1]} m")
-    return Goal(data["name"], float(eps), lines, scene, str(path))
+    return Goal(data["name"], float(eps), lines, scene, str(path), force)
 
 
 def scene_obstacles(config, scene: str) -> tuple:
