@@ -46,7 +46,7 @@ from ecs_runtime.model.metadata import ModelMetadataError
 from ecs_runtime.model.onnx_model import OnnxContactModel
 from ecs_runtime.model.rigid import RigidContactModel
 from ecs_runtime.planning import cost as eq3
-from ecs_runtime.planning.goals import Goal, GoalError, GoalLimits, check_goal_reachable, load_goal
+from ecs_runtime.planning.goals import Goal, GoalError, GoalLimits, check_goal_reachable, load_goal, scene_obstacles
 from ecs_runtime.planning.mppi import CostNotFinite, Mppi
 from ecs_runtime.planning.report import RunRecord, write_report
 from ecs_runtime.recorder import Recorder
@@ -683,7 +683,8 @@ def serve(argv: list[str] | None, imports: list[threading.Thread]) -> int:
     except OSError as exc:
         return refuse(f"cannot make a run folder in {rc.out_dir}: {exc.strerror or exc}")
     record = RunRecord(goal=goal, model=model.name, config_path=str(config_path), overrides=list(args.overrides),
-                       seed=rc.mppi.seed if args.seed is None else args.seed)
+                       seed=rc.mppi.seed if args.seed is None else args.seed,
+                       obstacles=scene_obstacles(config, goal.scene))
     reserve = reserve_room(run_dir)
     recorder = Recorder(run_dir / "run.lcmlog")
     stop: Stop

@@ -22,7 +22,7 @@ from ecs_runtime.model.base import ModelInput
 from ecs_runtime.planning import cost as eq3
 from ecs_runtime.planning.mppi import Mppi
 from ecs_runtime.planning.report import (PLANNER_INPUT_FIELDS, PLANNER_INPUTS, RunRecord, action_phases,
-                                         write_report)
+                                         footprint_picture, write_report)
 from ecs_runtime.runtime import Recorder, Runtime
 from ecs_runtime.spatula import load_spatula
 
@@ -595,3 +595,24 @@ def test_a_goal_with_a_normal_force_and_the_rigid_model_is_refused_before_anythi
     assert runtime_main(["--goal", str(path), "--set", 'runtime.model.kind="rigid"']) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "normal_force_n needs a model that predicts the wrench" in err[0], err
+
+
+def test_the_footprint_picture_outlines_the_scenes_obstacles_and_draws_the_goal(tmp_path):
+    """Red hatching where the scene's obstacles stand, blue goal lines: what the paste was scraped between."""
+    import matplotlib.image
+    from ecs_runtime.config import Obstacle
+    before = np.zeros((40, 60), bool)
+    before[10:20, 20:40] = True
+    masks = {"before": before, "after": before & False, "extent_m": (0.5, 0.56, -0.02, 0.02)}
+    scrape = {"mass_removed_pct": 100.0, "footprint_removed_pct": 100.0}
+    goal_lines = np.array([[[0.52, -0.01, 0.0], [0.52, 0.01, 0.0]]])
+
+    def colour_pixels(path, rgb):
+        img = matplotlib.image.imread(path)[..., :3]
+        return int((np.abs(img - np.array(rgb) / 255.0).max(axis=-1) < 0.08).sum())
+    red, blue = (214, 39, 40), (31, 119, 180)  # tab:red, tab:blue
+    footprint_picture(masks, scrape, "bare", tmp_path / "bare.png")
+    footprint_picture(masks, scrape, "scene", tmp_path / "scene.png", goal_lines,
+                      (Obstacle("obstacle_0", (0.53, 0.015, 0.00025), (0.02, 0.01, 0.0005)),))
+    assert colour_pixels(tmp_path / "bare.png", red) == 0 and colour_pixels(tmp_path / "bare.png", blue) == 0
+    assert colour_pixels(tmp_path / "scene.png", red) > 50 and colour_pixels(tmp_path / "scene.png", blue) > 10

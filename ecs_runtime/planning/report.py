@@ -31,6 +31,8 @@ class RunRecord:
     startup_s: dict = dataclasses.field(default_factory=dict)
     # Where the run pressed its blade back onto the table after losing contact (runtime.contact_recoveries)
     recoveries: list[dict] = dataclasses.field(default_factory=list)
+    # The goal scene's obstacles (config.Obstacle), outlined on the footprint picture
+    obstacles: tuple = ()
 
     def add_measurement(self, index, T_world_ee, in_contact, line, force_n, scene) -> None:
         self.measurements.append({"index": index, "ee_position_m": np.asarray(T_world_ee)[:3, 3].round(5).tolist(),
@@ -88,12 +90,21 @@ def scene_masks(scene) -> dict | None:
             "extent_m": (x0, x0 + cols * c, y0, y0 + rows * c)}
 
 
-def footprint_picture(masks: dict, scrape: dict, title: str, path: Path) -> None:
-    """The paste's footprint before and after, as the paper's appendix shows them, with the two scores."""
+def footprint_picture(masks: dict, scrape: dict, title: str, path: Path, goal_lines=(), obstacles=()) -> None:
+    """The paste's footprint before and after, as the paper's appendix shows them, with the two scores; the goal's
+    contact lines on the first, the scene's obstacles (hatched) on both."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.patches import Rectangle
     fig, axes = plt.subplots(1, 2, figsize=(8, 3.2), sharey=True)
+    for line in goal_lines:
+        axes[0].plot(line[:, 0], line[:, 1], color="tab:blue", linewidth=0.8)
+    for obstacle in obstacles:
+        (x, y, _), (sx, sy, _) = obstacle.center_m, obstacle.size_m
+        for ax in axes:
+            ax.add_patch(Rectangle((x - sx / 2, y - sy / 2), sx, sy, fill=False, hatch="///", edgecolor="tab:red",
+                                   linewidth=0.6))
     left = masks["after"] & masks["before"]
     for ax, img, name in zip(axes, (masks["before"], np.where(left, 2, masks["after"].astype(int))),
                              ("before", "after (orange: left on the footprint)")):
@@ -226,7 +237,8 @@ def write_report(record: RunRecord, run_dir: Path, reason: str, message: str, wa
         picture(record, goal_area, realized, value, pic)
         masks = record.scene and record.scene.get("masks")
         if masks is not None:
-            footprint_picture(masks, summary["scrape"], f"{record.goal.name} ({record.model})", run_dir / FOOTPRINT)
+            footprint_picture(masks, summary["scrape"], f"{record.goal.name} ({record.model})", run_dir / FOOTPRINT,
+                              record.goal.lines, record.obstacles)
     except OSError:
         return path, None
     return path, pic
