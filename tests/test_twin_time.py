@@ -243,10 +243,11 @@ def test_a_run_log_replayed_onto_the_bus_changes_nothing(tmp_path):
                                       stderr=subprocess.DEVNULL)
             while player.poll() is None and not stop.is_set():
                 time.sleep(0.05)
-            if player.poll() is None:
+            cut = player.poll() is None  # the run ended mid-pass: a pass lasts the old run's twin time
+            if cut:
                 player.kill()
             player.wait()
-            passes.append(player.returncode)
+            passes.append((player.returncode, cut))
 
     replayer = threading.Thread(target=replay, daemon=True)
     replayer.start()
@@ -255,7 +256,7 @@ def test_a_run_log_replayed_onto_the_bus_changes_nothing(tmp_path):
     finally:
         stop.set()
         replayer.join(timeout=10)
-    assert passes and passes[0] == 0, f"lcm-logplayer failed: {passes}"
+    assert passes and all(rc == 0 for rc, cut in passes if not cut), f"lcm-logplayer failed: {passes}"
     summary_b, dir_b = second.summary()
     clocks = [ecs_lcm.twin_clock_t.decode(ev.data) for ev in lcm.EventLog(str(dir_b / "run.lcmlog"), "r")
               if ev.channel == channels.TWIN_CLOCK]
