@@ -527,9 +527,9 @@ class Runtime:
         pivot = self.move_pivot(now)
         to_ee = lambda A: se3.action_about_point(A, pivot)  # noqa: E731 - MPPI samples about the pivot
         warm_start = to_ee(self.mppi.mean)  # recorded in the model's EE frame, whatever the pivot
+        # A goal's force is scored on the predicted wrench: the full rollout (the planner graph has no wrench head)
+        force_n = self.goal.normal_force_n
         try:
-            # A goal's force is scored on the predicted wrench: the full rollout (the planner graph has no wrench head)
-            force_n = self.goal.normal_force_n
             plan = self.mppi.plan(lambda A: eq3.rollout_cost(self.model, state, T_world_ee, to_ee(A), goals, rc.cost,
                                                              self.workspace, full=force_n is not None,
                                                              max_step_m=self.max_step_m, goal_force_n=force_n)[0])

@@ -12,7 +12,7 @@ from ecs_runtime.planning.goals import GoalError, GoalLimits, load_goal
 from ecs_runtime.recorder import Recorder
 from ecs_runtime.runtime import SUMMARY_RESERVE_BYTES, make_run_dir, reserve_room
 
-LIMITS = GoalLimits([0.2, -0.4, -0.05], [0.8, 0.4, 0.3], 0.0, 0.01, 0.01)
+LIMITS = GoalLimits([0.2, -0.4, -0.05], [0.8, 0.4, 0.3], 0.0, 0.01, 0.01, 20.0)
 
 
 @pytest.mark.parametrize("kind, message", [

@@ -86,7 +86,8 @@ def test_the_old_centred_obstacle_goal_is_refused_naming_the_file_and_line(tmp_p
 
 def test_no_full_edge_pass_over_the_twins_target_clears_its_obstacles():
     """The obstacle scene asks for a corner contact (the paper's Fig. 1): every placement of the full edge across the
-    target, at each station along it, runs over or raises onto an obstacle, and the shipped goal does not."""
+    target, at each station along it, runs over or raises onto an obstacle (the shipped corner goal is reachable:
+    test_every_shipped_goal_is_reachable_with_the_default_tool_in_its_scene)."""
     config = load_config(EcsConfig)
     layout, width = config.sim.layout, load_spatula(config.cell.tool).width_m
     obstacles = scene_obstacles(config, "target_obstacles")

@@ -44,7 +44,7 @@ class GoalLimits:
     table_height_m: float
     table_tolerance_m: float  # how far off the table plane an endpoint may be
     min_line_length_m: float
-    max_normal_force_n: float = math.inf  # the bridge's force limit: a goal may not ask for what trips it
+    max_normal_force_n: float  # bridge.guard.max_force_n: a goal may not ask for a force that trips it
 
     @classmethod
     def of(cls, config) -> "GoalLimits":
